@@ -1,0 +1,31 @@
+# One entry point for a fresh machine: `make demo` and `make test` bootstrap .venv themselves.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+# DDS discovery stays on this machine unless the caller says otherwise (see README, on the bus).
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: demo test bench lint clean
+
+$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements-dev.txt
+	$(PY) -m pip install --quiet --no-deps --editable .
+	touch $@
+
+demo: $(STAMP)
+	$(VENV)/bin/busdoor demo
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -q test
+
+bench: $(STAMP)
+	$(PY) -m pip install --quiet -r bench/requirements.txt
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

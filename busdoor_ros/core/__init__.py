@@ -1,0 +1,1 @@
+"""Pure numpy/scipy core. Nothing below this package imports rclpy."""

@@ -1,0 +1,413 @@
+"""The Recording type and the thesis' CSV layout (time, then portal, left, right x/y/z in g)."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from busdoor_ros.core.errors import RecordingError
+
+G_MS2 = 9.80665  # standard gravity, m/s^2 per g
+SENSORS = ("portal", "left", "right")  # thesis order: bus portal, left and right door frame
+AXES = ("x", "y", "z")
+UNITS = ("g", "m/s^2")
+_UNIT_ALIASES = {"g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2", "ms2": "m/s^2", "m/s**2": "m/s^2"}
+
+
+def parse_units(units: str, where: str = "units") -> str:
+    """Canonical unit name ('g' or 'm/s^2') or a RecordingError naming `where`."""
+    canonical = _UNIT_ALIASES.get(units.strip().lower())
+    if canonical is None:
+        raise RecordingError(f"{where}: unknown acceleration unit {units!r}; use 'g' or 'm/s^2'")
+    return canonical
+
+
+@dataclass
+class Recording:
+    """Synchronous tri-axial accelerations of named sensors.
+
+    time_s: (n,) strictly increasing sample times in s.
+    accel: sensor name -> (n, 3) array of x, y, z accelerations in `units`.
+    units: 'g' or 'm/s^2' (kept as read, so that writing back is exact).
+    source: where the data came from (file path, 'sim(seed=...)', ...).
+    skipped_rows: reason -> count of input rows a lenient reader dropped.
+    """
+
+    time_s: np.ndarray
+    accel: dict[str, np.ndarray]
+    units: str = "g"
+    source: str = ""
+    skipped_rows: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.time_s = np.asarray(self.time_s, dtype=np.float64)
+        self.units = parse_units(self.units)
+        n = self.time_s.shape[0]
+        for name, values in self.accel.items():
+            values = np.asarray(values, dtype=np.float64)
+            if values.shape != (n, 3):
+                raise RecordingError(
+                    f"{self.source or 'recording'}: sensor {name!r} has shape {values.shape}, "
+                    f"expected ({n}, 3) for x, y, z"
+                )
+            self.accel[name] = values
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        return tuple(self.accel)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.time_s.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0]) if self.n_samples > 1 else 0.0
+
+    @property
+    def fs_hz(self) -> float:
+        """Sample rate from the median step (robust to a few irregular stamps)."""
+        if self.n_samples < 2:
+            raise RecordingError(f"{self.source or 'recording'}: fewer than 2 samples, no rate")
+        return float(1.0 / np.median(np.diff(self.time_s)))
+
+    def accel_ms2(self, sensor: str) -> np.ndarray:
+        """(n, 3) accelerations of `sensor` in m/s^2."""
+        values = self._sensor(sensor)
+        return values * G_MS2 if self.units == "g" else values
+
+    def axis_ms2(self, sensor: str, axis: str = "y") -> np.ndarray:
+        """One axis of one sensor in m/s^2."""
+        return self.accel_ms2(sensor)[:, _axis_index(axis)]
+
+    def in_units(self, units: str) -> Recording:
+        """The same recording expressed in `units` (exact inverse of the forward conversion)."""
+        units = parse_units(units)
+        if units == self.units:
+            return self
+        convert = g_to_ms2 if units == "m/s^2" else ms2_to_g
+        accel = {name: convert(values) for name, values in self.accel.items()}
+        return Recording(self.time_s, accel, units, self.source, dict(self.skipped_rows))
+
+    def select(self, t0_s: float | None = None, t1_s: float | None = None) -> Recording:
+        """Samples with t0_s <= t < t1_s (None = open end)."""
+        keep = np.ones(self.n_samples, dtype=bool)
+        if t0_s is not None:
+            keep &= self.time_s >= t0_s
+        if t1_s is not None:
+            keep &= self.time_s < t1_s
+        accel = {name: values[keep] for name, values in self.accel.items()}
+        return Recording(self.time_s[keep], accel, self.units, self.source)
+
+    def _sensor(self, sensor: str) -> np.ndarray:
+        try:
+            return self.accel[sensor]
+        except KeyError:
+            raise RecordingError(
+                f"{self.source or 'recording'}: no sensor {sensor!r}; has {list(self.accel)}"
+            ) from None
+
+
+def _axis_index(axis: str) -> int:
+    try:
+        return AXES.index(axis)
+    except ValueError:
+        raise RecordingError(f"axis must be one of {AXES}, got {axis!r}") from None
+
+
+def g_to_ms2(values_g: np.ndarray) -> np.ndarray:
+    return np.asarray(values_g, dtype=np.float64) * G_MS2
+
+
+def ms2_to_g(values_ms2: np.ndarray) -> np.ndarray:
+    """m/s^2 -> g such that g_to_ms2(ms2_to_g(v)) == v bit for bit, and a value that came from
+    g_to_ms2(x) returns x itself: of the floats that map to v, the one with the shortest decimal."""
+    v = np.asarray(values_ms2, dtype=np.float64)
+    y = v / G_MS2
+    down, up = np.nextafter(y, -np.inf), np.nextafter(y, np.inf)
+    ambiguous = (y * G_MS2 != v) | (down * G_MS2 == v) | (up * G_MS2 == v)
+    out = y.copy()
+    for i in np.flatnonzero(ambiguous):
+        hits = [c for c in (y.flat[i], down.flat[i], up.flat[i]) if c * G_MS2 == v.flat[i]]
+        if hits:
+            out.flat[i] = min(hits, key=lambda c: len(repr(float(c))))
+    return out
+
+
+def stamps_ns(time_s: np.ndarray) -> np.ndarray:
+    """Seconds -> integer nanoseconds; exact for times with at most 9 decimals."""
+    return np.round(np.asarray(time_s, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def time_s_from_ns(ns: np.ndarray) -> np.ndarray:
+    """Inverse of stamps_ns: one correctly rounded division gives back the CSV's own float."""
+    return np.asarray(ns, dtype=np.int64) / 1e9
+
+
+# ---------------------------------------------------------------- CSV
+
+THESIS_COLUMNS = ("time",) + tuple(f"{s}_{a}" for s in SENSORS for a in AXES)
+_HEADER_CELL = re.compile(r"^\s*([A-Za-z][\w]*?)\s*(?:\[([^\]]+)\])?\s*$")
+_TIME_NAMES = {"time", "t", "time_s", "timestamp"}
+
+
+@dataclass
+class _Layout:
+    time_col: int
+    columns: dict[str, list[int]]  # sensor -> column indices of x, y, z
+    units: str | None  # from the header, if it says
+    names: list[str]  # every column's display name, for messages
+
+
+def read_csv(
+    path: str | Path,
+    units: str | None = None,
+    *,
+    lenient: bool = False,
+    jitter_tol: float = 0.01,
+    check_units: bool = True,
+) -> Recording:
+    """Read a recording in the thesis' CSV layout or with a header naming its columns.
+
+    Without a header the file must have the thesis' 10 columns (time, portal/left/right x,y,z).
+    A header names `time` and `<sensor>_<axis>` columns in any order, optionally with a unit
+    (`left_y [g]`). `units` must agree with the header's; where neither says, 'g' (the thesis'
+    unit) is assumed only for the headerless thesis layout, otherwise it is an error.
+    lenient=True skips unparseable, non-finite, ragged, duplicated or backward rows and counts
+    them in `skipped_rows`; otherwise the first such row raises a RecordingError naming it.
+    jitter_tol bounds max |dt - median dt| / median dt.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read ({exc.strerror})") from None
+    lines = text.splitlines()
+    delimiter = _sniff_delimiter(lines)
+    first = next((i for i, line in enumerate(lines) if line.strip()), None)
+    if first is None:
+        raise RecordingError(f"{path}: empty file, no rows")
+    cells = _split(lines[first], delimiter)
+    has_header = not _is_number(cells[0])
+    layout = _header_layout(path, cells) if has_header else _thesis_layout(path, len(cells))
+    units = _resolve_units(path, units, layout.units, has_header)
+    data_start = first + 1 if has_header else first
+    table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient)
+    if table.shape[0] == 0:
+        raise RecordingError(f"{path}: no data rows after the header")
+    time_s = table[:, layout.time_col]
+    time_s, table, dropped = _check_time(path, time_s, table, data_start, lenient)
+    for reason, count in dropped.items():
+        skipped[reason] = skipped.get(reason, 0) + count
+    accel = {s: table[:, cols] for s, cols in layout.columns.items()}
+    rec = Recording(time_s, accel, units, str(path), skipped)
+    _check_rate(path, rec, jitter_tol)
+    if check_units:
+        _check_unit_plausibility(path, rec, layout)
+    return rec
+
+
+def write_csv(rec: Recording, path: str | Path, units: str | None = None) -> None:
+    """Write `rec` with a header naming columns and units; floats in shortest round-trip form."""
+    out = rec.in_units(units) if units else rec
+    unit = out.units
+    header = ["time [s]"] + [f"{s}_{a} [{unit}]" for s in out.sensors for a in AXES]
+    columns = [out.time_s] + [out.accel[s][:, i] for s in out.sensors for i in range(3)]
+    rows = zip(*(c.tolist() for c in columns), strict=True)
+    with Path(path).open("w") as handle:
+        handle.write(",".join(header) + "\n")
+        handle.writelines(",".join(map(repr, row)) + "\n" for row in rows)
+
+
+def _sniff_delimiter(lines: list[str]) -> str | None:
+    sample = next((line for line in lines if line.strip()), "")
+    for delimiter in (",", ";", "\t"):
+        if delimiter in sample:
+            return delimiter
+    return None  # whitespace
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    return [c.strip() for c in (line.split(delimiter) if delimiter else line.split())]
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _thesis_layout(path: Path, n_columns: int) -> _Layout:
+    if n_columns != len(THESIS_COLUMNS):
+        kind = "missing" if n_columns < len(THESIS_COLUMNS) else "extra"
+        raise RecordingError(
+            f"{path}: row 1: {kind} columns: found {n_columns}, the thesis layout has "
+            f"{len(THESIS_COLUMNS)} ({', '.join(THESIS_COLUMNS)}); "
+            "add a header row naming the columns for another layout or a subset of sensors"
+        )
+    columns = {s: [1 + 3 * i + j for j in range(3)] for i, s in enumerate(SENSORS)}
+    return _Layout(0, columns, None, list(THESIS_COLUMNS))
+
+
+def _header_layout(path: Path, cells: list[str]) -> _Layout:
+    time_col, units, names = None, set(), []
+    found: dict[str, dict[str, int]] = {}
+    for col, cell in enumerate(cells):
+        match = _HEADER_CELL.match(cell)
+        where = f"{path}: row 1, column {col + 1} ({cell!r})"
+        if not match:
+            raise RecordingError(f"{where}: header cell is not 'name' or 'name [unit]'")
+        name, unit = match.group(1).lower(), match.group(2)
+        names.append(name)
+        if name in _TIME_NAMES:
+            if time_col is not None:
+                raise RecordingError(f"{where}: a second time column")
+            time_col = col
+            continue
+        sensor, _, axis = name.rpartition("_")
+        if not sensor or axis not in AXES:
+            raise RecordingError(f"{where}: expected 'time' or '<sensor>_<x|y|z>'")
+        if axis in found.setdefault(sensor, {}):
+            raise RecordingError(f"{where}: column {name!r} appears twice")
+        found[sensor][axis] = col
+        if unit:
+            units.add(parse_units(unit, where))
+    if time_col is None:
+        raise RecordingError(f"{path}: row 1: header has no time column (name it 'time')")
+    if not found:
+        raise RecordingError(f"{path}: row 1: header names no '<sensor>_<axis>' column")
+    for sensor, axes in found.items():
+        missing = [f"{sensor}_{a}" for a in AXES if a not in axes]
+        if missing:
+            raise RecordingError(f"{path}: row 1: missing column(s) {', '.join(missing)}")
+    if len(units) > 1:
+        raise RecordingError(f"{path}: row 1: header mixes units {sorted(units)}")
+    columns = {s: [axes[a] for a in AXES] for s, axes in found.items()}
+    return _Layout(time_col, columns, units.pop() if units else None, names)
+
+
+def _resolve_units(path: Path, option: str | None, header: str | None, has_header: bool) -> str:
+    option = parse_units(option, "units option") if option else None
+    if option and header and option != header:
+        raise RecordingError(f"{path}: header says units {header!r} but {option!r} was asked for")
+    chosen = option or header
+    if chosen is None:
+        if has_header:
+            raise RecordingError(
+                f"{path}: row 1: the header gives no unit; say 'g' or 'm/s^2' "
+                "(option --units, or 'left_y [g]' in the header)"
+            )
+        chosen = "g"  # the thesis layout is defined in g (DESIGN.md, app. A)
+    return chosen
+
+
+def _parse_rows(path, lines, start, delimiter, layout, lenient):
+    n_cols = len(layout.names)
+    rows, skipped = [], {}
+
+    def skip(reason: str, message: str) -> None:
+        if not lenient:
+            raise RecordingError(message)
+        skipped[reason] = skipped.get(reason, 0) + 1
+
+    for line_no in range(start, len(lines)):
+        line = lines[line_no]
+        if not line.strip():
+            continue
+        where = f"{path}: row {line_no + 1}"
+        cells = _split(line, delimiter)
+        if len(cells) != n_cols:
+            kind = "missing" if len(cells) < n_cols else "extra"
+            message = f"{where}: {kind} columns: {len(cells)} cells, expected {n_cols}"
+            skip(f"{kind} columns", message)
+            continue
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            col = next(i for i, c in enumerate(cells) if not _is_number(c))
+            skip(
+                "non-numeric",
+                f"{where}, column {col + 1} ({layout.names[col]}): not a number: {cells[col]!r}",
+            )
+            continue
+        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+        if bad:
+            col = bad[0]
+            skip(
+                "NaN or inf",
+                f"{where}, column {col + 1} ({layout.names[col]}): {cells[col]} is not finite",
+            )
+            continue
+        rows.append(values)
+    table = np.array(rows, dtype=np.float64).reshape(-1, n_cols)
+    return table, skipped
+
+
+def _check_time(path, time_s, table, start, lenient):
+    """Time strictly increasing; lenient mode drops duplicated and backward stamps."""
+    dropped: dict[str, int] = {}
+    steps = np.diff(time_s)
+    if np.all(steps > 0):
+        return time_s, table, dropped
+    if not lenient:
+        i = int(np.flatnonzero(steps <= 0)[0]) + 1
+        what = "duplicated stamp" if steps[i - 1] == 0 else "time not strictly increasing"
+        raise RecordingError(
+            f"{path}: data row {i + 1} (line {start + i + 1}), column time: {what}: "
+            f"{time_s[i]!r} after {time_s[i - 1]!r}"
+        )
+    keep = np.ones(len(time_s), dtype=bool)
+    latest = -np.inf
+    for i, t in enumerate(time_s):
+        if t == latest:
+            keep[i] = False
+            dropped["duplicated stamp"] = dropped.get("duplicated stamp", 0) + 1
+        elif t < latest:
+            keep[i] = False
+            dropped["time going backward"] = dropped.get("time going backward", 0) + 1
+        else:
+            latest = t
+    return time_s[keep], table[keep], dropped
+
+
+def sampling_jitter(time_s: np.ndarray) -> tuple[float, float]:
+    """(rate in Hz from the median step, max |dt - median| / median)."""
+    steps = np.diff(time_s)
+    median = float(np.median(steps))
+    return 1.0 / median, float(np.max(np.abs(steps - median)) / median)
+
+
+def _check_rate(path: Path, rec: Recording, jitter_tol: float) -> None:
+    if rec.n_samples < 2:
+        raise RecordingError(f"{path}: only {rec.n_samples} data row, need at least 2")
+    rate_hz, jitter = sampling_jitter(rec.time_s)
+    if jitter > jitter_tol:
+        steps = np.diff(rec.time_s)
+        i = int(np.argmax(np.abs(steps - np.median(steps))))
+        raise RecordingError(
+            f"{path}: sampling jitter {100 * jitter:.3g} % exceeds {100 * jitter_tol:.3g} % "
+            f"(measured rate {rate_hz:.6g} Hz; worst step {steps[i]:.6g} s at t = "
+            f"{rec.time_s[i + 1]!r} s, column time)"
+        )
+
+
+def _check_unit_plausibility(path: Path, rec: Recording, layout: _Layout) -> None:
+    """Gravity on an axis gives the unit away: |mean| near 9.8 in 'g', or near 1 in 'm/s^2'."""
+    suspicious = (8.8, 10.8) if rec.units == "g" else (0.9, 1.1)
+    other = "m/s^2" if rec.units == "g" else "g"
+    for sensor in rec.sensors:
+        means = np.abs(rec.accel[sensor].mean(axis=0))
+        for i, axis in enumerate(AXES):
+            if suspicious[0] <= means[i] <= suspicious[1] and (rec.units == "g" or means.max() < 2):
+                col = layout.columns[sensor][i]
+                raise RecordingError(
+                    f"{path}: column {col + 1} ({sensor}_{axis}): |mean| = {means[i]:.3g} with "
+                    f"units {rec.units!r} looks like gravity in {other!r}; give the right units "
+                    "(or disable the check)"
+                )

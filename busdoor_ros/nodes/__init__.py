@@ -1,0 +1,1 @@
+"""Thin rclpy shells around busdoor_ros.core: parameters -> core objects, messages <-> arrays."""
