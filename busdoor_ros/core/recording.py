@@ -124,8 +124,11 @@ def g_to_ms2(values_g: np.ndarray) -> np.ndarray:
 
 
 def ms2_to_g(values_ms2: np.ndarray) -> np.ndarray:
-    """m/s^2 -> g such that g_to_ms2(ms2_to_g(v)) == v bit for bit, and a value that came from
-    g_to_ms2(x) returns x itself: of the floats that map to v, the one with the shortest decimal."""
+    """m/s^2 -> g such that g_to_ms2(ms2_to_g(v)) == v bit for bit.
+
+    Of the floats that map to v, the one with the shortest decimal is taken, so a value read
+    from a CSV with a few decimals and converted forth and back is the value read.
+    """
     v = np.asarray(values_ms2, dtype=np.float64)
     y = v / G_MS2
     down, up = np.nextafter(y, -np.inf), np.nextafter(y, np.inf)
