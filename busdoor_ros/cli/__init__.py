@@ -9,7 +9,7 @@ import sys
 from busdoor_ros.core.errors import BusdoorError
 
 # Each module defines register(subparsers), which adds its subcommand(s) with set_defaults(run=...).
-SUBCOMMAND_MODULES = ("recordings", "analyze", "model", "gap", "demo")
+SUBCOMMAND_MODULES = ("recordings", "sim", "analyze", "model", "gap", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
