@@ -1,0 +1,96 @@
+"""Shared fixtures: an in-process ROS graph (one Context, one executor, no launch) and the sample.
+
+Graph tests use it like this:
+
+    def test_something(ros_graph):
+        talker = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=[...]))
+        listener = ros_graph.add(Listener(context=ros_graph.context))
+        assert ros_graph.spin_until(lambda: talker.done, timeout_s=10.0)
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+# DDS discovery stays on this machine unless the caller says otherwise; set before rclpy loads.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+REPO = Path(__file__).resolve().parents[1]
+_SPIN_SLICE_S = 0.05  # longest single wait, so predicates are re-checked often
+
+
+class RosGraph:
+    """Nodes sharing one Context and one SingleThreadedExecutor."""
+
+    def __init__(self, context, executor) -> None:
+        self.context = context
+        self.executor = executor
+        self.nodes: list = []
+
+    def add(self, node):
+        """Put `node` (created with context=self.context) on the executor; returns it."""
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def spin_until(self, predicate, timeout_s: float = 10.0) -> bool:
+        """Spin until predicate() is true (True) or timeout_s has passed (False)."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return bool(predicate())
+            self.executor.spin_once(timeout_sec=min(_SPIN_SLICE_S, remaining))
+        return True
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for `seconds` of wall time, whatever happens."""
+        deadline = time.monotonic() + seconds
+        while (remaining := deadline - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=min(_SPIN_SLICE_S, remaining))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for node in reversed(self.nodes):
+            node.destroy_node()
+        self.nodes.clear()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def ros_graph():
+    """A fresh graph per test; domain from ROS_DOMAIN_ID (rclpy's default 0 when unset)."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    if domain:
+        rclpy.init(context=context, domain_id=int(domain))
+    else:
+        rclpy.init(context=context)
+    graph = RosGraph(context, SingleThreadedExecutor(context=context))
+    try:
+        yield graph
+    finally:
+        graph.close()
+
+
+class BundledSample(NamedTuple):
+    csv: Path  # bags/sample.csv: thesis layout with a header, in g
+    bag: Path  # bags/sample_mcap/: rosbag2 (mcap), the same samples in m/s^2
+
+
+@pytest.fixture(scope="session")
+def bundled_sample() -> BundledSample:
+    sample = BundledSample(REPO / "bags" / "sample.csv", REPO / "bags" / "sample_mcap")
+    missing = [str(p) for p in sample if not p.exists()]
+    if missing:
+        pytest.skip(f"bundled sample missing: {missing} (run tools/make_sample.py)")
+    return sample
