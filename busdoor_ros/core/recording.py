@@ -124,10 +124,10 @@ def g_to_ms2(values_g: np.ndarray) -> np.ndarray:
 
 
 def ms2_to_g(values_ms2: np.ndarray) -> np.ndarray:
-    """m/s^2 -> g such that g_to_ms2(ms2_to_g(v)) == v bit for bit.
+    """m/s^2 -> g, the exact inverse of g_to_ms2 on the values it produces.
 
-    Of the floats that map to v, the one with the shortest decimal is taken, so a value read
-    from a CSV with a few decimals and converted forth and back is the value read.
+    For v = g_to_ms2(x), of the floats y with g_to_ms2(y) == v the one with the shortest decimal
+    is taken, so a value read from a CSV with a few decimals comes back as the value read.
     """
     v = np.asarray(values_ms2, dtype=np.float64)
     y = v / G_MS2
@@ -208,7 +208,7 @@ def read_csv(
         skipped[reason] = skipped.get(reason, 0) + count
     accel = {s: table[:, cols] for s, cols in layout.columns.items()}
     rec = Recording(time_s, accel, units, str(path), skipped)
-    _check_rate(path, rec, jitter_tol)
+    _check_rate(path, rec, jitter_tol, lenient)
     if check_units:
         _check_unit_plausibility(path, rec, layout)
     return rec
@@ -363,7 +363,7 @@ def _check_time(path, time_s, table, start, lenient):
         what = "duplicated stamp" if steps[i - 1] == 0 else "time not strictly increasing"
         raise RecordingError(
             f"{path}: data row {i + 1} (line {start + i + 1}), column time: {what}: "
-            f"{time_s[i]!r} after {time_s[i - 1]!r}"
+            f"{float(time_s[i])!r} after {float(time_s[i - 1])!r}"
         )
     keep = np.ones(len(time_s), dtype=bool)
     latest = -np.inf
@@ -386,17 +386,21 @@ def sampling_jitter(time_s: np.ndarray) -> tuple[float, float]:
     return 1.0 / median, float(np.max(np.abs(steps - median)) / median)
 
 
-def _check_rate(path: Path, rec: Recording, jitter_tol: float) -> None:
+def _check_rate(path: Path, rec: Recording, jitter_tol: float, lenient: bool) -> None:
     if rec.n_samples < 2:
         raise RecordingError(f"{path}: only {rec.n_samples} data row, need at least 2")
     rate_hz, jitter = sampling_jitter(rec.time_s)
     if jitter > jitter_tol:
         steps = np.diff(rec.time_s)
+        if lenient:  # skipped rows leave gaps: keep the data, count the irregular steps
+            irregular = np.abs(steps - np.median(steps)) > jitter_tol * np.median(steps)
+            rec.skipped_rows["irregular time steps (kept)"] = int(irregular.sum())
+            return
         i = int(np.argmax(np.abs(steps - np.median(steps))))
         raise RecordingError(
             f"{path}: sampling jitter {100 * jitter:.3g} % exceeds {100 * jitter_tol:.3g} % "
             f"(measured rate {rate_hz:.6g} Hz; worst step {steps[i]:.6g} s at t = "
-            f"{rec.time_s[i + 1]!r} s, column time)"
+            f"{float(rec.time_s[i + 1])!r} s, column time)"
         )
 
 
