@@ -123,7 +123,7 @@ def set_cell(rows, row, col, value):
          r"row 6: missing columns: 9 cells, expected 10"),
         (lambda rows: rows[:5] + [rows[5] + ",0.1"] + rows[6:],
          r"row 6: extra columns: 11 cells, expected 10"),
-        (lambda rows: set_cell(rows, 7, 8, "1.2.3"), r"row 8, column 9 \(right_x\): not a number"),
+        (lambda rows: set_cell(rows, 7, 8, "1.2.3"), r"row 8, column 9 \(right_y\): not a number"),
         (lambda rows: set_cell(rows, 3, 4, "nan"), r"row 4, column 5 \(left_x\): nan is not"),
         (lambda rows: set_cell(rows, 3, 2, "inf"), r"row 4, column 3 \(portal_y\): inf is not"),
     ],
