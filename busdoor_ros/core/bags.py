@@ -1,0 +1,228 @@
+"""Bags of sensor_msgs/msg/Imu <-> Recording, through rosbags (no ROS install needed).
+
+Written: rosbag2 (format 9, as ROS 2 Jazzy writes it) in mcap (zstd chunks) or sqlite3, one
+topic /busdoor/<sensor>/imu per sensor, m/s^2, header stamp = log time = the recording's time.
+Read: rosbag2 directories, bare .mcap / .db3 files and ROS 1 .bag files. Every Imu topic
+becomes a sensor; samples are aligned by header stamp and messages whose stamp is not on every
+topic are dropped and counted in Recording.skipped_rows.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from busdoor_ros.core.errors import BagError, RecordingError
+from busdoor_ros.core.recording import (
+    SENSORS,
+    Recording,
+    parse_units,
+    read_csv,
+    stamps_ns,
+    time_s_from_ns,
+)
+
+IMU_MSGTYPE = "sensor_msgs/msg/Imu"
+STORAGES = ("mcap", "sqlite3")
+BAG_SUFFIXES = (".mcap", ".db3", ".bag")  # bare rosbag2 storage files and ROS 1 bags
+_ROSBAG2_VERSION = 9  # the rosbag2 metadata version ROS 2 Jazzy writes
+_TOPIC = re.compile(r"/busdoor/(.+)/imu")
+
+
+# Topic and frame names, as in nodes/common.py (core must not import rclpy, so they live here too).
+def imu_topic(sensor: str) -> str:
+    return f"/busdoor/{sensor}/imu"
+
+
+def frame_id(sensor: str) -> str:
+    return f"busdoor_{sensor}"
+
+
+def sensor_from_topic(topic: str) -> str:
+    """'/busdoor/left/imu' -> 'left'; any other topic -> its name with '/' as '_'."""
+    match = _TOPIC.fullmatch(topic)
+    name = match.group(1) if match else topic.strip("/")
+    return name.replace("/", "_") or "imu"
+
+
+def is_bag_path(path: str | Path) -> bool:
+    """A rosbag2 directory, a bare .mcap/.db3 storage file or a ROS 1 .bag."""
+    path = Path(path)
+    return path.is_dir() or path.suffix.lower() in BAG_SUFFIXES
+
+
+def read_recording(path: str | Path, units: str | None = None, lenient: bool = False) -> Recording:
+    """Read a CSV or a bag, whichever `path` is; every command that takes a recording uses this.
+
+    units and lenient are the CSV reader's (units of the file's values). A bag's Imu values are
+    m/s^2 by definition, so asking for other units there is an error rather than a silent
+    reinterpretation; unaligned bag messages are always dropped and counted.
+    """
+    if not is_bag_path(path):
+        return read_csv(path, units, lenient=lenient)
+    if units is not None and parse_units(units, "units option") != "m/s^2":
+        raise RecordingError(
+            f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
+            f"units {units!r} only applies to CSV input"
+        )
+    return read_bag(path)
+
+
+# ---------------------------------------------------------------- writing
+
+
+def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
+    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    if storage not in STORAGES:
+        raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
+    if path.exists():
+        raise BagError(f"{path}: exists already, not overwriting")
+    stamps = stamps_ns(rec.time_s)
+    if stamps.size and stamps[0] < 0:
+        raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
+    if storage == "mcap":  # zstd chunks: the sample shrinks ~5x and every mcap reader takes it
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    serializers = {s: _imu_serializer(store, frame_id(s)) for s in rec.sensors}
+    values = {s: rec.accel_ms2(s) for s in rec.sensors}
+    with writer:
+        conns = {
+            s: writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store)
+            for s in rec.sensors
+        }
+        for i, stamp in enumerate(stamps.tolist()):  # time order, as a recorder writes
+            for s in rec.sensors:
+                writer.write(conns[s], stamp, serializers[s](stamp, values[s][i]))
+
+
+def _imu_serializer(store, frame: str):
+    """(stamp_ns, accel_ms2) -> CDR bytes of an Imu with only linear acceleration filled in."""
+    types = store.types
+    Imu, Header, Time = types[IMU_MSGTYPE], types["std_msgs/msg/Header"], types[
+        "builtin_interfaces/msg/Time"
+    ]
+    Quaternion, Vector3 = types["geometry_msgs/msg/Quaternion"], types["geometry_msgs/msg/Vector3"]
+    absent = np.zeros(9)
+    absent[0] = -1.0  # REP 145: covariance[0] = -1 marks a field the sensor does not provide
+    unknown = np.zeros(9)  # linear acceleration covariance unknown
+
+    def serialize(stamp_ns: int, accel_ms2: np.ndarray) -> bytes:
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg = Imu(
+            header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame),
+            orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=absent,
+            angular_velocity=Vector3(x=0.0, y=0.0, z=0.0),
+            angular_velocity_covariance=absent,
+            linear_acceleration=Vector3(x=accel_ms2[0], y=accel_ms2[1], z=accel_ms2[2]),
+            linear_acceleration_covariance=unknown,
+        )
+        return bytes(store.serialize_cdr(msg, IMU_MSGTYPE))
+
+    return serialize
+
+
+# ---------------------------------------------------------------- reading
+
+
+def read_bag(path: str | Path) -> Recording:
+    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if not is_bag_path(path):
+        raise BagError(f"{path}: not a bag (a rosbag2 directory, .mcap, .db3 or ROS 1 .bag)")
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        raise BagError(f"{path}: not a rosbag2 directory (no metadata.yaml)")
+    where: list[str] = []  # the topic being read, for the message
+    try:
+        streams = _read_imu_streams(path, where)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags, sqlite3, zstd, struct: damaged files fail in many ways
+        topic = f", topic {where[-1]}" if where else ""
+        raise BagError(
+            f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
+        ) from None
+    return _align(path, streams)
+
+
+def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """topic -> (header stamps in ns, (n, 3) linear accelerations), in the bag's order."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    ros1 = path.suffix.lower() == ".bag"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
+    with AnyReader([path], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if c.msgtype == IMU_MSGTYPE]
+        if not conns:
+            topics = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
+            raise BagError(f"{path}: no {IMU_MSGTYPE} topic; has {topics or 'no topics'}")
+        rows: dict[str, list[tuple[int, int, float, float, float]]] = {}
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            where[:] = [conn.topic]
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp, a = msg.header.stamp, msg.linear_acceleration
+            rows.setdefault(conn.topic, []).append(
+                (stamp.sec * 1_000_000_000 + stamp.nanosec, log_ns, a.x, a.y, a.z)
+            )
+        expected: dict[str, int] = {}
+        for conn in conns:
+            expected[conn.topic] = expected.get(conn.topic, 0) + conn.msgcount
+    streams = {}
+    for topic in sorted({c.topic for c in conns}):
+        got = rows.get(topic, [])
+        if len(got) < expected[topic]:
+            raise BagError(
+                f"{path}: truncated: topic {topic} has {len(got)} of {expected[topic]} messages"
+            )
+        if not got:
+            raise BagError(f"{path}: topic {topic} has no messages")
+        table = np.array(got, dtype=np.float64)
+        stamps = np.array([r[0] for r in got], dtype=np.int64)
+        if not stamps.any():  # drivers that leave header stamps at zero: use the log time
+            stamps = np.array([r[1] for r in got], dtype=np.int64)
+        streams[topic] = (stamps, table[:, 2:5])
+    return streams
+
+
+def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Recording:
+    """Keep the stamps every topic has, once each, in time order; count what is dropped."""
+    skipped: dict[str, int] = {}
+    unique = {}
+    for topic, (stamps, accel) in streams.items():
+        order = np.argsort(stamps, kind="stable")
+        stamps, accel = stamps[order], accel[order]
+        first = np.concatenate(([True], np.diff(stamps) != 0))
+        if not first.all():
+            skipped[f"duplicated stamp on {topic}"] = int((~first).sum())
+        unique[topic] = (stamps[first], accel[first])
+    common = None
+    for stamps, _ in unique.values():
+        common = stamps if common is None else np.intersect1d(common, stamps, assume_unique=True)
+    accel_by_sensor = {}
+    for topic, (stamps, accel) in unique.items():
+        keep = np.isin(stamps, common, assume_unique=True)
+        if not keep.all():
+            skipped[f"stamp not on every topic ({topic})"] = int((~keep).sum())
+        sensor = sensor_from_topic(topic)
+        if sensor in accel_by_sensor:
+            raise BagError(f"{path}: topic {topic}: a second topic for sensor {sensor!r}")
+        accel_by_sensor[sensor] = accel[keep]
+    if common.size < 2:
+        raise BagError(
+            f"{path}: topics {sorted(streams)} share {common.size} stamp(s); need at least 2"
+        )
+    known = [s for s in SENSORS if s in accel_by_sensor]
+    order = known + sorted(set(accel_by_sensor) - set(known))
+    accel = {s: accel_by_sensor[s] for s in order}
+    return Recording(time_s_from_ns(common), accel, "m/s^2", str(path), skipped)
