@@ -1,0 +1,126 @@
+"""`busdoor simulate`: a Ventura-style test drive from the simulator, as CSV and/or bag."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.recording import write_csv
+from busdoor_ros.core.sim import (
+    EFFECT_NAMES,
+    EFFECT_PARAMS,
+    LEAVES,
+    Effect,
+    Scenario,
+    read_floor_csv,
+    simulate,
+)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate the thesis' test drive (portal, left, right; x/y/z in g) with ground truth",
+        description="Road (ISO 8608) -> bus body (bounce near 1.7 Hz) -> portal -> door leaves "
+        "(base-excited SDOF, thesis defaults, optional unmodelled effect) -> accelerometers. "
+        "Effect parameters: "
+        + "; ".join(f"{n}: {', '.join(EFFECT_PARAMS[n]) or '-'}" for n in EFFECT_NAMES),
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same data)")
+    p.add_argument("--duration", type=float, default=52.836, metavar="S", help="length in s")
+    p.add_argument("--fs", type=float, default=256.0, metavar="HZ", help="sample rate in Hz")
+    p.add_argument("--road-class", default="C", help="ISO 8608 class A..H (default C)")
+    p.add_argument("--speed", type=float, default=40.0, metavar="KMH", help="speed in km/h")
+    p.add_argument("--effect", choices=EFFECT_NAMES, default="none", help="unmodelled effect")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="K=V", help="effect parameter (repeatable)"
+    )
+    p.add_argument(
+        "--effect-leaves", default="left,right", help="leaves the effect acts on (comma list)"
+    )
+    p.add_argument(
+        "--base",
+        metavar="FLOOR.csv",
+        help="external portal excitation: bus floor recording ('x y z' header, m/s^2, "
+        "gravity on z), resampled to --fs; its y drives the doors, its length the duration",
+    )
+    p.add_argument("--base-fs", type=float, default=500.0, metavar="HZ", help="rate of --base")
+    p.add_argument("--csv", metavar="OUT.csv", help="write the recording as CSV (g)")
+    p.add_argument("--bag", metavar="OUT", help="write the recording as rosbag2 (mcap, m/s^2)")
+    p.add_argument("--truth", metavar="OUT.json", help="write the ground truth as JSON")
+    p.set_defaults(run=run)
+
+
+def parse_sets(items: list[str]) -> dict[str, float]:
+    params = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            params[key.strip()] = float(value)
+        except ValueError:
+            raise ParameterError(f"--set {item!r}: expected NAME=NUMBER") from None
+    return params
+
+
+def run(args) -> int:
+    if not (args.csv or args.bag or args.truth):
+        raise ParameterError("nothing to write: give --csv, --bag and/or --truth")
+    params = parse_sets(args.set)
+    leaves = tuple(s.strip() for s in args.effect_leaves.split(",") if s.strip())
+    effects = () if args.effect == "none" and not params else (
+        Effect(args.effect, params, leaves),
+    )
+    base = read_floor_csv(args.base, args.base_fs, args.fs) if args.base else None
+    scenario = Scenario(
+        duration_s=args.duration,
+        fs_hz=args.fs,
+        road_class=args.road_class,
+        speed_kmh=args.speed,
+        effects=effects,
+        base_accel_ms2=base,
+    )
+    result = simulate(scenario, args.seed)
+    rec = result.recording
+    if args.csv:
+        write_csv(rec, args.csv)
+    if args.bag:
+        try:
+            from busdoor_ros.core.bags import write_bag
+        except ModuleNotFoundError:
+            raise ParameterError("--bag: busdoor_ros.core.bags is not available") from None
+        write_bag(rec, args.bag)
+    summary = truth_summary(result)
+    if args.truth:
+        with open(args.truth, "w") as handle:
+            json.dump(summary, handle, indent=2)
+    written = ", ".join(p for p in (args.csv, args.bag, args.truth) if p)
+    print(f"{written}: {rec.n_samples} samples at {rec.fs_hz:g} Hz, seed {args.seed}")
+    f0 = ", ".join(f"{leaf} {summary['f0_hz'][leaf]:.4g} Hz" for leaf in LEAVES)
+    zeta = ", ".join(f"{leaf} {summary['zeta'][leaf]:.4g}" for leaf in LEAVES)
+    print(f"truth: f0 {f0}; zeta {zeta}; excitation {summary['excitation_hz']:.4g} Hz; "
+          f"effects {[e['name'] for e in summary['effects']] or ['none']}")
+    return 0
+
+
+def truth_summary(result) -> dict:
+    """JSON-ready ground truth (the scalar part; the clean signals stay in Truth)."""
+    truth = result.truth
+    return {
+        "seed": truth.seed,
+        "f0_hz": truth.f0_hz,
+        "zeta": truth.zeta,
+        "leaves": {
+            leaf: {"m_kg": p.m_kg, "k_n_per_m": p.k_n_per_m, "c_ns_per_m": p.c_ns_per_m}
+            for leaf, p in truth.leaves.items()
+        },
+        "effects": [
+            {"name": e.name, "params": e.params, "leaves": list(e.leaves)} for e in truth.effects
+        ],
+        "excitation_hz": truth.excitation_hz,
+        "z_rms_m": {leaf: float(math.sqrt((z**2).mean())) for leaf, z in truth.z_m.items()},
+        "integrator": truth.integrator,
+        "n_substeps": truth.n_substeps,
+    }
