@@ -40,7 +40,6 @@ def test_sdof_closed_form_matches_numerical(label, c, forcing):
     u0, v0 = (APP_A["u0"], APP_A["v0"]) if label.startswith("app. A") else (D["u0"], D["v0"])
     t, x, v = numerical(m, c, k, u0, v0, force=lambda s: [forcing.signal(np.array(s))])
     r = sdof_response(t, m, k, c, u0, v0, forcing)
-    print(label, rel_err(r.u, x[:, 0]), rel_err(r.v, v[:, 0]))
     assert rel_err(r.u, x[:, 0]) < RTOL
     assert rel_err(r.v, v[:, 0]) < RTOL
     a_num = (forcing.signal(t) - c * v[:, 0] - k * x[:, 0]) / m  # the ODE at the reference
@@ -76,36 +75,107 @@ def test_stiff_over_damped_no_overflow():
 # ---------------------------------------------------------------- MDOF, app. E, F, G
 
 E_UNDAMPED = {"m1": 40, "m2": 40, "k1": 10000, "k2": 20000, "k3": 10000, "c1": 0, "c2": 0, "c3": 0}
-E_CLASSICAL = {"m1": 40, "m2": 40, "k1": 10000, "k2": 20000, "k3": 10000, "c1": 100, "c2": 300, "c3": 100}
-F_UNDAMPED = {"m": 80, "k1x": 1.0, "k1y": 3.0, "k2x": 2.0, "k2y": 1.0,
-              "c1x": 0, "c2x": 0, "c1y": 0, "c2y": 0}
-F_DAMPED = {"m": 80, "k1x": 8000, "k1y": 9000, "k2x": 5000, "k2y": 1000,
-            "c1x": 200, "c2x": 100, "c1y": 200, "c2y": 100}
-G1 = {"m1": 40, "m2": 40, "k1x": 8000, "k2x": 5000, "k3x": 8000, "k1y": 9000, "k2y": 1000,
-      "k3y": 9000, "c1x": 200, "c2x": 100, "c3x": 200, "c1y": 200, "c2y": 100, "c3y": 200}
+E_CLASSICAL = {
+    "m1": 40,
+    "m2": 40,
+    "k1": 10000,
+    "k2": 20000,
+    "k3": 10000,
+    "c1": 100,
+    "c2": 300,
+    "c3": 100,
+}
+F_UNDAMPED = {
+    "m": 80,
+    "k1x": 1.0,
+    "k1y": 3.0,
+    "k2x": 2.0,
+    "k2y": 1.0,
+    "c1x": 0,
+    "c2x": 0,
+    "c1y": 0,
+    "c2y": 0,
+}
+F_DAMPED = {
+    "m": 80,
+    "k1x": 8000,
+    "k1y": 9000,
+    "k2x": 5000,
+    "k2y": 1000,
+    "c1x": 200,
+    "c2x": 100,
+    "c1y": 200,
+    "c2y": 100,
+}
+G1 = {
+    "m1": 40,
+    "m2": 40,
+    "k1x": 8000,
+    "k2x": 5000,
+    "k3x": 8000,
+    "k1y": 9000,
+    "k2y": 1000,
+    "k3y": 9000,
+    "c1x": 200,
+    "c2x": 100,
+    "c3x": 200,
+    "c1y": 200,
+    "c2y": 100,
+    "c3y": 200,
+}
 
 MDOF_CASES = [
     ("E.1 2dof undamped", "2dof", E_UNDAMPED, [3, 0], [1, 0], Forcing(), 1.0),
     ("E.2 2dof classical", "2dof", E_CLASSICAL, [3, 0], [1, 0], Forcing(), 1.0),
-    ("2dof classical periodic on 1", "2dof", E_CLASSICAL, [3, 0], [1, 0],
-     Forcing("periodic", 200.0, 10.0), 1.0),
+    (
+        "2dof classical periodic on 1",
+        "2dof",
+        E_CLASSICAL,
+        [3, 0],
+        [1, 0],
+        Forcing("periodic", 200.0, 10.0),
+        1.0,
+    ),
     ("F.1 2d undamped", "2d", F_UNDAMPED, [2, 1], [1, 0], Forcing(), 20.0),
     ("F.2 2d damped", "2d", F_DAMPED, [2, 1], [1, 0], Forcing(), 10.0),
     ("F.3 2d constant in y", "2d", F_DAMPED, [2, 1], [1, 0], Forcing("constant", 200.0), 10.0),
-    ("F.4 2d periodic in y", "2d", F_DAMPED, [2, 1], [1, 0], Forcing("periodic", 200.0, 10.0), 10.0),
+    (
+        "F.4 2d periodic in y",
+        "2d",
+        F_DAMPED,
+        [2, 1],
+        [1, 0],
+        Forcing("periodic", 200.0, 10.0),
+        10.0,
+    ),
     ("G.1 2d2dof damped", "2d2dof", G1, [3, 0, 3, 0], [1, 0, 1, 0], Forcing(), 1.0),
-    ("2d2dof periodic on 1y", "2d2dof", G1, [3, 0, 3, 0], [1, 0, 1, 0],
-     Forcing("periodic", 200.0, 10.0), 1.0),
+    (
+        "2d2dof periodic on 1y",
+        "2d2dof",
+        G1,
+        [3, 0, 3, 0],
+        [1, 0, 1, 0],
+        Forcing("periodic", 200.0, 10.0),
+        1.0,
+    ),
 ]
 
 
-@pytest.mark.parametrize("label,kind,params,u0,v0,forcing,t_end", MDOF_CASES,
-                         ids=[c[0] for c in MDOF_CASES])
+@pytest.mark.parametrize(
+    "label,kind,params,u0,v0,forcing,t_end", MDOF_CASES, ids=[c[0] for c in MDOF_CASES]
+)
 def test_modal_closed_form_matches_numerical(label, kind, params, u0, v0, forcing, t_end):
     model = build(kind, params)
     pattern = model.force_pattern
-    t, x, v = numerical(model.M, model.C, model.K, u0, v0, t_end=t_end,
-                        force=lambda s: forcing.signal(np.array(s)) * pattern)
+    t, x, v = numerical(
+        model.M,
+        model.C,
+        model.K,
+        u0,
+        v0,
+        t_end=t_end,
+        force=lambda s: forcing.signal(np.array(s)) * pattern,
+    )
     r = modal_response(model, t, u0, v0, forcing)
     assert rel_err(r.u, x) < RTOL
     assert rel_err(r.v, v) < RTOL

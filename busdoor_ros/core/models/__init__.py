@@ -6,6 +6,15 @@ from busdoor_ros.core.models.discrete import Stream, discretize, simulate
 from busdoor_ros.core.models.linear import LinearModel, modal_properties
 
 __all__ = [
-    "MODEL_KINDS", "Forcing", "LinearModel", "Stream", "build", "discretize",
-    "modal_properties", "modal_response", "retune", "sdof_response", "simulate",
+    "MODEL_KINDS",
+    "Forcing",
+    "LinearModel",
+    "Stream",
+    "build",
+    "discretize",
+    "modal_properties",
+    "modal_response",
+    "retune",
+    "sdof_response",
+    "simulate",
 ]

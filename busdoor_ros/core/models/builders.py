@@ -5,7 +5,8 @@
                      dampers c1, c2, c3 beside the springs               coordinates 1, 2
     2d      ch. 8    one mass in x and y between two walls:
                      k1x, k2x, k1y, k2y, c1x, c2x, c1y, c2y              coordinates x, y
-    2d2dof  ch. 9    the chain of ch. 7 in x and in y (k1x..k3y, c1x..c3y) coordinates 1x, 2x, 1y, 2y
+    2d2dof  ch. 9    the chain of ch. 7 in x and in y (k1x..k3y, c1x..c3y)
+                                                                         coordinates 1x, 2x, 1y, 2y
 
 Defaults are the thesis' own: ch. 5 for sdof (m = 80 kg, k = 344531.52293809 N/m from app. A,
 c = 670 N s/m), app. E.2 for 2dof, app. F.2 for 2d, app. G.1 for 2d2dof. The base (portal,
@@ -27,21 +28,54 @@ MODEL_KINDS = ("sdof", "2dof", "2d", "2d2dof")
 
 DEFAULTS: dict[str, dict[str, float]] = {
     "sdof": {"m": 80.0, "k": 344531.52293809, "c": 670.0},
-    "2dof": {"m1": 40.0, "m2": 40.0, "k1": 10000.0, "k2": 20000.0, "k3": 10000.0,
-             "c1": 100.0, "c2": 300.0, "c3": 100.0},
-    "2d": {"m": 80.0, "k1x": 8000.0, "k2x": 5000.0, "k1y": 9000.0, "k2y": 1000.0,
-           "c1x": 200.0, "c2x": 100.0, "c1y": 200.0, "c2y": 100.0},
-    "2d2dof": {"m1": 40.0, "m2": 40.0,
-               "k1x": 8000.0, "k2x": 5000.0, "k3x": 8000.0,
-               "k1y": 9000.0, "k2y": 1000.0, "k3y": 9000.0,
-               "c1x": 200.0, "c2x": 100.0, "c3x": 200.0,
-               "c1y": 200.0, "c2y": 100.0, "c3y": 200.0},
+    "2dof": {
+        "m1": 40.0,
+        "m2": 40.0,
+        "k1": 10000.0,
+        "k2": 20000.0,
+        "k3": 10000.0,
+        "c1": 100.0,
+        "c2": 300.0,
+        "c3": 100.0,
+    },
+    "2d": {
+        "m": 80.0,
+        "k1x": 8000.0,
+        "k2x": 5000.0,
+        "k1y": 9000.0,
+        "k2y": 1000.0,
+        "c1x": 200.0,
+        "c2x": 100.0,
+        "c1y": 200.0,
+        "c2y": 100.0,
+    },
+    "2d2dof": {
+        "m1": 40.0,
+        "m2": 40.0,
+        "k1x": 8000.0,
+        "k2x": 5000.0,
+        "k3x": 8000.0,
+        "k1y": 9000.0,
+        "k2y": 1000.0,
+        "k3y": 9000.0,
+        "c1x": 200.0,
+        "c2x": 100.0,
+        "c3x": 200.0,
+        "c1y": 200.0,
+        "c2y": 100.0,
+        "c3y": 200.0,
+    },
 }
 # Optional modal parameters; when given they replace the totals k, c of their direction.
 MODAL_NAMES = {"sdof": ("f0_hz", "zeta"), "2d": ("f0x_hz", "zetax", "f0y_hz", "zetay")}
 COORDS = {"sdof": ("u",), "2dof": ("1", "2"), "2d": ("x", "y"), "2d2dof": ("1x", "2x", "1y", "2y")}
 FORCE_COORD = {"sdof": "u", "2dof": "1", "2d": "y", "2d2dof": "1y"}
-BASE_INFLUENCE = {"sdof": (1.0,), "2dof": (1.0, 1.0), "2d": (0.0, 1.0), "2d2dof": (0.0, 0.0, 1.0, 1.0)}
+BASE_INFLUENCE = {
+    "sdof": (1.0,),
+    "2dof": (1.0, 1.0),
+    "2d": (0.0, 1.0),
+    "2d2dof": (0.0, 0.0, 1.0, 1.0),
+}
 
 
 def k_from_f0(m_kg: float, f0_hz: float) -> float:
@@ -71,7 +105,9 @@ def physical_params(kind: str, params: Mapping[str, float] | None = None) -> dic
     allowed = model_param_names(kind)
     unknown = sorted(set(params) - set(allowed))
     if unknown:
-        raise ParameterError(f"model {kind}: unknown parameter(s) {unknown}; known: {list(allowed)}")
+        raise ParameterError(
+            f"model {kind}: unknown parameter(s) {unknown}; known: {list(allowed)}"
+        )
     for name, value in params.items():
         try:
             value = float(value)
@@ -121,7 +157,9 @@ def _chain(m1, m2, k1, k2, k3):
     return np.array([[k1 + k2, -k2], [-k2, k2 + k3]])
 
 
-def build(kind: str, params: Mapping[str, float] | None = None, force_on: str | None = None) -> LinearModel:
+def build(
+    kind: str, params: Mapping[str, float] | None = None, force_on: str | None = None
+) -> LinearModel:
     """The LinearModel of a thesis model; `force_on` names the coordinate a force acts on."""
     p = physical_params(kind, params)
     if kind == "sdof":
@@ -137,10 +175,18 @@ def build(kind: str, params: Mapping[str, float] | None = None, force_on: str | 
     else:  # 2d2dof, coordinates 1x, 2x, 1y, 2y (the ordering of eq. 9.3)
         M = np.diag([p["m1"], p["m2"], p["m1"], p["m2"]])
         z = np.zeros((2, 2))
-        K = np.block([[_chain(0, 0, p["k1x"], p["k2x"], p["k3x"]), z],
-                      [z, _chain(0, 0, p["k1y"], p["k2y"], p["k3y"])]])
-        C = np.block([[_chain(0, 0, p["c1x"], p["c2x"], p["c3x"]), z],
-                      [z, _chain(0, 0, p["c1y"], p["c2y"], p["c3y"])]])
+        K = np.block(
+            [
+                [_chain(0, 0, p["k1x"], p["k2x"], p["k3x"]), z],
+                [z, _chain(0, 0, p["k1y"], p["k2y"], p["k3y"])],
+            ]
+        )
+        C = np.block(
+            [
+                [_chain(0, 0, p["c1x"], p["c2x"], p["c3x"]), z],
+                [z, _chain(0, 0, p["c1y"], p["c2y"], p["c3y"])],
+            ]
+        )
     coords = COORDS[kind]
     force_on = FORCE_COORD[kind] if force_on is None else force_on
     if force_on not in coords:

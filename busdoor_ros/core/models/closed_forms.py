@@ -96,8 +96,9 @@ def sdof_free(time_s, m: float, k: float, c: float, u0: float, v0: float) -> Res
     return Response(t, u, v, -(c * v + k * u) / m)
 
 
-def sdof_response(time_s, m: float, k: float, c: float, u0: float, v0: float,
-                  forcing: Forcing = Forcing()) -> Response:
+def sdof_response(
+    time_s, m: float, k: float, c: float, u0: float, v0: float, forcing: Forcing = Forcing()
+) -> Response:
     """Any thesis SDOF case: free, constant F (4.2, 6.3) or F cos(omega t) (4.3, 6.4)."""
     _check_sdof(m, k, c)
     t = np.asarray(time_s, dtype=float)
@@ -127,8 +128,9 @@ def sdof_response(time_s, m: float, k: float, c: float, u0: float, v0: float,
     return Response(t, u, v, (f - c * v - k * u) / m)
 
 
-def modal_response(model: LinearModel, time_s, u0, v0, forcing: Forcing = Forcing(),
-                   decoupled: bool = False) -> Response:
+def modal_response(
+    model: LinearModel, time_s, u0, v0, forcing: Forcing = Forcing(), decoupled: bool = False
+) -> Response:
     """Classically damped MDOF (ch. 7, 8, 9): an SDOF closed form per undamped mode.
 
     The force acts along model.force_pattern. With non-classical damping this raises, unless
@@ -142,7 +144,9 @@ def modal_response(model: LinearModel, time_s, u0, v0, forcing: Forcing = Forcin
             "closed form, use the discrete-time simulation or decoupled=True"
         )
     if np.any(props.f0_hz <= 0):
-        raise ParameterError(f"model {model.kind}: a rigid-body mode (K singular) has no closed form")
+        raise ParameterError(
+            f"model {model.kind}: a rigid-body mode (K singular) has no closed form"
+        )
     t = np.asarray(time_s, dtype=float)
     phi, D = props.mode_shapes, props.modal_damping
     r0 = phi.T @ model.M @ np.asarray(u0, dtype=float)
@@ -150,8 +154,15 @@ def modal_response(model: LinearModel, time_s, u0, v0, forcing: Forcing = Forcin
     gain = phi.T @ model.force_pattern  # modal participation of the force
     w2 = (2 * np.pi * props.f0_hz) ** 2
     modes = [
-        sdof_response(t, 1.0, w2[i], max(D[i, i], 0.0), r0[i], rd0[i],
-                      Forcing(forcing.kind, forcing.F_n * gain[i], forcing.omega_rad_s))
+        sdof_response(
+            t,
+            1.0,
+            w2[i],
+            max(D[i, i], 0.0),
+            r0[i],
+            rd0[i],
+            Forcing(forcing.kind, forcing.F_n * gain[i], forcing.omega_rad_s),
+        )
         for i in range(model.n)
     ]
     u, v, a = (np.column_stack([getattr(r, q) for r in modes]) @ phi.T for q in "uva")

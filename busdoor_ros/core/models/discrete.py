@@ -72,8 +72,18 @@ def discretize(model: LinearModel, dt_s: float, hold: str = "foh") -> Discretiza
         for i in range(1, j + 1):
             Ta[j - 1, :, i - 1] = powers[j - i] @ Ga
             Tb[j - 1, :, i - 1] = powers[j - i] @ Gb
-    return Discretization(dt_s, hold, Phi, Ga, Gb, Cy, Dy, powers,
-                          Ta.reshape(L * ns, L * m), Tb.reshape(L * ns, L * m))
+    return Discretization(
+        dt_s,
+        hold,
+        Phi,
+        Ga,
+        Gb,
+        Cy,
+        Dy,
+        powers,
+        Ta.reshape(L * ns, L * m),
+        Tb.reshape(L * ns, L * m),
+    )
 
 
 class Stream:
@@ -87,7 +97,9 @@ class Stream:
         ns = disc.Phi.shape[0]
         self.x = np.zeros(ns) if x0 is None else np.asarray(x0, dtype=float).copy()
         if self.x.shape != (ns,):
-            raise ParameterError(f"stream: initial state must have {ns} entries, got {self.x.shape}")
+            raise ParameterError(
+                f"stream: initial state must have {ns} entries, got {self.x.shape}"
+            )
         self.u_prev: np.ndarray | None = None  # input of the last processed sample
         self.n_samples = 0
 
@@ -118,7 +130,7 @@ class Stream:
         if N - start == 1:  # the node's case: one sample per message
             self.x = d.Phi @ self.x + d.Ga @ self.u_prev + d.Gb @ U[start]
             X[start] = self.x
-        elif N > start:
+        elif start < N:
             X[start:] = self._lifted(U[start:], np.vstack([self.u_prev, U[start:-1]]))
             self.x = X[-1].copy()
         self.u_prev = U[-1].copy()
@@ -157,8 +169,15 @@ class Simulation:
     coords: tuple[str, ...]
 
 
-def simulate(model: LinearModel, time_s: np.ndarray, force_n: np.ndarray | None = None,
-             base_ms2: np.ndarray | None = None, u0=None, v0=None, hold: str = "foh") -> Simulation:
+def simulate(
+    model: LinearModel,
+    time_s: np.ndarray,
+    force_n: np.ndarray | None = None,
+    base_ms2: np.ndarray | None = None,
+    u0=None,
+    v0=None,
+    hold: str = "foh",
+) -> Simulation:
     """Simulate at uniformly spaced time_s with force signal f (N) and base acceleration (m/s^2)."""
     t = np.asarray(time_s, dtype=float)
     if t.ndim != 1 or t.size < 2:

@@ -223,9 +223,7 @@ class DecouplingError:
     relative_error: float  # max |decoupled - exact| / max |exact|
 
 
-def decoupled_free_response(
-    model: LinearModel, u0, v0, time_s: np.ndarray
-) -> np.ndarray:
+def decoupled_free_response(model: LinearModel, u0, v0, time_s: np.ndarray) -> np.ndarray:
     """Ch. 7.1.1: keep only the diagonal of Phi^T C Phi; each mode an exact SDOF free motion."""
     from busdoor_ros.core.models.closed_forms import sdof_free
 
