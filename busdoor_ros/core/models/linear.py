@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from busdoor_ros.core.errors import ParameterError
 
@@ -195,18 +194,33 @@ class TransferFunction:
 
 
 def transfer_function(model: LinearModel, output: str, input: str) -> TransferFunction:
-    """Receptance H_io(s) = [(M s^2 + C s + K)^-1]_io, its zeros and poles."""
+    """Receptance H_io(s) = [(M s^2 + C s + K)^-1]_io, its zeros and poles.
+
+    Zeros are the finite generalised eigenvalues of the Rosenbrock pencil [[A - sI, B], [C, 0]]
+    (QZ, well conditioned), not roots of an expanded numerator polynomial.
+    """
     n = model.n
     i_out, i_in = model.index(output), model.index(input)
     A = model.state_space()[0]
     B = np.zeros((2 * n, 1))
     B[n:, 0] = np.linalg.solve(model.M, _unit(n, i_in))
     Cout = _unit(2 * n, i_out)[None, :]
-    z, p, k = scipy.signal.ss2zpk(A, B, Cout, np.zeros((1, 1)))
-    num, den = scipy.signal.zpk2tf(z, p, k)
-    # ss2zpk leaves spurious huge zeros when the numerator degree drops; remove them.
-    z = z[np.abs(z) < 1e8 * max(1.0, np.abs(p).max())]
-    return TransferFunction(np.real_if_close(num), np.real_if_close(den), z, p, float(k))
+    poles = np.linalg.eigvals(A)
+    pencil = np.block([[A, B], [Cout, np.zeros((1, 1))]])
+    E = np.zeros_like(pencil)
+    E[: 2 * n, : 2 * n] = np.eye(2 * n)
+    alpha, beta = scipy.linalg.eig(pencil, E, right=False, homogeneous_eigvals=True)
+    scale = max(1.0, np.abs(poles).max())
+    finite = np.abs(beta) > 1e-10 * np.abs(alpha) / scale
+    zeros = alpha[finite] / beta[finite]
+    zeros = np.real_if_close(zeros[np.lexsort((zeros.imag, zeros.real))], tol=1e6)
+    # gain from one evaluation away from the poles: H(s0) = k prod(s0 - z) / prod(s0 - p)
+    s0 = 1j * (scale + 1.0)
+    h0 = np.linalg.solve(model.M * s0**2 + model.C * s0 + model.K, _unit(n, i_in))[i_out]
+    gain = h0 * np.prod(s0 - poles) / np.prod(s0 - zeros)
+    num = np.real_if_close(gain * np.poly(zeros), tol=1e6)
+    den = np.real_if_close(np.poly(poles), tol=1e6)
+    return TransferFunction(num, den, zeros, poles, float(np.real(gain)))
 
 
 # ---------------------------------------------------------------- decoupling (ch. 7.1.1)
@@ -242,10 +256,19 @@ def decoupled_free_response(model: LinearModel, u0, v0, time_s: np.ndarray) -> n
 
 
 def exact_free_response(model: LinearModel, u0, v0, time_s: np.ndarray) -> np.ndarray:
-    """x(t) from the matrix exponential of the coupled first-order system (exact)."""
+    """x(t) = [e^{A t} s0]_x of the coupled first-order system (exact, no modal truncation)."""
+    t = np.asarray(time_s, dtype=float)
     A = model.state_space()[0]
     s0 = np.concatenate([np.asarray(u0, dtype=float), np.asarray(v0, dtype=float)])
-    return np.array([scipy.linalg.expm(A * t) @ s0 for t in np.asarray(time_s)])[:, : model.n]
+    steps = np.diff(t)
+    if t.size > 2 and t[0] == 0 and np.allclose(steps, steps[0], rtol=1e-12, atol=0):
+        step = scipy.linalg.expm(A * steps[0])  # uniform grid: powers of one exponential
+        out = np.empty((t.size, s0.size))
+        out[0] = s0
+        for i in range(1, t.size):
+            out[i] = step @ out[i - 1]
+        return out[:, : model.n]
+    return np.array([scipy.linalg.expm(A * ti) @ s0 for ti in t])[:, : model.n]
 
 
 def decoupling_error(model: LinearModel, u0, v0, time_s: np.ndarray) -> DecouplingError:
