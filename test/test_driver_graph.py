@@ -176,6 +176,9 @@ def _run(ros_graph, tmp_path, rate_hz: float, n_lines: int, script: dict):
         logger.start()
         logger.ready.set()
         assert ros_graph.spin_until(logger.done.is_set, 30.0)
+        # On a loaded machine delivery may lag the writer: wait for what the driver published.
+        ros_graph.spin_until(lambda: len(listener.samples) >= driver.counts["samples"], 5.0)
+        ros_graph.spin_until(lambda: len(listener.samples) >= driver.counts["samples"], 5.0)
         ros_graph.spin_for(0.5)
         assert driver._thread.is_alive()
         return logger, driver, listener
