@@ -1,0 +1,263 @@
+"""The streaming analyzer: samples in (any chunking), one estimate per door sensor per hop out.
+
+The node feeds it message by message, the CLI feeds it a recording in chunks; estimates are
+computed at data times that are multiples of hop_s from the samples stamped at or before that
+time, so both give the same numbers for the same data.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from busdoor_ros.core.dsp import RingBuffer, StreamingDecimator, StreamingSOS
+from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.modal.window import (
+    AnalyzerConfig,
+    ChannelWindow,
+    DoorEstimate,
+    estimate_door,
+    prepare_channel,
+)
+from busdoor_ros.core.recording import AXES
+
+RATE_PROBE_SAMPLES = 32  # stamps used to derive the sample rate
+LAG_S = 2.0  # estimate anyway once a sensor is this far behind the others
+
+
+@dataclass
+class StreamCounters:
+    """Per-sensor input health since the start."""
+
+    received: int = 0
+    gaps: int = 0  # gap events (a step of 2 or more sample periods)
+    missing: int = 0  # samples missing in those gaps
+    out_of_order: int = 0  # stamps older than the newest seen (dropped)
+    duplicates: int = 0  # stamps equal to the newest seen (dropped)
+    nan: int = 0  # non-finite values (treated as missing)
+    clipped: int = 0  # |a| at or above the clip level
+
+
+@dataclass
+class WindowResult:
+    t_end_s: float
+    estimates: dict[str, DoorEstimate]
+    counters: dict[str, StreamCounters] = field(default_factory=dict)
+
+
+class _Channel:
+    def __init__(self) -> None:
+        self.counters = StreamCounters()
+        self.probe_ns: list[np.ndarray] = []
+        self.probe_v: list[np.ndarray] = []
+        self.last_ns: int | None = None
+        self.last_value = 0.0
+        self.filters: list[StreamingSOS] = []
+        self.decimator: StreamingDecimator | None = None
+        self.values: RingBuffer | None = None  # filtered, raw, valid, clipped
+        self.stamps: RingBuffer | None = None
+
+
+class Analyzer:
+    """Streaming per-sensor conditioning and the rolling modal estimates (see module doc)."""
+
+    def __init__(self, cfg: AnalyzerConfig | None = None) -> None:
+        self.cfg = cfg or AnalyzerConfig()
+        self._axis = AXES.index(self.cfg.axis)
+        self.channels = {s: _Channel() for s in self.cfg.sensors}
+        self.dt_ns: int | None = None  # input sample period
+        self.fs_hz = 0.0  # analysis rate (after decimation)
+        self._hop_ns = int(round(self.cfg.hop_s * 1e9))
+        self._next_ns: int | None = None
+        self._last_done_ns: int | None = None
+        if self.cfg.fs_hz > 0:
+            self._start(int(round(1e9 / self.cfg.fs_hz)))
+
+    # ------------------------------------------------------------ input
+
+    def push(self, sensor: str, stamps_ns, accel_ms2) -> None:
+        """Samples of one sensor: stamps (n,) int ns; accel (n, 3) x/y/z or (n,) axis, m/s^2."""
+        ch = self.channels.get(sensor)
+        if ch is None:
+            raise ParameterError(f"analyzer: unknown sensor {sensor!r}; has {list(self.channels)}")
+        stamps = np.atleast_1d(np.asarray(stamps_ns, dtype=np.int64))
+        accel = np.asarray(accel_ms2, dtype=np.float64)
+        values = accel[:, self._axis] if accel.ndim == 2 else np.atleast_1d(accel)
+        if values.shape != stamps.shape:
+            raise ParameterError(f"analyzer: {sensor}: {stamps.size} stamps, {values.size} values")
+        ch.counters.received += stamps.size
+        if self.dt_ns is None:
+            ch.probe_ns.append(stamps)
+            ch.probe_v.append(values)
+            probe = np.concatenate(ch.probe_ns)
+            steps = np.diff(probe)
+            steps = steps[steps > 0]
+            if steps.size >= RATE_PROBE_SAMPLES - 1:
+                self._start(int(np.median(steps)))
+            return
+        self._ingest(ch, stamps, values)
+
+    def _start(self, dt_ns: int) -> None:
+        cfg = self.cfg
+        self.dt_ns = dt_ns
+        fs_in = 1e9 / dt_ns
+        self.fs_hz = fs_in / cfg.decimate
+        n_window = int(round(cfg.window_s * self.fs_hz))
+        capacity = n_window + int(np.ceil((LAG_S + 2 * cfg.hop_s) * self.fs_hz)) + 16
+        for ch in self.channels.values():
+            ch.filters = []
+            if cfg.highpass_hz > 0:
+                ch.filters.append(
+                    StreamingSOS("highpass", cfg.highpass_hz, fs_in, cfg.highpass_order)
+                )
+            if cfg.bandpass_hz is not None:
+                ch.filters.append(
+                    StreamingSOS("bandpass", cfg.bandpass_hz, fs_in, cfg.bandpass_order)
+                )
+            ch.decimator = StreamingDecimator(cfg.decimate, fs_in)
+            ch.values = RingBuffer(capacity, 4)
+            ch.stamps = RingBuffer(capacity, 1, dtype=np.int64)
+            probe_ns, probe_v = ch.probe_ns, ch.probe_v
+            ch.probe_ns, ch.probe_v = [], []
+            if probe_ns:
+                self._ingest(ch, np.concatenate(probe_ns), np.concatenate(probe_v))
+
+    def _ingest(self, ch: _Channel, stamps, values) -> None:
+        c, dt = ch.counters, self.dt_ns
+        prev = ch.last_ns
+        steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
+        if np.any(steps <= 0):  # rare: drop duplicated and backward stamps one by one
+            keep = np.ones(stamps.size, dtype=bool)
+            latest = stamps[0] - 1 if prev is None else prev
+            for i, t in enumerate(stamps):
+                if t <= latest:
+                    keep[i] = False
+                    if t == latest:
+                        c.duplicates += 1
+                    else:
+                        c.out_of_order += 1
+                else:
+                    latest = t
+            stamps, values = stamps[keep], values[keep]
+            if stamps.size == 0:
+                return
+            steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
+        finite = np.isfinite(values)
+        if not finite.all():  # hold the last finite value; the slot is marked invalid
+            c.nan += int(np.count_nonzero(~finite))
+            idx = np.where(finite, np.arange(values.size), -1)
+            idx = np.maximum.accumulate(idx)
+            values = np.where(idx >= 0, values[np.maximum(idx, 0)], ch.last_value)
+        k = np.maximum(1, np.rint(steps / dt)).astype(np.int64)
+        k = np.minimum(k, ch.values.capacity + 1)
+        if np.any(k > 1):  # gaps: slots before each late sample, filled with its value
+            c.gaps += int(np.count_nonzero(k > 1))
+            c.missing += int(np.sum(k - 1))
+            rep = np.repeat(np.arange(stamps.size), k)
+            pos = np.arange(rep.size) - np.repeat(np.cumsum(k) - k, k)
+            kk = k[rep]
+            real = pos == kk - 1
+            stamps_e = stamps[rep] - (kk - 1 - pos) * dt
+            values_e, valid_e = values[rep], real & finite[rep]
+        else:
+            stamps_e, values_e, valid_e = stamps, values, finite
+        clipped = valid_e & (np.abs(values_e) >= self.cfg.clip_level_ms2)
+        c.clipped += int(np.count_nonzero(clipped))
+        if prev is None:
+            for flt in ch.filters:  # start without a transient from the sensor's offset
+                flt.settle(values_e[0] if flt.kind == "highpass" else 0.0)
+        filtered = values_e
+        for flt in ch.filters:
+            filtered = flt(filtered)
+        filtered, stamps_d, raw_d, valid_d, clip_d = ch.decimator(
+            filtered, stamps_e, values_e, valid_e, clipped
+        )
+        ch.values.extend(np.column_stack([filtered, raw_d, valid_d, clip_d]))
+        ch.stamps.extend(stamps_d)
+        ch.last_ns = int(stamps[-1])
+        ch.last_value = float(values[-1])
+
+    # ------------------------------------------------------------ output
+
+    def poll(self) -> list[WindowResult]:
+        """Estimates for every hop boundary that all sensors (or all but laggards) have passed."""
+        out = []
+        lasts = [ch.last_ns for ch in self.channels.values() if ch.last_ns is not None]
+        if self.dt_ns is None or not lasts:
+            return out
+        if self._next_ns is None:
+            first = min(int(ch.stamps.latest()[0, 0]) for ch in self._started())
+            self._next_ns = (first // self._hop_ns + 1) * self._hop_ns
+        lag_ns = int(LAG_S * 1e9)
+        while True:
+            b = self._next_ns
+            everyone = all(
+                ch.last_ns is not None and ch.last_ns >= b for ch in self.channels.values()
+            )
+            if not (everyone or max(lasts) >= b + lag_ns):
+                break
+            out.append(self.estimate_at(b))
+            self._next_ns += self._hop_ns
+        return out
+
+    def flush(self) -> WindowResult | None:
+        """An estimate at the newest stamp (end of a recording), unless one was made there."""
+        lasts = [ch.last_ns for ch in self.channels.values() if ch.last_ns is not None]
+        if self.dt_ns is None or not lasts or self._last_done_ns == max(lasts):
+            return None
+        return self.estimate_at(max(lasts))
+
+    def _started(self):
+        return [ch for ch in self.channels.values() if ch.last_ns is not None]
+
+    def estimate_at(self, b_ns: int) -> WindowResult:
+        """Estimates from the samples stamped in (b - window, b]."""
+        cfg = self.cfg
+        prepared = {
+            name: prepare_channel(win, self.fs_hz, cfg) for name, win in self._windows(b_ns).items()
+        }
+        ref = prepared.get(cfg.reference) if cfg.reference else None
+        estimates = {
+            door: estimate_door(door, prepared[door], ref, self.fs_hz, b_ns / 1e9, cfg)
+            for door in cfg.doors
+        }
+        self._last_done_ns = b_ns
+        counters = {s: copy.copy(ch.counters) for s, ch in self.channels.items()}
+        return WindowResult(b_ns / 1e9, estimates, counters)
+
+    def _windows(self, b_ns: int) -> dict[str, ChannelWindow]:
+        dt_out = self.dt_ns * self.cfg.decimate
+        n_w = int(round(self.cfg.window_s * self.fs_hz))
+        picked = {}
+        for name, ch in self.channels.items():
+            if ch.stamps is None or len(ch.stamps) == 0:
+                picked[name] = (np.zeros(0, np.int64), np.zeros((0, 4)))
+                continue
+            stamps = ch.stamps.latest()[:, 0]
+            lo = int(np.searchsorted(stamps, b_ns - n_w * dt_out, side="right"))
+            hi = int(np.searchsorted(stamps, b_ns, side="right"))
+            picked[name] = (stamps[lo:hi], ch.values.latest(stamps.size - lo)[: hi - lo])
+        ends = [s[-1] for s, _ in picked.values() if s.size]
+        t_last = max(ends) if ends else b_ns
+        grid = {}
+        for name, (stamps, vals) in picked.items():
+            filt = np.zeros(n_w)
+            raw = np.zeros(n_w)
+            valid = np.zeros(n_w, dtype=bool)
+            clip = np.zeros(n_w, dtype=bool)
+            j = n_w - 1 - np.rint((t_last - stamps) / dt_out).astype(np.int64)
+            ok = (j >= 0) & (j < n_w)
+            j, vals = j[ok], vals[ok]
+            filt[j], raw[j] = vals[:, 0], vals[:, 1]
+            valid[j], clip[j] = vals[:, 2] > 0.5, vals[:, 3] > 0.5
+            grid[name] = ChannelWindow(filt, raw, valid, clip)
+        firsts = [int(np.argmax(w.valid)) for w in grid.values() if w.valid.any()]
+        start = min(firsts) if firsts else n_w
+        return {
+            name: ChannelWindow(
+                w.filtered[start:], w.raw[start:], w.valid[start:], w.clipped[start:]
+            )
+            for name, w in grid.items()
+        }

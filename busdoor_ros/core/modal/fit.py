@@ -1,0 +1,255 @@
+"""Maximum-likelihood SDOF fits whose damping is not limited by the frequency resolution.
+
+Reference-based (portal and door): the rectangular-window DFTs satisfy Y_k = H_k X_k + T_k + E_k
+exactly for a linear leaf, where T_k = (a + b i w) / D(w) is the leakage (transient) term
+of the window edges and E_k the noise. With white sensor noise of DFT variances s_y (door) and
+s_x (portal), the errors-in-variables maximum-likelihood cost is
+
+    V = sum_k |Y_k - H_k X_k - T_k|^2 / (s_y + |H_k|^2 s_x)
+
+(Pintelon & Schoukens, System Identification, ch. 7), minimised by Levenberg-Marquardt over
+(f0, zeta, a, b). Its Gauss-Newton Hessian, scaled by the residual variance, gives the covariance.
+
+Output-only (door alone): Whittle likelihood of the periodogram I_k with the spectrum
+S_k = |H_k|^2 B(f_k) + s_y, where B = exp(b0 + b1 ln(f / f_c)) is the excitation's colour as a
+local power law. Fisher scoring; the inverse Fisher information gives the covariance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from busdoor_ros.core.modal.sdof import TWO_PI, transmissibility_terms
+
+Z95 = 1.959963984540054  # two-sided 95 % normal quantile
+
+
+@dataclass
+class FitResult:
+    """An SDOF fit over `band_hz`; *_se are standard errors from the curvature of the cost."""
+
+    method: str
+    f0_hz: float
+    zeta: float
+    f0_se_hz: float
+    zeta_se: float
+    band_hz: tuple[float, float]
+    n_bins: int
+    iterations: int
+    converged: bool
+    residual_ratio: float  # residual variance / its expectation under the noise model (~1)
+
+    @property
+    def f0_hz_ci95(self) -> tuple[float, float]:
+        return (self.f0_hz - Z95 * self.f0_se_hz, self.f0_hz + Z95 * self.f0_se_hz)
+
+    @property
+    def zeta_ci95(self) -> tuple[float, float]:
+        return (max(0.0, self.zeta - Z95 * self.zeta_se), self.zeta + Z95 * self.zeta_se)
+
+
+def _levenberg_marquardt(residual_jac, theta, valid, max_iter=40, tol=1e-10):
+    """Minimise |r(theta)|^2; residual_jac(theta) -> (r, J); valid(theta) -> bool."""
+    r, jac = residual_jac(theta)
+    cost, lam, converged, it = float(r @ r), 1e-3, False, 0
+    for it in range(1, max_iter + 1):
+        jtj, jtr = jac.T @ jac, jac.T @ r
+        diag = np.diag(jtj).copy()
+        diag[diag == 0] = 1.0
+        while True:
+            try:
+                step = np.linalg.solve(jtj + lam * np.diag(diag), -jtr)
+            except np.linalg.LinAlgError:
+                step = None
+            trial = theta + step if step is not None else theta
+            if step is not None and valid(trial):
+                r_new, jac_new = residual_jac(trial)
+                cost_new = float(r_new @ r_new)
+                if cost_new <= cost:
+                    break
+            lam *= 10.0
+            if lam > 1e12:
+                return theta, r, jac, it, converged
+        done = cost - cost_new <= tol * cost
+        theta, r, jac, cost = trial, r_new, jac_new, cost_new
+        lam = max(lam / 10.0, 1e-12)
+        if done:
+            converged = True
+            break
+    return theta, r, jac, it, converged
+
+
+def fit_transmissibility(
+    freq_hz: np.ndarray,
+    x_k: np.ndarray,
+    y_k: np.ndarray,
+    f0_init_hz: float,
+    zeta_init: float,
+    noise_x: float,
+    noise_y: float,
+    band_hz: tuple[float, float],
+    input_gain: np.ndarray | None = None,
+) -> FitResult:
+    """EIV-ML fit of the base-excited SDOF transmissibility (see module doc).
+
+    x_k, y_k: DFTs of portal and door (same window, same length); noise_x, noise_y: E|noise_k|^2
+    of each DFT (white noise levels); band_hz: bins used; input_gain: a known real factor per
+    bin applied to the portal before H (e.g. the first-order-hold spectrum sinc^2(pi f / fs) when
+    the data come from a simulator that holds its input linearly between samples).
+    """
+    sel = (freq_hz >= band_hz[0]) & (freq_hz <= band_hz[1])
+    f, x, y = freq_hz[sel], x_k[sel], y_k[sel]
+    w_ref = TWO_PI * f0_init_hz
+    iw = 1j * TWO_PI * f
+    sx, sy = max(noise_x, 0.0), max(noise_y, 1e-300)
+    if input_gain is not None:
+        gain = np.asarray(input_gain, dtype=float)[sel]
+        x, sx = x * gain, sx * gain * gain
+
+    def residual_jac(theta):
+        f0, zeta, ta, tb = theta
+        h, inv_d, dh_f0, dh_z, dd_f0, dd_z = transmissibility_terms(f, f0, zeta)
+        c1, c2 = w_ref * w_ref * inv_d, w_ref * iw * inv_d
+        trans = ta * c1 + tb * c2
+        e = y - h * x - trans
+        var = sy + (h.real**2 + h.imag**2) * sx
+        sig = np.sqrt(var)
+        r = e / sig
+        cols = []
+        for dh, dd in ((dh_f0, dd_f0), (dh_z, dd_z)):
+            de = -(x * dh - trans * dd)
+            dsig = sx * (h.real * dh.real + h.imag * dh.imag) / sig
+            cols.append(de / sig - e * dsig / var)
+        cols += [-c1 / sig, -c2 / sig]
+        jac = np.stack(cols, axis=1)
+        return (
+            np.concatenate([r.real, r.imag]),
+            np.concatenate([jac.real, jac.imag], axis=0),
+        )
+
+    # Linear transient coefficients for the initial (f0, zeta), then the full fit.
+    theta0 = np.array([f0_init_hz, zeta_init, 0.0, 0.0])
+    r0, j0 = residual_jac(theta0)
+    lin = np.linalg.lstsq(j0[:, 2:], -r0, rcond=None)[0]
+    theta0[2:] = lin
+
+    def valid(theta):
+        return band_hz[0] < theta[0] < band_hz[1] and 1e-4 < theta[1] < 0.9
+
+    theta, r, jac, it, ok = _levenberg_marquardt(residual_jac, theta0, valid)
+    dof = max(r.size - theta.size, 1)
+    ratio = float(r @ r) / dof / 0.5  # each real part of a unit complex normal has variance 1/2
+    cov = _covariance(jac) * (float(r @ r) / dof)
+    return FitResult(
+        "transmissibility-eiv-ml",
+        float(theta[0]),
+        float(theta[1]),
+        float(np.sqrt(cov[0, 0])),
+        float(np.sqrt(cov[1, 1])),
+        (float(f[0]), float(f[-1])),
+        int(f.size),
+        it,
+        ok,
+        ratio,
+    )
+
+
+def fit_whittle(
+    freq_hz: np.ndarray,
+    periodogram: np.ndarray,
+    f0_init_hz: float,
+    zeta_init: float,
+    noise_y: float,
+    band_hz: tuple[float, float],
+) -> FitResult:
+    """Whittle ML fit of S = |H|^2 exp(b0 + b1 ln(f/f_c)) + noise to I_k = |Y_k|^2 (module doc)."""
+    sel = (freq_hz >= band_hz[0]) & (freq_hz <= band_hz[1])
+    f, per = freq_hz[sel], periodogram[sel]
+    u = np.log(f / f0_init_hz)
+    noise = max(noise_y, 0.0)
+
+    def model(theta):
+        f0, zeta, b0, b1 = theta
+        h, _, dh_f0, dh_z, _, _ = transmissibility_terms(f, f0, zeta)
+        h2 = h.real**2 + h.imag**2
+        colour = np.exp(b0 + b1 * u)
+        s = h2 * colour + noise
+        ds = np.stack(
+            [
+                2 * (h.real * dh_f0.real + h.imag * dh_f0.imag) * colour,
+                2 * (h.real * dh_z.real + h.imag * dh_z.imag) * colour,
+                h2 * colour,
+                h2 * colour * u,
+            ],
+            axis=1,
+        )
+        return s, ds
+
+    h0 = transmissibility_terms(f, f0_init_hz, zeta_init)[0]
+    h2 = h0.real**2 + h0.imag**2
+    b0 = float(np.log(max(np.mean(np.maximum(per - noise, 0.0) / h2), 1e-300)))
+    theta0 = np.array([f0_init_hz, zeta_init, b0, 0.0])
+
+    def valid(theta):
+        return band_hz[0] < theta[0] < band_hz[1] and 1e-4 < theta[1] < 0.9
+
+    def whittle(theta):
+        s, _ = model(theta)
+        return float(np.sum(np.log(s) + per / s))
+
+    theta, it, ok = _scoring(model, per, theta0, valid, whittle)
+    s, ds = model(theta)
+    jac = ds / s[:, None]
+    cov = _covariance(jac)
+    ratio = float(np.mean(per / s))
+    return FitResult(
+        "whittle-ml",
+        float(theta[0]),
+        float(theta[1]),
+        float(np.sqrt(cov[0, 0])),
+        float(np.sqrt(cov[1, 1])),
+        (float(f[0]), float(f[-1])),
+        int(f.size),
+        it,
+        ok,
+        ratio,
+    )
+
+
+def _scoring(model, per, theta, valid, objective, max_iter=60, tol=1e-10):
+    """Fisher scoring with Levenberg damping on the Whittle objective."""
+    value, lam, it = objective(theta), 1e-3, 0
+    for it in range(1, max_iter + 1):
+        s, ds = model(theta)
+        g = ds / s[:, None]
+        fisher = g.T @ g
+        score = g.T @ (per / s - 1.0)
+        diag = np.diag(fisher).copy()
+        diag[diag == 0] = 1.0
+        while True:
+            try:
+                step = np.linalg.solve(fisher + lam * np.diag(diag), score)
+            except np.linalg.LinAlgError:
+                step = None
+            trial = theta + step if step is not None else theta
+            if step is not None and valid(trial):
+                new = objective(trial)
+                if new <= value:
+                    break
+            lam *= 10.0
+            if lam > 1e12:
+                return theta, it, False
+        done = value - new <= tol * abs(value)
+        theta, value, lam = trial, new, max(lam / 10.0, 1e-12)
+        if done:
+            return theta, it, True
+    return theta, it, False
+
+
+def _covariance(jac: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return np.full((jac.shape[1], jac.shape[1]), np.inf)

@@ -1,0 +1,317 @@
+"""One analysis window -> one door estimate: signal checks, SDOF fit, excitation, levels.
+
+Pure function of the window's samples and the configuration, so the node and the CLI (which
+both reach it through modal.analyzer.Analyzer) give the same numbers for the same data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from busdoor_ros.core.dsp import Spectrum, parabolic_peak, welch_segments, welch_spectrum
+from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
+from busdoor_ros.core.recording import G_MS2
+
+# Quality flags, from best to worst.
+GOOD, UNCERTAIN, NO_SIGNAL, FAULT = "good", "uncertain", "no-signal", "fault"
+
+
+@dataclass(frozen=True)
+class AnalyzerConfig:
+    """Every knob of the analysis (node parameters and CLI options map onto these)."""
+
+    sensors: tuple[str, ...] = ("portal", "left", "right")
+    reference: str = "portal"  # '' = output-only for every door sensor
+    axis: str = "y"
+    window_s: float = 60.0
+    hop_s: float = 1.0
+    min_window_s: float = 20.0  # no estimate before this much data is in the window
+    fs_hz: float = 0.0  # 0 = derive from the stamps
+    highpass_hz: float = 0.3  # removes gravity and drift
+    highpass_order: int = 4
+    bandpass_hz: tuple[float, float] | None = None  # optional extra band-pass (low, high)
+    bandpass_order: int = 4
+    decimate: int = 1  # >1: anti-alias low-pass, then keep every n-th sample
+    search_band_hz: tuple[float, float] = (5.0, 20.0)  # where the door's eigenfrequency may be
+    fit_band_rel: float = 0.35  # fit over f0_init * (1 -/+ this), widened for high damping
+    excitation_band_hz: tuple[float, float] = (0.5, 5.0)
+    noise_band_rel: tuple[float, float] = (0.6, 0.9)  # of Nyquist: white sensor noise level
+    # How the portal acceleration behaves between samples, for the sampled transmissibility:
+    # 'continuous' (band-limited: real sensors with anti-alias filters) or 'foh' (linear between
+    # samples, as in our simulator's exact integration; H is then scaled by sinc^2(pi f / fs)).
+    input_model: str = "continuous"
+    welch_segment_s: float = 8.0  # initial guesses, excitation peak and published spectrum
+    spectrum_max_hz: float = 30.0
+    max_gap_fraction: float = 0.02
+    clip_level_ms2: float = 2.0 * G_MS2  # |a| at or above this counts as clipped (+-2 g sensor)
+    max_clip_fraction: float = 0.001
+    max_stuck_fraction: float = 0.5  # share of zero sample-to-sample steps of a dead sensor
+    min_snr: float = 3.0  # search-band power / noise floor below this: no excitation
+    max_zeta: float = 0.3  # fitted damping above this: no resonance (door held?)
+    max_rel_se_f0: float = 0.01  # wider than this: quality 'uncertain'
+    max_rel_se_zeta: float = 0.3
+
+    def __post_init__(self) -> None:
+        def check(ok: bool, name: str, why: str) -> None:
+            if not ok:
+                raise ParameterError(f"analyzer parameter {name} = {getattr(self, name)!r}: {why}")
+
+        check(len(self.sensors) > 0, "sensors", "need at least one sensor")
+        check(
+            self.reference == "" or self.reference in self.sensors,
+            "reference",
+            "must be '' (output-only) or one of sensors",
+        )
+        check(self.axis in ("x", "y", "z"), "axis", "must be x, y or z")
+        check(self.window_s > 0, "window_s", "must be > 0")
+        check(0 < self.hop_s <= self.window_s, "hop_s", "must be in (0, window_s]")
+        check(0 < self.min_window_s <= self.window_s, "min_window_s", "must be in (0, window_s]")
+        check(self.fs_hz >= 0, "fs_hz", "must be >= 0 (0 = from the stamps)")
+        check(self.highpass_hz >= 0, "highpass_hz", "must be >= 0 (0 = off)")
+        lo, hi = self.search_band_hz
+        check(0 < lo < hi, "search_band_hz", "needs 0 < low < high")
+        elo, ehi = self.excitation_band_hz
+        check(0 < elo < ehi, "excitation_band_hz", "needs 0 < low < high")
+        check(0 < self.fit_band_rel < 1, "fit_band_rel", "must be in (0, 1)")
+        check(self.decimate >= 1, "decimate", "must be >= 1")
+        check(0 <= self.max_gap_fraction < 1, "max_gap_fraction", "must be in [0, 1)")
+        check(self.clip_level_ms2 > 0, "clip_level_ms2", "must be > 0")
+        check(self.input_model in ("continuous", "foh"), "input_model", "continuous or foh")
+
+    @property
+    def doors(self) -> tuple[str, ...]:
+        return tuple(s for s in self.sensors if s != self.reference)
+
+
+@dataclass
+class ChannelWindow:
+    """One sensor's samples in a window on the common time grid (m/s^2)."""
+
+    filtered: np.ndarray  # high-passed (and band-passed / decimated) axis acceleration
+    raw: np.ndarray  # as received; gap and NaN slots hold a neighbour's value
+    valid: np.ndarray  # bool: a real, finite sample
+    clipped: np.ndarray  # bool: |raw| >= clip level
+
+
+@dataclass
+class DoorEstimate:
+    """What the analyzer says about one door sensor at window end t_end_s.
+
+    f0_hz / zeta / excitation_hz are None when quality is 'no-signal' or 'fault'; `reason` says
+    why. CIs are 95 % intervals; rms/peak are of the filtered axis acceleration in m/s^2.
+    """
+
+    sensor: str
+    t_end_s: float
+    window_s: float
+    mode: str  # 'reference' (portal as input) | 'output-only'
+    method: str
+    quality: str
+    reason: str = ""
+    f0_hz: float | None = None
+    f0_hz_ci95: tuple[float, float] | None = None
+    zeta: float | None = None
+    zeta_ci95: tuple[float, float] | None = None
+    excitation_hz: float | None = None
+    excitation_hz_ci95: tuple[float, float] | None = None
+    rms_ms2: float | None = None
+    peak_ms2: float | None = None
+    snr: float | None = None
+    fs_hz: float = 0.0
+    n_samples: int = 0
+    spectrum: Spectrum | None = field(default=None, repr=False)
+
+    @property
+    def has_estimate(self) -> bool:
+        return self.f0_hz is not None
+
+    def as_dict(self) -> dict:
+        out = {k: v for k, v in self.__dict__.items() if k != "spectrum"}
+        for key in ("f0_hz_ci95", "zeta_ci95", "excitation_hz_ci95"):
+            if out[key] is not None:
+                out[key] = [float(out[key][0]), float(out[key][1])]
+        return out
+
+
+def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tuple[str, str]:
+    """(quality, reason) of a sensor's window before any fitting: '' reason when usable."""
+    n = win.valid.size
+    if n < cfg.min_window_s * fs_hz:
+        return NO_SIGNAL, f"warming up: {n / fs_hz:.1f} of {cfg.min_window_s:g} s"
+    gaps = 1.0 - float(np.mean(win.valid))
+    if gaps > cfg.max_gap_fraction:
+        return FAULT, f"too many gaps: {100 * gaps:.1f} % of the window missing or NaN"
+    clipped = float(np.mean(win.clipped))
+    if clipped > cfg.max_clip_fraction:
+        return FAULT, f"saturated: {100 * clipped:.2f} % of samples at the clip level"
+    raw = win.raw[win.valid]
+    stuck = float(np.mean(np.diff(raw) == 0.0)) if raw.size > 1 else 1.0
+    if stuck > cfg.max_stuck_fraction:
+        return FAULT, f"sensor dead: value stuck in {100 * stuck:.0f} % of steps"
+    return GOOD, ""
+
+
+@dataclass
+class PreparedChannel:
+    """A window's per-channel spectra, computed once and shared by every door that uses it."""
+
+    win: ChannelWindow
+    quality: str
+    reason: str
+    freq_hz: np.ndarray | None = None  # DFT bins of the whole window
+    dft: np.ndarray | None = None  # rectangular-window DFT of the mean-removed filtered axis
+    periodogram: np.ndarray | None = None  # |dft|^2
+    noise: float = 0.0  # mean |dft|^2 in the noise band (white sensor noise)
+    welch: object = None  # dsp.WelchSegments
+
+    @property
+    def usable(self) -> bool:
+        return not self.reason
+
+
+def prepare_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> PreparedChannel:
+    quality, reason = check_channel(win, fs_hz, cfg)
+    if reason:
+        return PreparedChannel(win, quality, reason)
+    y = win.filtered
+    freq_hz = np.fft.rfftfreq(y.size, 1.0 / fs_hz)
+    dft = np.fft.rfft(y - y.mean())
+    per = dft.real**2 + dft.imag**2
+    nyq = fs_hz / 2.0
+    sel = (freq_hz >= cfg.noise_band_rel[0] * nyq) & (freq_hz <= cfg.noise_band_rel[1] * nyq)
+    noise = float(np.mean(per[sel])) if np.any(sel) else 0.0
+    welch = welch_segments(y, fs_hz, cfg.welch_segment_s)
+    return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise, welch)
+
+
+def _peak_and_half_power(freq_hz, values, band):
+    """(sub-bin peak frequency, (low, high) half-power frequencies) of `values` in band."""
+    sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
+    i = sel[int(np.argmax(values[sel]))]
+    peak = parabolic_peak(freq_hz, values, i)
+    half = values[i] / 2.0
+    lo = i
+    while lo > 0 and values[lo] > half:
+        lo -= 1
+    hi = i
+    while hi < len(values) - 1 and values[hi] > half:
+        hi += 1
+    f_lo = np.interp(half, [values[lo], values[lo + 1]], [freq_hz[lo], freq_hz[lo + 1]])
+    f_hi = np.interp(half, [values[hi], values[hi - 1]], [freq_hz[hi], freq_hz[hi - 1]])
+    return peak, (float(f_lo), float(f_hi))
+
+
+def estimate_door(
+    sensor: str,
+    door: PreparedChannel,
+    ref: PreparedChannel | None,
+    fs_hz: float,
+    t_end_s: float,
+    cfg: AnalyzerConfig,
+) -> DoorEstimate:
+    """Checks, then the reference-based fit (portal usable) or the output-only Whittle fit."""
+    n = door.win.valid.size
+    base = dict(sensor=sensor, t_end_s=t_end_s, window_s=n / fs_hz, fs_hz=fs_hz, n_samples=n)
+    if not door.usable:
+        return DoorEstimate(mode="", method="", quality=door.quality, reason=door.reason, **base)
+    use_ref = ref is not None and ref.usable
+    mode = "reference" if use_ref else "output-only"
+    note = "" if use_ref or ref is None else f"reference unusable ({ref.reason}); "
+
+    valid = door.win.valid
+    y = door.win.filtered
+    rms = float(np.sqrt(np.mean(y[valid] ** 2)))
+    peak = float(np.max(np.abs(y[valid])))
+    spec = welch_spectrum(door.welch, ref.welch if use_ref else None)
+    keep = spec.freq_hz <= cfg.spectrum_max_hz
+    published = Spectrum(
+        spec.freq_hz[keep],
+        spec.psd[keep],
+        None if spec.psd_ref is None else spec.psd_ref[keep],
+        None if spec.csd is None else spec.csd[keep],
+    )
+    base.update(rms_ms2=rms, peak_ms2=peak, spectrum=published, mode=mode)
+
+    freq_hz, per_y, noise_y = door.freq_hz, door.periodogram, door.noise
+    band = cfg.search_band_hz
+    in_band = (freq_hz >= band[0]) & (freq_hz <= band[1])
+    snr = float(np.mean(per_y[in_band]) / noise_y) if noise_y > 0 else float("inf")
+    base["snr"] = snr
+    if snr < cfg.min_snr:
+        return DoorEstimate(
+            method="",
+            quality=NO_SIGNAL,
+            reason=f"{note}no excitation: search-band power only {snr:.1f} x the noise floor "
+            "(bus standing?)",
+            **base,
+        )
+    # Excitation: the portal's dominant low-frequency peak (the door's own when output-only).
+    exc_psd = spec.psd_ref if use_ref else spec.psd
+    exc_hz, exc_ci = _peak_and_half_power(spec.freq_hz, exc_psd, cfg.excitation_band_hz)
+    base.update(excitation_hz=exc_hz, excitation_hz_ci95=exc_ci)
+
+    # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
+    shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
+    f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
+    zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
+    rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
+    fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
+    try:
+        if use_ref:
+            gain = np.sinc(freq_hz / fs_hz) ** 2 if cfg.input_model == "foh" else None
+            fit = fit_transmissibility(
+                freq_hz, ref.dft, door.dft, f_init, zeta_init, ref.noise, noise_y, fit_band, gain
+            )
+        else:
+            fit = fit_whittle(freq_hz, per_y, f_init, zeta_init, noise_y, fit_band)
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+        return DoorEstimate(method="", quality=UNCERTAIN, reason=f"fit failed: {exc}", **base)
+
+    if fit.zeta > cfg.max_zeta:
+        return DoorEstimate(
+            method=fit.method,
+            quality=NO_SIGNAL,
+            reason=f"{note}no resonance in {band[0]:g}-{band[1]:g} Hz "
+            f"(fitted zeta {fit.zeta:.2f} > {cfg.max_zeta:g}; door held?)",
+            **base,
+        )
+    quality, why = _fit_quality(fit, cfg)
+    return DoorEstimate(
+        method=fit.method,
+        quality=quality,
+        reason=note + why,
+        f0_hz=fit.f0_hz,
+        f0_hz_ci95=fit.f0_hz_ci95,
+        zeta=fit.zeta,
+        zeta_ci95=fit.zeta_ci95,
+        **base,
+    )
+
+
+def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
+    problems = []
+    if not fit.converged:
+        problems.append("fit did not converge")
+    if not np.isfinite(fit.f0_se_hz) or fit.f0_se_hz > cfg.max_rel_se_f0 * fit.f0_hz:
+        problems.append("wide f0 interval")
+    if not np.isfinite(fit.zeta_se) or fit.zeta_se > cfg.max_rel_se_zeta * fit.zeta:
+        problems.append("wide zeta interval")
+    edge = 0.02 * (fit.band_hz[1] - fit.band_hz[0])
+    if min(fit.f0_hz - fit.band_hz[0], fit.band_hz[1] - fit.f0_hz) < edge:
+        problems.append("f0 at the edge of the fit band")
+    return (UNCERTAIN, "; ".join(problems)) if problems else (GOOD, "")
+
+
+def diagnostic_level(est: DoorEstimate, baseline_f0_hz: float, warn_band_rel: float) -> str:
+    """'OK' | 'WARN' (f0 outside baseline * (1 -/+ warn_band_rel), or no resonance) | 'ERROR'."""
+    if est.quality == FAULT:
+        return "ERROR"
+    drift = est.has_estimate and abs(est.f0_hz - baseline_f0_hz) > warn_band_rel * baseline_f0_hz
+    if drift and baseline_f0_hz > 0:
+        return "WARN"
+    if est.quality == NO_SIGNAL and "no resonance" in est.reason:
+        return "WARN"
+    return "OK"
