@@ -23,6 +23,7 @@ import scipy.signal
 from busdoor_ros.core.errors import ParameterError
 
 LEAVES = ("left", "right")
+UPSAMPLE = 4  # band-limited interpolation of the portal input before integration
 EFFECT_NAMES = (
     "none",
     "coupled_leaf",
@@ -276,11 +277,16 @@ def respond(
     n_substeps: int | None = None,
     t0_s: float = 0.0,
     duration_s: float | None = None,
+    upsample: int = UPSAMPLE,
 ) -> DoorResponse:
-    """Both leaves' response to the portal y acceleration a_b (sampled at fs_hz, FOH between).
+    """Both leaves' response to the portal y acceleration a_b sampled at fs_hz.
 
+    The samples are taken as a band-limited signal: upsampled `upsample` times (polyphase FIR,
+    which keeps the samples themselves) and held linearly in between, so the door sees the
+    portal's spectrum up to 30 Hz within 0.3 % (plain first-order hold, upsample=1, would
+    attenuate it by sinc^2(f / fs), 4.5 % at 30 Hz).
     method: 'auto' (exact when the law is linear, else RK4), 'exact' or 'rk4'.
-    n_substeps: RK4 sub-steps per sample (default: >= 4, more for stiff stops or friction).
+    n_substeps: RK4 steps per sample (default: >= 4, more for stiff stops or friction).
     t0_s: time of the first sample in the force law's clock (drift, tonal force);
     duration_s: the span over which stiffness_drift acts (default: the input's length).
     """
@@ -296,24 +302,31 @@ def respond(
     v0 = [float((v0_m_per_s or {}).get(leaf, 0.0)) for leaf in LEAVES]
     if method == "auto":
         method = "exact" if law.linear else "rk4"
-    t = t0_s + np.arange(a_b.size) / fs_hz
+    if int(upsample) != upsample or upsample < 1:
+        raise ParameterError(f"upsample must be an integer >= 1, got {upsample}")
+    up = int(upsample)
+    fine, fs_fine = band_limited_upsample(a_b, up), fs_hz * up
+    t_fine = t0_s + np.arange(fine.size) / fs_fine
     if method == "exact":
         if not law.linear:
             raise ParameterError(f"method 'exact' needs a linear law; effects {law.effects}")
         z, v = [], []
         for i, leaf_law in enumerate(law.laws):
-            u = -a_b + law.applied_force(i, t, np) / leaf_law.m
-            zi, vi = _exact_sdof(leaf_law.m, leaf_law.k, leaf_law.c, u, fs_hz, z0[i], v0[i])
-            z.append(zi)
-            v.append(vi)
-        steps = 1
+            u = -fine + law.applied_force(i, t_fine, np) / leaf_law.m
+            zi, vi = _exact_sdof(leaf_law.m, leaf_law.k, leaf_law.c, u, fs_fine, z0[i], v0[i])
+            z.append(zi[::up])
+            v.append(vi[::up])
+        steps = up
     elif method == "rk4":
         if n_substeps is None:
             n_substeps = int(np.clip(math.ceil(law.fastest_rate_rad_s() / (0.5 * fs_hz)), 4, 64))
-        z, v = _rk4(law, a_b, fs_hz, n_substeps, z0, v0, t0_s)
-        steps = n_substeps
+        per_fine = max(1, math.ceil(n_substeps / up))
+        z, v = _rk4(law, fine, fs_fine, per_fine, z0, v0, t0_s)
+        z, v = [zi[::up] for zi in z], [vi[::up] for vi in v]
+        steps = per_fine * up
     else:
         raise ParameterError(f"method must be 'auto', 'exact' or 'rk4', got {method!r}")
+    t = t0_s + np.arange(a_b.size) / fs_hz
     f_left, f_right = law.forces(z, v, t, np)
     accel = {
         "left": -f_left / law.laws[0].m,
@@ -322,6 +335,18 @@ def respond(
     return DoorResponse(
         dict(zip(LEAVES, z, strict=True)), dict(zip(LEAVES, v, strict=True)), accel, method, steps
     )
+
+
+def band_limited_upsample(x: np.ndarray, up: int) -> np.ndarray:
+    """(n - 1) up + 1 samples; x[i] stays at i * up (the FIR is a Nyquist filter)."""
+    if up == 1:
+        return x
+    pad = min(64, x.size - 1)  # mirror the ends so the FIR sees no step to zero
+    padded = np.pad(x, pad, mode="reflect")
+    fine = scipy.signal.resample_poly(padded, up, 1)
+    fine = fine[pad * up : pad * up + (x.size - 1) * up + 1].copy()
+    fine[::up] = x  # exact already up to rounding; make it bit for bit
+    return fine
 
 
 def _exact_sdof(m, k, c, u, fs_hz, z0, v0):

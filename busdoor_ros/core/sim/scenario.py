@@ -16,7 +16,6 @@ from busdoor_ros.core.sim.door import LEAVES, Effect, LeafParams, respond
 from busdoor_ros.core.sim.road import class_roughness_m3
 from busdoor_ros.core.sim.sensor import measure_g
 
-THESIS_F0_HZ = 10.44  # mean eigenfrequency of the two leaves, thesis ch. 5.1
 # left 3 % below, right 3 % above (thesis: "approximately 10 Hz" in both; coupled_leaf needs
 # a difference between the leaves to show at all)
 DETUNE_REL = 0.03
@@ -25,11 +24,13 @@ EXCITATION_BAND_HZ = (0.5, 5.0)
 
 
 def default_leaves() -> dict[str, LeafParams]:
-    """m = 80 kg, c = 670 N s/m; k detuned so f0 = 10.44 Hz -/+ 3 % (k = 344531.52 N/m between)."""
-    m, c = 80.0, 670.0
-    k = {leaf: m * (2 * math.pi * THESIS_F0_HZ * (1 + s * DETUNE_REL)) ** 2
-         for leaf, s in zip(LEAVES, (-1, 1), strict=True)}
-    return {leaf: LeafParams(m, k[leaf], c) for leaf in LEAVES}
+    """Thesis leaf (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m, f0 = 10.44 Hz) with f0 -/+ 3 %."""
+    thesis = LeafParams()
+    return {
+        leaf: LeafParams(thesis.m_kg, thesis.k_n_per_m * (1 + sign * DETUNE_REL) ** 2,
+                         thesis.c_ns_per_m)
+        for leaf, sign in zip(LEAVES, (-1, 1), strict=True)
+    }
 
 
 @dataclass
