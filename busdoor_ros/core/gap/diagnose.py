@@ -1,0 +1,264 @@
+"""Diagnose the sim-to-real gap of one recording: fit, measure on held-out blocks, rank, decide.
+
+1. Baseline: the linear base-excited SDOF per leaf, fitted on the training blocks (or, with
+   baseline='thesis', the thesis' forced SDOF of ch. 5: F = 25 N at 10.73 rad/s, no portal input,
+   only its phase fitted).
+2. Each candidate effect is fitted on the same training blocks (candidates.py).
+3. Every model is SIMULATED over the whole recording driven by the measured portal acceleration
+   (the simulator's own integrator, busdoor_ros.core.sim.respond) and its gap measured on the
+   held-out blocks only (output error).
+4. Decision by a cross-validated margin: a candidate is significant when it lowers the held-out
+   gap by at least margin_rel of the baseline gap AND lowers the residual energy in all but at
+   most one held-out block. Of the significant ones the lowest held-out gap wins, except that a
+   candidate with fewer parameters within parsimony_rel of it is preferred. Otherwise `none`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.gap import metrics
+from busdoor_ros.core.gap.candidates import (
+    EFFECTS,
+    MASS_KG,
+    Fit,
+    fit_baseline,
+    fit_candidate,
+    nonlinear_states,
+)
+from busdoor_ros.core.gap.prepare import GapData, prepare
+from busdoor_ros.core.gap.split import BlockSplit, split_blocks
+from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.sim import LEAVES, respond
+
+THESIS_F_N = 25.0  # ch. 5.2
+THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
+THESIS_LEAF = dict(m_kg=80.0, k_n_per_m=344531.52, c_ns_per_m=670.0)
+BASELINES = ("base", "thesis")
+
+
+@dataclass
+class Settings:
+    n_blocks: int = 8
+    guard_s: float = 1.0
+    margin_rel: float = 0.05
+    parsimony_rel: float = 0.0
+    band_hz: float = 1.0
+    window_s: float = 2.0
+    f_lo_hz: float = 3.0
+    candidates: tuple[str, ...] = EFFECTS[1:]
+
+    def validate(self) -> None:
+        if not 0.0 <= self.margin_rel < 1.0:
+            raise ParameterError(f"margin_rel must be in [0, 1), got {self.margin_rel}")
+        bad = [c for c in self.candidates if c not in EFFECTS[1:]]
+        if bad:
+            raise ParameterError(f"unknown candidate effect(s) {bad}; choose from {EFFECTS[1:]}")
+
+
+@dataclass
+class Candidate:
+    name: str
+    fit: Fit
+    gap: float
+    block_energy: np.ndarray
+    improvement_rel: float = 0.0
+    block_wins: int = 0
+    significant: bool = False
+
+    def to_json(self) -> dict:
+        return {
+            "effect": self.name,
+            "gap": self.gap,
+            "improvement_rel": self.improvement_rel,
+            "block_wins": self.block_wins,
+            "significant": self.significant,
+            "feasible": self.fit.feasible,
+            "n_params": self.fit.n_params,
+            "leaves": list(self.fit.leaves_on),
+            "params": dict(self.fit.params),
+        }
+
+
+@dataclass
+class Diagnosis:
+    effect: str
+    gap_before: float
+    gap_after: float
+    baseline: str
+    gap_base: float  # the base-excited SDOF's held-out gap (= gap_before for baseline 'base')
+    ranking: list[Candidate]
+    where: list[dict]
+    splits: dict[str, list[dict]]
+    splits_after: dict[str, list[dict]]
+    chosen: Fit
+    base: Fit
+    split: BlockSplit
+    axes: dict[str, float]
+    settings: Settings
+    source: str = ""
+    elapsed_s: float = 0.0
+    thesis_phase_rad: float | None = None
+    signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
+
+    @property
+    def shrink(self) -> float:
+        return self.gap_after / self.gap_before if self.gap_before > 0 else math.nan
+
+    def to_json(self) -> dict:
+        params = self.chosen.to_json()
+        if self.baseline == "thesis":
+            params["thesis"] = dict(THESIS_LEAF, f_n=THESIS_F_N, omega_rad_s=THESIS_OMEGA_RAD_S,
+                                    phase_rad=self.thesis_phase_rad)
+        return {
+            "effect": self.effect,
+            "gap_before": self.gap_before,
+            "gap_after": self.gap_after,
+            "shrink": self.shrink,
+            "baseline": self.baseline,
+            "gap_base": self.gap_base,
+            "ranking": [c.to_json() for c in self.ranking],
+            "where": self.where,
+            "splits": self.splits,
+            "params": params,
+            "units": {"gap": "held-out residual energy / door y energy (0.5 Hz - Nyquist)",
+                      "params": "SI, names carry units; mass assumed"},
+            "held_out_s": [list(b) for b in self.split.held_out_s()],
+            "train_s": [[i0 / self.split.fs_hz, i1 / self.split.fs_hz] for i0, i1 in self.split.train],
+            "unmodelled_axes": self.axes,
+            "decision": {"rule": "cross-validated margin", "margin_rel": self.settings.margin_rel,
+                         "min_block_wins": _min_wins(self.split),
+                         "parsimony_rel": self.settings.parsimony_rel},
+            "source": self.source,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+def _min_wins(split: BlockSplit) -> int:
+    return max(1, len(split.held_out) - 1)
+
+
+def predict(fit: Fit, data: GapData) -> dict[str, np.ndarray]:
+    """Door y accelerations the fitted model gives for the measured portal motion."""
+    return simulate_model(fit, data).accel_ms2
+
+
+def simulate_model(fit: Fit, data: GapData):
+    """The simulator's door integrator (respond) with the fitted leaves and effect; door names
+    mapped onto the simulator's leaves. Returns the DoorResponse keyed by door name."""
+    names = dict(zip(data.doors, LEAVES, strict=False))
+    leaf_params = fit.leaf_params()
+    sim_leaves = {names[d]: p for d, p in leaf_params.items()}
+    for leaf in LEAVES:  # a single-door recording: the other leaf is a silent copy
+        sim_leaves.setdefault(leaf, next(iter(sim_leaves.values())))
+    effects = []
+    for e in fit.sim_effects():
+        effects.append(type(e)(e.name, dict(e.params), tuple(names[d] for d in e.leaves)))
+    resp = respond(data.portal_ms2, data.fs_hz, sim_leaves, tuple(effects),
+                   t0_s=0.0, duration_s=data.duration_s)
+    for table in (resp.z_m, resp.v_m_per_s, resp.accel_ms2):
+        for d in data.doors:
+            table[d] = table.pop(names[d]) if d != names[d] else table[d]
+    return resp
+
+
+def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.ndarray], float]:
+    """Thesis ch. 5 forced SDOF, steady state; its phase (not given) fitted on training blocks."""
+    m, k, c = THESIS_LEAF["m_kg"], THESIS_LEAF["k_n_per_m"], THESIS_LEAF["c_ns_per_m"]
+    w = THESIS_OMEGA_RAD_S
+    amp = THESIS_F_N / m * w**2 / math.hypot(k / m - w**2, c / m * w)  # |z''|, m/s^2
+    train = split.mask("train")
+    t = data.t_s[train]
+    s, co = np.sin(w * t), np.cos(w * t)
+    y = sum(data.a_f[d][train] for d in data.doors)
+    phase = math.atan2(float(co @ y), float(s @ y))
+    pred = -amp * np.sin(w * data.t_s + phase) * -1.0
+    return {d: pred for d in data.doors}, phase
+
+
+def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None) -> Diagnosis:
+    started = time.perf_counter()
+    settings = settings or Settings()
+    settings.validate()
+    if baseline not in BASELINES:
+        raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
+    data = prepare(rec, settings.f_lo_hz)
+    split = split_blocks(data.n_samples, data.fs_hz, settings.n_blocks, settings.guard_s)
+    base = fit_baseline(data, split)
+    base_sim = simulate_model(base, data)
+    states = nonlinear_states(data, base_sim.z_m, base_sim.v_m_per_s)
+    base_res = metrics.residual(data, base_sim.accel_ms2, split)
+    base_gap = base_res.gap()
+    base_blocks = base_res.block_energies(split)
+    ranking = [Candidate("none", base, base_gap, base_blocks)]
+    residuals = {"none": base_res}
+    for name in settings.candidates:
+        fit = fit_candidate(name, data, split, base, states)
+        if fit.feasible:
+            res = metrics.residual(data, predict(fit, data), split)
+            gap, blocks = res.gap(), res.block_energies(split)
+            residuals[name] = res
+        else:
+            gap, blocks = base_gap, base_blocks
+        cand = Candidate(name, fit, gap, blocks)
+        cand.improvement_rel = 1.0 - gap / base_gap if base_gap > 0 else 0.0
+        cand.block_wins = int(np.sum(blocks < base_blocks))
+        cand.significant = bool(
+            fit.feasible
+            and cand.improvement_rel >= settings.margin_rel
+            and cand.block_wins >= _min_wins(split)
+        )
+        ranking.append(cand)
+    ranking.sort(key=lambda c: c.gap)
+    chosen = _decide(ranking, settings)
+    after_res = residuals[chosen.name]
+
+    thesis_phase = None
+    if baseline == "thesis":
+        pred, thesis_phase = thesis_prediction(data, split)
+        before_res = metrics.residual(data, pred, split)
+    else:
+        before_res = base_res
+    gap_before = before_res.gap()
+    parts = metrics.splits(data, before_res, split, settings.band_hz, settings.window_s)
+    parts_after = metrics.splits(data, after_res, split, settings.band_hz, settings.window_s)
+    diag = Diagnosis(
+        effect=chosen.name,
+        gap_before=gap_before,
+        gap_after=chosen.gap,
+        baseline=baseline,
+        gap_base=base_gap,
+        ranking=ranking,
+        where=metrics.where(parts),
+        splits=parts,
+        splits_after=parts_after,
+        chosen=chosen.fit,
+        base=base,
+        split=split,
+        axes=metrics.unmodelled_axes(data, split),
+        settings=settings,
+        source=rec.source,
+        thesis_phase_rad=thesis_phase,
+        signals={"data": data, "before": before_res, "after": after_res, "base": base_res},
+    )
+    diag.elapsed_s = time.perf_counter() - started
+    return diag
+
+
+def _decide(ranking: list[Candidate], settings: Settings) -> Candidate:
+    none = next(c for c in ranking if c.name == "none")
+    sig = [c for c in ranking if c.significant]
+    if not sig:
+        return none
+    best = min(sig, key=lambda c: c.gap)
+    simpler = [c for c in sig if c.fit.n_params < best.fit.n_params
+               and c.gap <= best.gap + settings.parsimony_rel * none.gap]
+    return min(simpler, key=lambda c: (c.fit.n_params, c.gap)) if simpler else best
+
+
+__all__ = ["Diagnosis", "Settings", "diagnose", "predict", "MASS_KG"]
