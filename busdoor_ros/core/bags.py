@@ -47,6 +47,28 @@ def sensor_from_topic(topic: str) -> str:
     return name.replace("/", "_") or "imu"
 
 
+_SAMPLES = {"bag": "sample_mcap", "csv": "sample.csv"}
+
+
+def bundled_sample(kind: str = "bag") -> Path:
+    """The bundled sample ('bag' or 'csv'): in the source tree, else in share/busdoor_ros/bags
+    of the install prefix (pip: sys.prefix; colcon: the package's prefix or AMENT_PREFIX_PATH)."""
+    import os
+    import sys
+
+    name = _SAMPLES[kind]
+    here = Path(__file__).resolve()
+    share = Path("share") / "busdoor_ros" / "bags" / name
+    prefixes = [Path(sys.prefix), *(Path(p) for p in here.parents[3:6])]
+    prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    candidates = [here.parents[2] / "bags" / name] + [prefix / share for prefix in prefixes]
+    for candidate in candidates:
+        if candidate.exists():
+            return candidate
+    looked = [str(c) for c in candidates]
+    raise RecordingError(f"bundled sample {name} not found; looked in {looked}")
+
+
 def is_bag_path(path: str | Path) -> bool:
     """A rosbag2 directory, a bare .mcap/.db3 storage file or a ROS 1 .bag."""
     path = Path(path)

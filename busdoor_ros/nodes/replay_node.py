@@ -1,0 +1,308 @@
+"""replay_node: a CSV or bag recording as sensor_msgs/Imu on /busdoor/<sensor>/imu.
+
+One message per sample and sensor, m/s^2, at real time x rate_factor or (rate_factor 0) as fast
+as subscribers take it. Nothing is lost at an in-process subscriber with the default QoS
+(reliable, depth 10): DDS acknowledges a sample once it is in the reader's history, not once it
+is taken, so acks give no back-pressure against a keep-last reader. Instead the node publishes
+at most one row per executor turn, flat out or paced (a late timer catches up one row per turn),
+so a subscriber on the same executor, which takes one message per turn, never has more than two
+queued. Subscribers elsewhere need enough depth for their own latency, or a paced replay.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+
+from busdoor_ros.core.bags import bundled_sample, read_recording
+from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.recording import stamps_ns
+from busdoor_ros.nodes import common
+
+STAMPS = ("keep", "now")
+_WAIT_POLL_S = 0.01
+
+
+class ReplayNode(Node):
+    """Publishes a recording; `done` turns true when every row has been published (or on error).
+
+    exit_when_done: shut the context down when finished (what `ros2 run` wants; graphs don't).
+    """
+
+    def __init__(self, *, exit_when_done: bool = False, **kwargs) -> None:
+        super().__init__("replay_node", **kwargs)
+        self._exit_when_done = exit_when_done
+        self.done = False
+        self.error: str | None = None
+        self.counts: dict[str, int] = {}
+        self._timer = None
+        self._declare()
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        try:
+            self._check(self._parameters_now())
+            self._load()
+        except BusdoorError as exc:
+            self._finish(error=str(exc))
+            return
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._wait_started_s = time.monotonic()
+        self._timer = self.create_timer(
+            _WAIT_POLL_S, self._wait_for_subscribers, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    # ---------------------------------------------------------------- parameters
+
+    def _declare(self) -> None:
+        ro = {"read_only": True}
+        self.declare_parameter(
+            "recording", "", ParameterDescriptor(
+                description="CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "units", "", ParameterDescriptor(
+                description="units of a CSV's values, 'g' or 'm/s^2'; '' = from its header "
+                "(thesis layout: g). Bags are m/s^2.",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "lenient", False, ParameterDescriptor(
+                description="skip bad CSV rows (counted in the log) instead of failing", **ro
+            )
+        )
+        self.declare_parameter(
+            "rate_factor", 1.0, ParameterDescriptor(
+                description="replay speed x real time; 0 = as fast as subscribers take it",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)],
+            )
+        )
+        self.declare_parameter(
+            "stamps", "keep", ParameterDescriptor(
+                description="header stamps: 'keep' the recording's time, or shift it to 'now'",
+                additional_constraints="keep | now",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "loop", False, ParameterDescriptor(description="start over at the end (never done)")
+        )
+        self.declare_parameter(
+            "start_s", 0.0, ParameterDescriptor(
+                description="start this many s after the recording's first sample",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)],
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "stop_s", -1.0, ParameterDescriptor(
+                description="stop this many s after the first sample (exclusive); < 0 = at the end",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "sensors", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+                description="sensors to publish; empty = every sensor of the recording", **ro
+            )
+        )
+        self.declare_parameter(
+            "wait_for_subscribers_s", 5.0, ParameterDescriptor(
+                description="wait up to this long (wall time) for min_subscribers on every topic",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "min_subscribers", 1, ParameterDescriptor(
+                description="subscribers each topic needs before the replay starts",
+                integer_range=[IntegerRange(from_value=0, to_value=1000)],
+                **ro,
+            )
+        )
+
+    def _parameters_now(self) -> dict:
+        names = ("recording", "units", "lenient", "rate_factor", "stamps", "loop", "start_s",
+                 "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
+        values = {}
+        for n in names:
+            try:
+                values[n] = self.get_parameter(n).value
+            except ParameterUninitializedException:  # 'sensors' left unset: every sensor
+                values[n] = []
+        values["sensors"] = list(values["sensors"])
+        return values
+
+    @staticmethod
+    def _check(p: dict) -> None:
+        if p.get("stamps", "keep") not in STAMPS:
+            raise ParameterError(f"parameter stamps: {p['stamps']!r} is not one of {STAMPS}")
+        stop_s, start_s = p.get("stop_s", -1.0), p.get("start_s", 0.0)
+        if stop_s >= 0 and stop_s <= start_s:
+            raise ParameterError(f"parameter stop_s: {stop_s} must be > start_s ({start_s}) or < 0")
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            self._check({p.name: p.value for p in params})
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        for p in params:
+            if p.name == "rate_factor" and self._rows_started:
+                self._restart_timer(float(p.value))
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------- setup
+
+    def _load(self) -> None:
+        p = self._parameters_now()
+        path = p["recording"] or str(bundled_sample("bag"))
+        rec = read_recording(path, p["units"] or None, lenient=p["lenient"])
+        for reason, count in rec.skipped_rows.items():
+            self.get_logger().warning(f"{path}: skipped {count} row(s): {reason}")
+        t0 = rec.time_s[0]
+        rec = rec.select(t0 + p["start_s"], t0 + p["stop_s"] if p["stop_s"] >= 0 else None)
+        if rec.n_samples == 0:
+            raise ParameterError(
+                f"{path}: no samples between start_s={p['start_s']} and stop_s={p['stop_s']}"
+            )
+        sensors = p["sensors"] or list(rec.sensors)
+        missing = [s for s in sensors if s not in rec.sensors]
+        if missing:
+            raise ParameterError(f"parameter sensors: {path} has no {missing}; has {rec.sensors}")
+        self.path = path
+        self.sensors = tuple(sensors)
+        self._rows = {s: rec.accel_ms2(s).tolist() for s in sensors}  # python floats: cheap
+        self._stamps_ns = stamps_ns(rec.time_s)
+        steps = np.diff(self._stamps_ns)
+        self._step_ns = int(np.median(steps)) if steps.size else 1  # loop gap, timer period
+        self._pass_ns = int(self._stamps_ns[-1] - self._stamps_ns[0]) + self._step_ns
+        self._stamps_mode = p["stamps"]
+        self._imu_pubs = {
+            s: self.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in sensors
+        }
+        self.counts = {common.imu_topic(s): 0 for s in sensors}
+        # one message per sensor, refilled per row: publish() serialises at once, and building
+        # a fresh Imu costs more than the rest of the publish path
+        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), common.frame_id(s)) for s in sensors}
+        self._rows_started = False
+        self.get_logger().info(
+            f"replaying {path}: {rec.n_samples} samples x {len(sensors)} sensors "
+            f"({', '.join(sensors)}) at {rec.fs_hz:g} Hz"
+        )
+
+    # ---------------------------------------------------------------- running
+
+    def _wait_for_subscribers(self) -> None:
+        need = self.get_parameter("min_subscribers").value
+        ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
+        waited_s = time.monotonic() - self._wait_started_s
+        if not ready and waited_s < self.get_parameter("wait_for_subscribers_s").value:
+            return
+        if not ready:
+            self.get_logger().warning(
+                f"starting after {waited_s:.1f} s without {need} subscriber(s) on every topic"
+            )
+        self._drop_timer()
+        self._row = 0
+        self._pass = 0
+        now_ns = self.get_clock().now().nanoseconds
+        self._shift_ns = now_ns - int(self._stamps_ns[0]) if self._stamps_mode == "now" else 0
+        self._rows_started = True
+        self._restart_timer(self.get_parameter("rate_factor").value)
+
+    def _restart_timer(self, rate_factor: float) -> None:
+        """Flat out: a zero-period steady timer, one row per turn. Paced: the node clock
+        (so use_sim_time is honoured), re-anchored at the current row."""
+        self._drop_timer()
+        self._rate = rate_factor
+        if rate_factor == 0:
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._timer = self.create_timer(0.0, self._tick_flat_out, clock=steady)
+            return
+        self._anchor_clock_ns = self.get_clock().now().nanoseconds
+        self._anchor_row = self._row
+        self._timer = self.create_timer(self._step_ns / 1e9 / rate_factor, self._tick_paced)
+
+    def _drop_timer(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = None
+
+    def _tick_flat_out(self) -> None:
+        self._publish_row()
+
+    def _tick_paced(self) -> None:
+        """One row if it is due; a late timer catches up one row per executor turn."""
+        elapsed_ns = (self.get_clock().now().nanoseconds - self._anchor_clock_ns) * self._rate
+        if self._stamps_ns[self._row] > self._stamps_ns[self._anchor_row] + elapsed_ns:
+            return
+        self._publish_row()
+        if self._row == 0 and not self.done:  # a loop began: pace the new pass from here
+            self._anchor_clock_ns = self.get_clock().now().nanoseconds
+            self._anchor_row = 0
+
+    def _publish_row(self) -> None:
+        i = self._row
+        stamp_ns = int(self._stamps_ns[i]) + self._shift_ns + self._pass * self._pass_ns
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        for s, pub in self._imu_pubs.items():
+            msg = self._msgs[s]
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            accel = msg.linear_acceleration
+            accel.x, accel.y, accel.z = self._rows[s][i]
+            pub.publish(msg)
+            self.counts[pub.topic_name] += 1
+        self._row += 1
+        if self._row < len(self._stamps_ns):
+            return
+        if self.get_parameter("loop").value:
+            self._row = 0
+            self._pass += 1 if self._stamps_mode == "now" else 0  # 'keep' repeats the stamps
+            return
+        self._finish()
+
+    def _finish(self, error: str | None = None) -> None:
+        self._drop_timer()
+        self.error = error
+        if error:
+            self.get_logger().error(error)
+        else:
+            counts = ", ".join(f"{t}: {n}" for t, n in self.counts.items())
+            self.get_logger().info(f"replay of {self.path} done; published {counts}")
+        self._publish_diagnostics()
+        self.done = True
+        if self._exit_when_done:
+            for pub in getattr(self, "_imu_pubs", {}).values():
+                pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
+            self.context.try_shutdown()
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name=f"{self.get_name()}: replay", hardware_id="busdoor")
+        if self.error:
+            status.level, status.message = DiagnosticStatus.ERROR, self.error
+        else:
+            status.level, status.message = DiagnosticStatus.OK, f"replay of {self.path} done"
+        status.values = [KeyValue(key=t, value=str(n)) for t, n in self.counts.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(msg)
+
+
+def main(args=None) -> None:
+    common.run(functools.partial(ReplayNode, exit_when_done=True), args)

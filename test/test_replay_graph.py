@@ -1,0 +1,169 @@
+"""Graph tests of replay_node: every sample arrives, exact and in order, at default QoS."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+
+from busdoor_ros.core.recording import SENSORS, read_csv, stamps_ns  # noqa: E402
+from busdoor_ros.nodes.common import imu_topic, ns_from_time  # noqa: E402
+from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
+
+
+class Listener(Node):
+    """Keeps every Imu per sensor: stamp (ns), frame id, covariance markers, acceleration."""
+
+    def __init__(self, sensors=SENSORS, **kwargs) -> None:
+        kwargs.setdefault("start_parameter_services", False)  # fewer waitables per turn
+        super().__init__("listener", **kwargs)
+        self.got = {s: [] for s in sensors}
+        self.diagnostics: list[DiagnosticArray] = []
+        for s in sensors:
+            # default QoS: reliable, keep last 10 -- what a naive subscriber uses
+            self.create_subscription(Imu, imu_topic(s), self.got[s].append, 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+
+    def count(self) -> int:
+        return sum(len(v) for v in self.got.values())
+
+    def stamps(self, sensor: str) -> np.ndarray:
+        return np.array([ns_from_time(m.header.stamp) for m in self.got[sensor]], dtype=np.int64)
+
+    def accel(self, sensor: str) -> np.ndarray:
+        a = [(m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)
+             for m in self.got[sensor]]
+        return np.array(a, dtype=np.float64).reshape(-1, 3)
+
+
+def replay(ros_graph, **params) -> ReplayNode:
+    overrides = [Parameter(name, value=value) for name, value in params.items()]
+    return ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=overrides))
+
+
+def assert_exact(listener: Listener, expected, stamp_shift_ns: int = 0) -> None:
+    """Every sample of `expected` (a Recording) on every sensor, in order, bit-exact."""
+    for s in expected.sensors:
+        msgs = listener.got[s]
+        assert len(msgs) == expected.n_samples, s
+        assert {m.header.frame_id for m in msgs} == {f"busdoor_{s}"}
+        assert all(m.orientation_covariance[0] == -1 for m in msgs)
+        assert all(m.angular_velocity_covariance[0] == -1 for m in msgs)
+        own_ns = stamps_ns(expected.time_s)
+        np.testing.assert_array_equal(listener.stamps(s), own_ns + stamp_shift_ns)
+        np.testing.assert_array_equal(listener.accel(s), expected.accel_ms2(s))  # float64-exact
+
+
+def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
+    expected = read_csv(bundled_sample.csv)
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(bundled_sample.csv), rate_factor=0.0)
+    total = expected.n_samples * len(SENSORS)
+    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=60)
+    ros_graph.spin_for(0.1)  # nothing extra arrives afterwards
+    assert node.error is None
+    assert node.counts == {imu_topic(s): expected.n_samples for s in SENSORS}
+    assert_exact(listener, expected)
+    status = listener.diagnostics[-1].status[0]
+    assert status.level == DiagnosticStatus.OK
+
+
+def test_rate_one_slice_from_bag_keeps_time(ros_graph, bundled_sample):
+    rec = read_csv(bundled_sample.csv)
+    t0 = rec.time_s[0]
+    expected = rec.select(t0 + 10.0, t0 + 11.5)
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    start = time.monotonic()
+    node = replay(ros_graph, recording=str(bundled_sample.bag), start_s=10.0, stop_s=11.5)
+    assert ros_graph.spin_until(lambda: node.done, timeout_s=20)
+    elapsed_s = time.monotonic() - start
+    assert ros_graph.spin_until(lambda: listener.count() == 3 * expected.n_samples, timeout_s=5)
+    assert_exact(listener, expected)
+    # paced at real time: the slice cannot have gone out faster than it lasts
+    assert elapsed_s >= 0.9 * expected.duration_s
+
+
+def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
+    rec = read_csv(bundled_sample.csv).select(None, 0.1)  # 26 samples
+    listener = ros_graph.add(Listener(sensors=("left",), context=ros_graph.context))
+    wall_ns = time.time_ns()
+    node = replay(
+        ros_graph, recording=str(bundled_sample.csv), sensors=["left"], rate_factor=0.0,
+        stop_s=0.1, stamps="now", loop=True,
+    )
+    n = rec.n_samples
+    assert ros_graph.spin_until(lambda: len(listener.got["left"]) >= 3 * n, timeout_s=10)
+    assert not node.done and list(node.counts) == [imu_topic("left")]
+    stamps = listener.stamps("left")[: 3 * n]
+    assert np.all(np.diff(stamps) > 0)  # each pass continues after the last one
+    own = stamps_ns(rec.time_s)
+    period_ns = own[-1] - own[0] + (own[1] - own[0])
+    for k in range(3):
+        np.testing.assert_array_equal(stamps[k * n:(k + 1) * n] - stamps[0], own + k * period_ns)
+    assert abs(stamps[0] - wall_ns) < 30e9  # shifted to now (system clock)
+    np.testing.assert_array_equal(listener.accel("left")[:n], rec.accel_ms2("left"))
+    np.testing.assert_array_equal(listener.accel("left")[n:2 * n], rec.accel_ms2("left"))
+
+
+def test_use_sim_time_paces_on_clock(ros_graph, bundled_sample):
+    listener = ros_graph.add(Listener(sensors=("portal",), context=ros_graph.context))
+    clock = ros_graph.add(Node("clock", context=ros_graph.context))
+    clock_pub = clock.create_publisher(ClockMsg, "/clock", 10)
+    sim_start_ns = 1_000 * 10**9
+
+    def tick(dt_ns: int) -> None:
+        tick.now += dt_ns
+        msg = ClockMsg()
+        msg.clock.sec, msg.clock.nanosec = divmod(tick.now, 10**9)
+        clock_pub.publish(msg)
+
+    tick.now = sim_start_ns
+    node = replay(
+        ros_graph, recording=str(bundled_sample.csv), sensors=["portal"], stop_s=0.5,
+        stamps="now", use_sim_time=True,
+    )
+    tick(0)
+    ros_graph.spin_for(0.5)  # sim time stands still: at most the first row may go out
+    assert len(listener.got["portal"]) <= 1
+    while not node.done:
+        tick(10_000_000)  # 10 ms of sim time per turn
+        ros_graph.spin_for(0.002)
+    assert ros_graph.spin_until(lambda: len(listener.got["portal"]) == 128, timeout_s=5)
+    stamps = listener.stamps("portal")
+    assert sim_start_ns <= stamps[0] < sim_start_ns + 10**9  # 'now' is the sim clock
+
+
+def test_bad_recording_is_an_error_not_a_crash(ros_graph, tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,left_x,left_y,left_z\n0,0,0,1\n")
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(bad), units="g")
+    assert node.done and str(bad) in node.error
+    ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=2)
+    # the ERROR went out at construction, possibly before discovery: the node's own state is the
+    # contract; the diagnostics message is checked where it arrives
+    for msg in listener.diagnostics:
+        assert msg.status[0].level == DiagnosticStatus.ERROR
+
+
+def test_parameters_are_validated(ros_graph, bundled_sample):
+    node = replay(ros_graph, recording=str(bundled_sample.csv), stamps="sometimes")
+    assert node.done and "stamps" in node.error
+    node = replay(
+        ros_graph, recording=str(bundled_sample.csv), stop_s=0.1, wait_for_subscribers_s=0.0
+    )
+    result = node.set_parameters([Parameter("rate_factor", value=-1.0)])[0]
+    assert not result.successful
+    result = node.set_parameters([Parameter("stamps", value="now")])[0]
+    assert not result.successful  # read-only: needs a restart
+    assert node.set_parameters([Parameter("rate_factor", value=0.0)])[0].successful
+    assert ros_graph.spin_until(lambda: node.done, timeout_s=10)
