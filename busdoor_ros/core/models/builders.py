@@ -223,18 +223,61 @@ def retune(model: LinearModel, f0_hz: float, zeta: float) -> LinearModel:
     i = dominant_mode(model)
     b = f0_hz / props.f0_hz[i]
     z_old = props.zeta[i]
+    if z_old == 0 and zeta > 0:
+        raise ParameterError(f"retune: model {model.kind} has no damping to scale to zeta={zeta}")
+    a = b * zeta / z_old if z_old > 0 else 0.0
+    if model.kind not in MODEL_KINDS:  # a general matrix model: scale the matrices themselves
+        return LinearModel(
+            model.M,
+            a * model.C,
+            b * b * model.K,
+            model.coords,
+            model.force_pattern,
+            model.base_influence,
+            model.kind,
+            {},
+        )
     p = {}
     for name, value in model.params.items():
         if name[0] == "k":
             p[name] = value * b * b
         elif name[0] == "c":
-            p[name] = value * b * zeta / z_old if z_old > 0 else 0.0
+            p[name] = value * a
         else:
             p[name] = value
-    if z_old == 0 and zeta > 0:
-        raise ParameterError(f"retune: model {model.kind} has no damping to scale to zeta={zeta}")
     return build(model.kind, p, _force_coord(model))
 
 
 def _force_coord(model: LinearModel) -> str:
     return model.coords[int(np.argmax(np.abs(model.force_pattern)))]
+
+
+def build_matrix(mass, damping, stiffness, base_influence=None, force_on: int = 0) -> LinearModel:
+    """A general model from row-major flattened n x n matrices (node parameters), coords 1..n."""
+    flat = {}
+    for name, values in (
+        ("mass_matrix", mass),
+        ("damping_matrix", damping),
+        ("stiffness_matrix", stiffness),
+    ):
+        arr = np.asarray(values, dtype=float).ravel()
+        flat[name] = arr
+    n = math.isqrt(flat["mass_matrix"].size)
+    if n == 0 or n * n != flat["mass_matrix"].size:
+        raise ParameterError(
+            f"model matrix: mass_matrix has {flat['mass_matrix'].size} entries, not n*n"
+        )
+    for name, arr in flat.items():
+        if arr.size != n * n:
+            raise ParameterError(
+                f"model matrix: {name} has {arr.size} entries, expected {n * n} ({n} x {n} "
+                "like mass_matrix)"
+            )
+    coords = tuple(str(i + 1) for i in range(n))
+    if not 0 <= force_on < n:
+        raise ParameterError(f"model matrix: force_on index {force_on} outside 0..{n - 1}")
+    force = np.zeros(n)
+    force[force_on] = 1.0
+    M, C, K = (flat[k].reshape(n, n) for k in ("mass_matrix", "damping_matrix", "stiffness_matrix"))
+    base = np.ones(n) if base_influence is None or len(base_influence) == 0 else base_influence
+    return LinearModel(M, C, K, coords, force, base, "matrix", {})
