@@ -5,7 +5,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "busdoor_ros"
-NODES = ["replay_node", "analyzer_node", "model_node", "gap_node", "driver_node"]
+NODES = ["replay_node", "analyzer_node", "model_node", "gap_node", "driver_node", "recorder_node"]
 
 setup(
     name=PACKAGE,

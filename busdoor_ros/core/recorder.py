@@ -1,0 +1,280 @@
+"""On-board recording: serialized messages -> rosbag2 (mcap) splits with retention, crash-safe.
+
+A split is written into `<directory>/.partial/<name>/` and moved to `<directory>/<name>/` once
+closed (metadata written, files fsync'd), so every bag in the directory is complete and opens
+with core.bags.read_recording or replays with replay_node. rosbags writes the mcap in chunks of
+1 MiB of messages; each chunk is fsync'd as it lands, so a crash or power loss loses at most the
+open split's pending chunk: on the next start salvage() turns what reached the disk into a
+closed split. Splits are cut by data time (split_duration_s) and/or message bytes (split_size_mb);
+the oldest closed splits are deleted beyond max_splits or max_total_mb.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import struct
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from busdoor_ros.core.errors import BagError, ParameterError
+
+if sys.version_info >= (3, 14):
+    from compression import zstd
+else:  # what rosbags itself uses for mcap chunks
+    from backports import zstd
+
+PARTIAL_DIR = ".partial"
+_NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d{5,})_\d{8}T\d{6}Z$")
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def header_stamp_ns(cdr: bytes) -> int:
+    """std_msgs/Header stamp of a serialized message whose first field is a header (Imu)."""
+    endian = "<" if cdr[1] == 1 else ">"  # CDR encapsulation: 0x0001 little, 0x0000 big endian
+    sec, nanosec = struct.unpack_from(f"{endian}iI", cdr, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+@dataclass
+class RecorderStats:
+    messages: int = 0  # written since start
+    splits_closed: int = 0
+    splits_deleted: int = 0
+    salvaged_messages: int = 0  # recovered from splits a crash left open
+    current: str = ""  # name of the open split
+    closed: list[Path] = field(default_factory=list)  # closed this run, oldest first
+
+
+class BagRecorder:
+    """Writes messages to rosbag2 splits in `directory`; call close() to flush the last one."""
+
+    def __init__(
+        self,
+        directory: str | Path,
+        *,
+        prefix: str = "busdoor",
+        storage: str = "mcap",
+        split_duration_s: float | None = 60.0,
+        split_size_mb: float | None = None,
+        max_splits: int | None = None,
+        max_total_mb: float | None = None,
+        fsync: bool = True,
+    ) -> None:
+        if storage != "mcap":
+            raise ParameterError(f"storage: only 'mcap' is recorded, got {storage!r}")
+        if not re.fullmatch(r"[\w.-]+", prefix):
+            raise ParameterError(f"prefix: letters, digits, '_', '.', '-' only, got {prefix!r}")
+        limits = {"split_duration_s": split_duration_s, "split_size_mb": split_size_mb,
+                  "max_total_mb": max_total_mb}  # fmt: skip
+        for name, value in limits.items():
+            if value is not None and not value > 0:
+                raise ParameterError(f"{name}: must be > 0 (or unset), got {value!r}")
+        if max_splits is not None and max_splits < 1:
+            raise ParameterError(f"max_splits: must be >= 1 (or unset), got {max_splits!r}")
+        self.directory = Path(directory).expanduser()
+        self.prefix = prefix
+        self.split_duration_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
+        self.split_size_bytes = None if split_size_mb is None else int(split_size_mb * 1e6)
+        self.max_splits, self.max_total_mb = max_splits, max_total_mb
+        self.fsync = fsync
+        self.stats = RecorderStats()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        (self.directory / PARTIAL_DIR).mkdir(exist_ok=True)
+        self._next_index = 1 + max((i for _, i in self._closed_splits()), default=0)
+        self._writer = None
+        self._conns: dict[str, object] = {}
+        self._split_start_ns = 0
+        self._split_bytes = 0
+        self._chunks_synced = 0
+        for partial in sorted((self.directory / PARTIAL_DIR).iterdir()):
+            self._salvage(partial)
+        self._apply_retention()
+
+    # ------------------------------------------------------------ writing
+
+    def write(self, topic: str, msgtype: str, stamp_ns: int, data: bytes) -> None:
+        """Append one serialized (CDR) message with log time stamp_ns."""
+        if self._writer is not None and self._split_due(stamp_ns, len(data)):
+            self._close_split()
+        if self._writer is None:
+            self._open_split(stamp_ns)
+        conn = self._conns.get(topic)
+        if conn is None:
+            conn = self._conns[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=self._store
+            )
+        self._writer.write(conn, stamp_ns, data)
+        self._split_bytes += len(data)
+        self.stats.messages += 1
+        self._sync_new_chunks()
+
+    def close(self) -> None:
+        """Close the open split (flushes its last chunk); the recorder may be written to again."""
+        if self._writer is not None:
+            self._close_split()
+
+    def _split_due(self, stamp_ns: int, size: int) -> bool:
+        if self.split_duration_ns is not None and stamp_ns - self._split_start_ns >= (
+            self.split_duration_ns
+        ):
+            return True
+        return (
+            self.split_size_bytes is not None and self._split_bytes + size > self.split_size_bytes
+        )
+
+    def _open_split(self, stamp_ns: int) -> None:
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        self._store = get_typestore(Stores.ROS2_JAZZY)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(max(stamp_ns, 0) / 1e9))
+        name = f"{self.prefix}_{self._next_index:05d}_{stamp}"
+        self._next_index += 1
+        writer = Writer(self.directory / PARTIAL_DIR / name, version=9,
+                        storage_plugin=StoragePlugin.MCAP)  # fmt: skip
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.open()
+        self._writer, self._conns = writer, {}
+        self._split_start_ns, self._split_bytes, self._chunks_synced = stamp_ns, 0, 0
+        self.stats.current = name
+
+    def _sync_new_chunks(self) -> None:
+        """fsync each mcap chunk as rosbags writes it: what a crash can lose is the pending one."""
+        storage = getattr(self._writer, "storage", None)
+        chunks = getattr(storage, "chunks", None)
+        if chunks is None or len(chunks) == self._chunks_synced:
+            return
+        self._chunks_synced = len(chunks)
+        storage.bio.flush()
+        if self.fsync:
+            os.fsync(storage.bio.fileno())
+
+    def _close_split(self) -> None:
+        writer, self._writer = self._writer, None
+        writer.close()
+        self._finish(writer.path)
+
+    def _finish(self, partial: Path) -> None:
+        """Make a written split durable and move it out of .partial/."""
+        if self.fsync:
+            for path in partial.iterdir():
+                _fsync_path(path)
+        final = self.directory / partial.name
+        os.replace(partial, final)
+        if self.fsync:
+            _fsync_path(self.directory)
+        self.stats.splits_closed += 1
+        self.stats.closed.append(final)
+        self.stats.current = ""
+        self._apply_retention()
+
+    # ------------------------------------------------------------ retention
+
+    def _closed_splits(self) -> list[tuple[Path, int]]:
+        found = []
+        for path in self.directory.iterdir():
+            match = _NAME.match(path.name)
+            if match and match["prefix"] == self.prefix and (path / "metadata.yaml").exists():
+                found.append((path, int(match["index"])))
+        return sorted(found, key=lambda item: item[1])
+
+    def _apply_retention(self) -> None:
+        splits = [path for path, _ in self._closed_splits()]
+        sizes = {path: sum(f.stat().st_size for f in path.iterdir()) for path in splits}
+        total = sum(sizes.values())
+        while len(splits) > 1 and (
+            (self.max_splits is not None and len(splits) > self.max_splits)
+            or (self.max_total_mb is not None and total > self.max_total_mb * 1e6)
+        ):
+            oldest = splits.pop(0)
+            total -= sizes[oldest]
+            shutil.rmtree(oldest, ignore_errors=True)
+            self.stats.splits_deleted += 1
+
+    # ------------------------------------------------------------ crash recovery
+
+    def _salvage(self, partial: Path) -> None:
+        """A split a crash left open: keep its complete chunks as a closed split, drop the rest."""
+        mcaps = sorted(partial.glob("*.mcap")) if partial.is_dir() else []
+        messages = []
+        with contextlib.suppress(BagError):
+            messages = read_mcap_prefix(mcaps[0]) if mcaps else []
+        shutil.rmtree(partial, ignore_errors=True)
+        if not messages:
+            return
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        writer = Writer(partial, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        conns: dict[str, object] = {}
+        with writer:
+            for topic, msgtype, stamp_ns, data in messages:
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+                writer.write(conns[topic], stamp_ns, data)
+        self.stats.salvaged_messages += len(messages)
+        self._finish(partial)
+
+
+def read_mcap_prefix(path: str | Path) -> list[tuple[str, str, int, bytes]]:
+    """(topic, msgtype, log time ns, data) of every message in the complete chunks of an mcap
+    file that may be cut short (no summary or footer, a torn last record), in file order."""
+    data = Path(path).read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        raise BagError(f"{path}: not an mcap file (bad magic)")
+    pos, schemas, channels, out = len(_MCAP_MAGIC), {}, {}, []
+    while pos + 9 <= len(data):
+        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        body = data[pos + 9 : pos + 9 + length]
+        if len(body) < length:
+            break  # torn last record
+        pos += 9 + length
+        if op != 0x06:
+            continue  # rosbags puts schemas, channels and messages inside chunks
+        # chunk: start, end, uncompressed size, crc, compression, compressed size, records
+        size = struct.unpack_from("<Q", body, 16)[0]
+        (n,) = struct.unpack_from("<I", body, 28)
+        compression = body[32 : 32 + n].decode()
+        (csize,) = struct.unpack_from("<Q", body, 32 + n)
+        payload = body[40 + n : 40 + n + csize]
+        try:
+            records = zstd.decompress(payload) if compression == "zstd" else payload
+        except Exception:  # a torn chunk ends the usable prefix
+            break
+        if len(records) != size:
+            break
+        _chunk_messages(records, schemas, channels, out)
+    return out
+
+
+def _chunk_messages(records: bytes, schemas: dict, channels: dict, out: list) -> None:
+    pos = 0
+    while pos + 9 <= len(records):
+        op, length = records[pos], struct.unpack_from("<Q", records, pos + 1)[0]
+        body = records[pos + 9 : pos + 9 + length]
+        pos += 9 + length
+        if op == 0x03:  # schema: id, name, encoding, data
+            sid, n = struct.unpack_from("<HI", body, 0)
+            schemas[sid] = body[6 : 6 + n].decode()
+        elif op == 0x04:  # channel: id, schema id, topic, ...
+            cid, sid, n = struct.unpack_from("<HHI", body, 0)
+            channels[cid] = (body[8 : 8 + n].decode(), schemas.get(sid, ""))
+        elif op == 0x05:  # message: channel, sequence, log time, publish time, data
+            cid, _, log_time = struct.unpack_from("<HIQ", body, 0)
+            topic, msgtype = channels[cid]
+            out.append((topic, msgtype, log_time, bytes(body[22:])))
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

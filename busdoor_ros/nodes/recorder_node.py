@@ -1,0 +1,134 @@
+"""recorder_node: the Imu streams to rosbag2 mcap splits on board (core.recorder.BagRecorder).
+
+Messages are taken serialized (raw=True) and written as they came, log time = header stamp, so
+nothing is decoded and re-encoded. destroy_node() closes the open split: a clean shutdown
+(SIGINT/SIGTERM through the graph runner) loses nothing.
+"""
+
+from __future__ import annotations
+
+import shutil
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+
+from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
+from busdoor_ros.core.recording import SENSORS
+from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, run
+
+IMU_MSGTYPE = "sensor_msgs/msg/Imu"
+
+
+def _descriptor(text: str, lo=None, hi=None, integer=False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=True)  # the recorder is set up once
+    if integer:
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
+    elif lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+class RecorderNode(Node):
+    def __init__(self, node_name: str = "recorder_node", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        specs = {
+            "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
+            "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),
+            "topics": ([imu_topic(s) for s in SENSORS], _descriptor("sensor_msgs/Imu topics")),
+            "split_duration_s": (60.0, _descriptor("data seconds per split, 0 = no limit",
+                                                   0.0, 86400.0)),
+            "split_size_mb": (0.0, _descriptor("message MB per split, 0 = no limit", 0.0, 1e5)),
+            "max_splits": (0, _descriptor("closed splits kept (oldest deleted), 0 = all",
+                                          0, 10**6, integer=True)),
+            "max_total_mb": (0.0, _descriptor("disk MB kept (oldest deleted), 0 = no limit",
+                                              0.0, 1e7)),
+            "reliable": (False, _descriptor("reliable subscription (for a reliable replay); "
+                                            "best effort takes live drivers and replay alike")),
+            "diagnostics_period_s": (1.0, _descriptor("period of /diagnostics", 0.05, 60.0)),
+        }  # fmt: skip
+        for name, (default, descriptor) in specs.items():
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name in specs}
+        try:
+            self.recorder = BagRecorder(
+                p["directory"],
+                prefix=p["prefix"],
+                split_duration_s=p["split_duration_s"] or None,
+                split_size_mb=p["split_size_mb"] or None,
+                max_splits=p["max_splits"] or None,
+                max_total_mb=p["max_total_mb"] or None,
+            )
+        except (BusdoorError, OSError) as exc:
+            raise ValueError(f"{self.get_name()}: {exc}") from None
+        if self.recorder.stats.salvaged_messages:
+            self.get_logger().warning(
+                f"salvaged {self.recorder.stats.salvaged_messages} messages from a split "
+                "a crash left open"
+            )
+        qos = ANALYSIS_QOS
+        if p["reliable"]:
+            qos = QoSProfile(depth=ANALYSIS_QOS.depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()  # callbacks may run on a multi-threaded executor
+        self.errors = 0
+        self.last_error = ""
+        group = MutuallyExclusiveCallbackGroup()
+        for topic in p["topics"]:
+            self.create_subscription(
+                Imu, topic, self._writer_for(topic), qos, raw=True, callback_group=group
+            )
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+
+    def _writer_for(self, topic: str):
+        def write(data: bytes) -> None:
+            try:
+                with self.lock:
+                    self.recorder.write(topic, IMU_MSGTYPE, header_stamp_ns(data), data)
+            except Exception as exc:  # a full disk must not take the graph down
+                self.errors += 1
+                self.last_error = repr(exc)
+                self.get_logger().error(f"recording {topic}: {exc!r}", throttle_duration_sec=5.0)
+
+        return write
+
+    def _publish_diagnostics(self) -> None:
+        stats = self.recorder.stats
+        free_mb = shutil.disk_usage(self.recorder.directory).free / 1e6
+        status = DiagnosticStatus(name=f"{self.get_name()}: bags", hardware_id="recorder")
+        if self.errors:
+            status.level, status.message = DiagnosticStatus.ERROR, self.last_error
+        else:
+            status.level, status.message = DiagnosticStatus.OK, f"recording {stats.current}"
+        values = {
+            "directory": self.recorder.directory,
+            "current_split": stats.current,
+            "messages": stats.messages,
+            "splits_closed": stats.splits_closed,
+            "splits_deleted": stats.splits_deleted,
+            "salvaged_messages": stats.salvaged_messages,
+            "errors": self.errors,
+            "disk_free_mb": round(free_mb, 1),
+        }
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def close(self) -> None:
+        """Close the open split (idempotent)."""
+        with self.lock:
+            self.recorder.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args=None) -> None:
+    run(RecorderNode, args)
