@@ -70,9 +70,7 @@ def run(args) -> int:
         raise ParameterError("nothing to write: give --csv, --bag and/or --truth")
     params = parse_sets(args.set)
     leaves = tuple(s.strip() for s in args.effect_leaves.split(",") if s.strip())
-    effects = () if args.effect == "none" and not params else (
-        Effect(args.effect, params, leaves),
-    )
+    effects = () if args.effect == "none" and not params else (Effect(args.effect, params, leaves),)
     base = read_floor_csv(args.base, args.base_fs, args.fs) if args.base else None
     scenario = Scenario(
         duration_s=args.duration,
@@ -100,8 +98,10 @@ def run(args) -> int:
     print(f"{written}: {rec.n_samples} samples at {rec.fs_hz:g} Hz, seed {args.seed}")
     f0 = ", ".join(f"{leaf} {summary['f0_hz'][leaf]:.4g} Hz" for leaf in LEAVES)
     zeta = ", ".join(f"{leaf} {summary['zeta'][leaf]:.4g}" for leaf in LEAVES)
-    print(f"truth: f0 {f0}; zeta {zeta}; excitation {summary['excitation_hz']:.4g} Hz; "
-          f"effects {[e['name'] for e in summary['effects']] or ['none']}")
+    print(
+        f"truth: f0 {f0}; zeta {zeta}; excitation {summary['excitation_hz']:.4g} Hz; "
+        f"effects {[e['name'] for e in summary['effects']] or ['none']}"
+    )
     return 0
 
 

@@ -44,9 +44,10 @@ def portal_y_psd_model(
     lateral_gain: float,
 ) -> np.ndarray:
     """Expected one-sided PSD of the portal y acceleration, (m/s^2)^2 / Hz."""
-    return road_psd_m2_per_hz(freq_hz, road_class, speed_kmh / 3.6) * np.abs(
-        lateral_gain * _accel_per_disp(freq_hz, speed_kmh, body_f_hz, body_zeta)
-    ) ** 2
+    return (
+        road_psd_m2_per_hz(freq_hz, road_class, speed_kmh / 3.6)
+        * np.abs(lateral_gain * _accel_per_disp(freq_hz, speed_kmh, body_f_hz, body_zeta)) ** 2
+    )
 
 
 def _accel_per_disp(freq_hz, speed_kmh, body_f_hz, body_zeta):

@@ -168,10 +168,15 @@ class _LeafLaw:
 
 
 class ForceLaw:
-    """F(z, z', t) for both leaves: the door dynamics, in one place.
+    """F(z, z', t) of both leaves: the door dynamics, in one place.
 
-    `forces` works on floats (math) and on numpy arrays (np) alike, so the RK4 integrator and the
-    output stage evaluate the very same expression.
+    The law is written once, as one expression per leaf in the symbols zl, vl, zr, vr, t (only the
+    terms of the effects switched on, coefficients as literals). The same text is evaluated on
+    numpy arrays for the outputs and inlined into the RK4 loop for floats, so both see one law:
+
+        F_i = k_i (1 + dk_rel t / T) z_i + c_i z_i' + k3 z_i^3 + f_c tanh(z_i' / v_eps)
+              + k_stop copysign(max(|z_i| - gap, 0), z_i) - f_n sin(w t + phase)
+              +/- [k_c (z_l - z_r) + c_c (z_l' - z_r')]
     """
 
     def __init__(
@@ -182,9 +187,7 @@ class ForceLaw:
             raise ParameterError(f"leaves: missing {missing}; need {LEAVES}")
         self.effects = tuple(effects)
         self.duration_s = float(duration_s)
-        coef = {
-            leaf: dict(m=p.m_kg, k=p.k_n_per_m, c=p.c_ns_per_m) for leaf, p in leaves.items()
-        }
+        coef = {leaf: dict(m=p.m_kg, k=p.k_n_per_m, c=p.c_ns_per_m) for leaf, p in leaves.items()}
         self.k_c = self.c_c = 0.0
         names = [e.name for e in self.effects if e.name != "none"]
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -204,11 +207,42 @@ class ForceLaw:
                 elif effect.name == "impacts":
                     c["k_stop"], c["gap"] = p["k_stop_n_per_m"], p["gap_m"]
                 elif effect.name == "stiffness_drift":
-                    c["dk_per_s"] = p["dk_rel"] / duration_s
+                    c["dk_per_s"] = p["dk_rel"] / self.duration_s
                 elif effect.name == "tonal_force":
                     c["f_tone"], c["phase"] = p["f_n"], p["phase_rad"]
                     c["w_tone"] = 2 * math.pi * p["freq_hz"]
         self.laws = tuple(_LeafLaw(**coef[leaf]) for leaf in LEAVES)
+        self.expressions = self._expressions()
+        self._code = [
+            compile(e, f"<force law {leaf}>", "eval")
+            for e, leaf in zip(self.expressions, LEAVES, strict=True)
+        ]
+
+    def _expressions(self) -> tuple[str, str]:
+        exprs = []
+        for law, (z, v), other in zip(
+            self.laws, (("zl", "vl"), ("zr", "vr")), ("r", "l"), strict=True
+        ):
+            k = f"{law.k!r} * (1.0 + {law.dk_per_s!r} * t)" if law.dk_per_s else repr(law.k)
+            terms = [f"{k} * {z}", f"{law.c!r} * {v}"]
+            if law.k3:
+                terms.append(f"{law.k3!r} * {z} * {z} * {z}")
+            if law.f_c:
+                terms.append(f"{law.f_c!r} * tanh({v} * {1.0 / law.v_eps!r})")
+            if law.k_stop:
+                pen = f"(abs({z}) - {law.gap!r})"
+                terms.append(f"{0.5 * law.k_stop!r} * copysign({pen} + abs({pen}), {z})")
+            if law.f_tone:
+                terms.append(f"-({self._tone(law)})")
+            if self.k_c or self.c_c:
+                sign = "" if other == "r" else "-"
+                terms.append(f"{sign}({self.k_c!r} * (zl - zr) + {self.c_c!r} * (vl - vr))")
+            exprs.append(" + ".join(terms))
+        return exprs[0], exprs[1]
+
+    @staticmethod
+    def _tone(law: _LeafLaw) -> str:
+        return f"{law.f_tone!r} * sin({law.w_tone!r} * t + {law.phase!r})"
 
     @property
     def linear(self) -> bool:
@@ -220,29 +254,22 @@ class ForceLaw:
         law = self.laws[i]
         if not law.f_tone:
             return 0.0 * t
-        return law.f_tone * xp.sin(law.w_tone * t + law.phase)
+        return eval(self._tone(law), {"sin": xp.sin, "t": t})  # noqa: S307 (our own text)
 
     def forces(self, z, v, t, xp=math):
-        """(F_left, F_right): internal forces plus minus the applied force, F = -m a_leaf."""
-        out = []
-        for i, law in enumerate(self.laws):
-            zi, vi = z[i], v[i]
-            k = law.k * (1.0 + law.dk_per_s * t) if law.dk_per_s else law.k
-            f = k * zi + law.c * vi
-            if law.k3:
-                f = f + law.k3 * zi * zi * zi
-            if law.f_c:
-                f = f + law.f_c * xp.tanh(vi / law.v_eps)
-            if law.k_stop:
-                pen = abs(zi) - law.gap
-                f = f + law.k_stop * xp.copysign(0.5 * (pen + abs(pen)), zi)
-            if law.f_tone:
-                f = f - law.f_tone * xp.sin(law.w_tone * t + law.phase)
-            out.append(f)
-        if self.k_c or self.c_c:
-            fc = self.k_c * (z[0] - z[1]) + self.c_c * (v[0] - v[1])
-            out = [out[0] + fc, out[1] - fc]
-        return out[0], out[1]
+        """(F_left, F_right) = -m a_leaf: floats with xp=math, arrays with xp=np."""
+        names = {
+            "tanh": xp.tanh,
+            "sin": xp.sin,
+            "copysign": xp.copysign,
+            "abs": abs,
+            "zl": z[0],
+            "zr": z[1],
+            "vl": v[0],
+            "vr": v[1],
+            "t": t,
+        }
+        return tuple(eval(code, names) for code in self._code)  # noqa: S307 (our own text)
 
     def fastest_rate_rad_s(self) -> float:
         """Largest linearised rate of the law (rad/s or 1/s), to size RK4 sub-steps."""
@@ -252,6 +279,59 @@ class ForceLaw:
             rates.append(math.sqrt((k_max + law.k_stop + 2 * self.k_c) / law.m))
             rates.append((law.c + 2 * self.c_c + law.f_c / law.v_eps) / law.m)
         return max(rates)
+
+    def rk4_stepper(self):
+        """A compiled loop: RK4 over both leaves in plain floats with the law's text inlined."""
+        fl, fr = self.expressions
+        im0, im1 = 1.0 / self.laws[0].m, 1.0 / self.laws[1].m
+        source = _RK4_TEMPLATE.format(FL=fl, FR=fr, IM0=repr(im0), IM1=repr(im1))
+        names = {"tanh": math.tanh, "sin": math.sin, "copysign": math.copysign}
+        exec(compile(source, "<rk4 force law>", "exec"), names)  # noqa: S102 (our own text)
+        return names["rk4_run"]
+
+
+# One RK4 step per sub-step; stage states are written into zl, vl, zr, vr, t so that the force
+# law's text applies unchanged. Base acceleration `ab` is given at every half sub-step.
+_RK4_TEMPLATE = """
+def rk4_run(ab, n, n_sub, h, t0, zl, vl, zr, vr):
+    hh = 0.5 * h
+    h6 = h / 6.0
+    out_zl = [zl] * n
+    out_vl = [vl] * n
+    out_zr = [zr] * n
+    out_vr = [vr] * n
+    j = 0
+    for s in range(1, n):
+        for _ in range(n_sub):
+            Zl = zl; Vl = vl; Zr = zr; Vr = vr
+            T = t0 + j * hh
+            a0 = ab[j]; a1 = ab[j + 1]; a2 = ab[j + 2]
+            t = T
+            k1zl = vl; k1zr = vr
+            k1vl = -a0 - ({FL}) * {IM0}
+            k1vr = -a0 - ({FR}) * {IM1}
+            t = T + hh
+            zl = Zl + hh * k1zl; vl = Vl + hh * k1vl; zr = Zr + hh * k1zr; vr = Vr + hh * k1vr
+            k2zl = vl; k2zr = vr
+            k2vl = -a1 - ({FL}) * {IM0}
+            k2vr = -a1 - ({FR}) * {IM1}
+            zl = Zl + hh * k2zl; vl = Vl + hh * k2vl; zr = Zr + hh * k2zr; vr = Vr + hh * k2vr
+            k3zl = vl; k3zr = vr
+            k3vl = -a1 - ({FL}) * {IM0}
+            k3vr = -a1 - ({FR}) * {IM1}
+            t = T + h
+            zl = Zl + h * k3zl; vl = Vl + h * k3vl; zr = Zr + h * k3zr; vr = Vr + h * k3vr
+            k4zl = vl; k4zr = vr
+            k4vl = -a2 - ({FL}) * {IM0}
+            k4vr = -a2 - ({FR}) * {IM1}
+            zl = Zl + h6 * (k1zl + 2.0 * (k2zl + k3zl) + k4zl)
+            vl = Vl + h6 * (k1vl + 2.0 * (k2vl + k3vl) + k4vl)
+            zr = Zr + h6 * (k1zr + 2.0 * (k2zr + k3zr) + k4zr)
+            vr = Vr + h6 * (k1vr + 2.0 * (k2vr + k3vr) + k4vr)
+            j += 2
+        out_zl[s] = zl; out_vl[s] = vl; out_zr[s] = zr; out_vr[s] = vr
+    return out_zl, out_vl, out_zr, out_vr
+"""
 
 
 @dataclass
@@ -319,7 +399,7 @@ def respond(
         steps = up
     elif method == "rk4":
         if n_substeps is None:
-            n_substeps = int(np.clip(math.ceil(law.fastest_rate_rad_s() / (0.5 * fs_hz)), 4, 64))
+            n_substeps = int(np.clip(math.ceil(law.fastest_rate_rad_s() / fs_hz), 4, 64))
         per_fine = max(1, math.ceil(n_substeps / up))
         z, v = _rk4(law, fine, fs_fine, per_fine, z0, v0, t0_s)
         z, v = [zi[::up] for zi in z], [vi[::up] for vi in v]
@@ -374,9 +454,7 @@ def _exact_sdof(m, k, c, u, fs_hz, z0, v0):
     q_in = np.empty((u.size, 2), dtype=complex)
     q_in[0] = inv @ np.array([z0, v0])
     q_in[1:] = w @ inv.T
-    q = np.column_stack(
-        [scipy.signal.lfilter([1.0], [1.0, -lam[j]], q_in[:, j]) for j in range(2)]
-    )
+    q = np.column_stack([scipy.signal.lfilter([1.0], [1.0, -lam[j]], q_in[:, j]) for j in range(2)])
     x = (q @ vec.T).real
     return x[:, 0].copy(), x[:, 1].copy()
 
@@ -384,45 +462,10 @@ def _exact_sdof(m, k, c, u, fs_hz, z0, v0):
 def _rk4(law: ForceLaw, a_b: np.ndarray, fs_hz: float, n_sub: int, z0, v0, t0_s: float):
     """Fixed-step RK4 over both leaves in plain floats; a_b linearly interpolated."""
     n = a_b.size
-    h = 1.0 / (fs_hz * n_sub)
     # base acceleration at every half sub-step (RK4 evaluates at t, t + h/2, t + h)
-    fine_t = np.arange(2 * n_sub * (n - 1) + 1) / (2 * n_sub * fs_hz)
-    ab = np.interp(fine_t, np.arange(n) / fs_hz, a_b).tolist()
-    m0, m1 = law.laws[0].m, law.laws[1].m
-    forces = law.forces
-    z = np.empty((2, n))
-    v = np.empty((2, n))
-    zl, zr = z0
-    vl, vr = v0
-    z[:, 0] = z0
-    v[:, 0] = v0
-    hh = 0.5 * h
-    j = 0  # index into the half-step grid
-    for s in range(1, n):
-        for _ in range(n_sub):
-            t = t0_s + j * hh
-            a0, a1, a2 = ab[j], ab[j + 1], ab[j + 2]
-            f_l, f_r = forces((zl, zr), (vl, vr), t)
-            k1zl, k1vl, k1zr, k1vr = vl, -a0 - f_l / m0, vr, -a0 - f_r / m1
-            f_l, f_r = forces(
-                (zl + hh * k1zl, zr + hh * k1zr), (vl + hh * k1vl, vr + hh * k1vr), t + hh
-            )
-            k2zl, k2vl = vl + hh * k1vl, -a1 - f_l / m0
-            k2zr, k2vr = vr + hh * k1vr, -a1 - f_r / m1
-            f_l, f_r = forces(
-                (zl + hh * k2zl, zr + hh * k2zr), (vl + hh * k2vl, vr + hh * k2vr), t + hh
-            )
-            k3zl, k3vl = vl + hh * k2vl, -a1 - f_l / m0
-            k3zr, k3vr = vr + hh * k2vr, -a1 - f_r / m1
-            f_l, f_r = forces(
-                (zl + h * k3zl, zr + h * k3zr), (vl + h * k3vl, vr + h * k3vr), t + h
-            )
-            k4zl, k4vl = vl + h * k3vl, -a2 - f_l / m0
-            k4zr, k4vr = vr + h * k3vr, -a2 - f_r / m1
-            zl += h / 6 * (k1zl + 2 * k2zl + 2 * k3zl + k4zl)
-            vl += h / 6 * (k1vl + 2 * k2vl + 2 * k3vl + k4vl)
-            zr += h / 6 * (k1zr + 2 * k2zr + 2 * k3zr + k4zr)
-            vr += h / 6 * (k1vr + 2 * k2vr + 2 * k3vr + k4vr)
-            j += 2
-        z[0, s], z[1, s], v[0, s], v[1, s] = zl, zr, vl, vr
-    return [z[0], z[1]], [v[0], v[1]]
+    fine_t = np.arange(2 * n_sub * (n - 1) + 1) / (2 * n_sub)
+    ab = np.interp(fine_t, np.arange(n), a_b).tolist()
+    zl, vl, zr, vr = law.rk4_stepper()(
+        ab, n, n_sub, 1.0 / (fs_hz * n_sub), t0_s, z0[0], v0[0], z0[1], v0[1]
+    )
+    return [np.array(zl), np.array(zr)], [np.array(vl), np.array(vr)]

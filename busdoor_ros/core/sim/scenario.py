@@ -27,8 +27,9 @@ def default_leaves() -> dict[str, LeafParams]:
     """Thesis leaf (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m, f0 = 10.44 Hz) with f0 -/+ 3 %."""
     thesis = LeafParams()
     return {
-        leaf: LeafParams(thesis.m_kg, thesis.k_n_per_m * (1 + sign * DETUNE_REL) ** 2,
-                         thesis.c_ns_per_m)
+        leaf: LeafParams(
+            thesis.m_kg, thesis.k_n_per_m * (1 + sign * DETUNE_REL) ** 2, thesis.c_ns_per_m
+        )
         for leaf, sign in zip(LEAVES, (-1, 1), strict=True)
     }
 
@@ -65,12 +66,16 @@ class Scenario:
                 raise ParameterError(f"Scenario: {what}")
 
         need(self.fs_hz > 0, f"fs_hz must be > 0, got {self.fs_hz}")
-        need(self.base_accel_ms2 is not None or self.duration_s * self.fs_hz >= 16,
-             f"duration_s * fs_hz must give >= 16 samples, got {self.duration_s} s")
+        need(
+            self.base_accel_ms2 is not None or self.duration_s * self.fs_hz >= 16,
+            f"duration_s * fs_hz must give >= 16 samples, got {self.duration_s} s",
+        )
         class_roughness_m3(self.road_class)
         need(self.speed_kmh > 0, f"speed_kmh must be > 0, got {self.speed_kmh}")
-        need(0 < self.body_f_hz < self.fs_hz / 2,
-             f"body_f_hz must be in (0, fs/2), got {self.body_f_hz}")
+        need(
+            0 < self.body_f_hz < self.fs_hz / 2,
+            f"body_f_hz must be in (0, fs/2), got {self.body_f_hz}",
+        )
         need(self.body_zeta > 0, f"body_zeta must be > 0, got {self.body_zeta}")
         need(self.noise_g >= 0 and self.quantum_g >= 0, "noise_g and quantum_g must be >= 0")
         need(set(self.leaves) == set(LEAVES), f"leaves must be {LEAVES}, got {sorted(self.leaves)}")
@@ -115,21 +120,30 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     pre = 0
     if scenario.base_accel_ms2 is None:
         n = int(round(scenario.duration_s * fs))
-        motion = portal_motion(n, fs, scenario.road_class, scenario.speed_kmh, scenario.body_f_hz,
-                               scenario.body_zeta, scenario.lateral_gain,
-                               scenario.longitudinal_gain, rng)
+        motion = portal_motion(
+            n,
+            fs,
+            scenario.road_class,
+            scenario.speed_kmh,
+            scenario.body_f_hz,
+            scenario.body_zeta,
+            scenario.lateral_gain,
+            scenario.longitudinal_gain,
+            rng,
+        )
         pre = min(n, int(round(PREROLL_S * fs)))  # the synthesis is periodic: wrap its tail
     else:
         motion = _external_motion(scenario.base_accel_ms2)
         n = motion.y_ms2.size
     t_ext = (np.arange(-pre, n)) / fs
-    base_ext = np.concatenate([motion.y_ms2[n - pre:], motion.y_ms2]) if pre else motion.y_ms2
+    base_ext = np.concatenate([motion.y_ms2[n - pre :], motion.y_ms2]) if pre else motion.y_ms2
     if scenario.tonal_portal:
         base_ext = base_ext.copy()
         for freq, amp in scenario.tonal_portal:
             base_ext += amp * np.sin(2 * np.pi * freq * t_ext + rng.uniform(0, 2 * np.pi))
-    door = respond(base_ext, fs, scenario.leaves, tuple(scenario.effects),
-                   t0_s=-pre / fs, duration_s=n / fs)
+    door = respond(
+        base_ext, fs, scenario.leaves, tuple(scenario.effects), t0_s=-pre / fs, duration_s=n / fs
+    )
     portal_y = base_ext[pre:]
     sl = slice(pre, None)
     door_y = {leaf: door.accel_ms2[leaf][sl] for leaf in LEAVES}
@@ -144,9 +158,14 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     freq, psd = scipy.signal.welch(portal_y, fs=fs, nperseg=min(n, int(16 * fs)))
     model_psd = None
     if scenario.base_accel_ms2 is None:
-        model_psd = portal_y_psd_model(freq, scenario.road_class, scenario.speed_kmh,
-                                       scenario.body_f_hz, scenario.body_zeta,
-                                       scenario.lateral_gain)
+        model_psd = portal_y_psd_model(
+            freq,
+            scenario.road_class,
+            scenario.speed_kmh,
+            scenario.body_f_hz,
+            scenario.body_zeta,
+            scenario.lateral_gain,
+        )
     excitation_hz = _excitation_hz(scenario, freq, psd)
     truth = Truth(
         leaves=dict(scenario.leaves),
@@ -175,8 +194,14 @@ def _excitation_hz(scenario: Scenario, freq: np.ndarray, psd: np.ndarray) -> flo
     lo, hi = EXCITATION_BAND_HZ
     if scenario.base_accel_ms2 is None and not scenario.tonal_portal:
         fine = np.linspace(lo, hi, 4501)
-        model = portal_y_psd_model(fine, scenario.road_class, scenario.speed_kmh,
-                                   scenario.body_f_hz, scenario.body_zeta, scenario.lateral_gain)
+        model = portal_y_psd_model(
+            fine,
+            scenario.road_class,
+            scenario.speed_kmh,
+            scenario.body_f_hz,
+            scenario.body_zeta,
+            scenario.lateral_gain,
+        )
         return float(fine[np.argmax(model)])
     band = (freq >= lo) & (freq <= hi)
     return float(freq[band][np.argmax(psd[band])]) if band.any() else float("nan")
