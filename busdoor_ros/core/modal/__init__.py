@@ -7,7 +7,13 @@
 - baselines: the thesis' app. A method and Welch + half-power, for comparison
 """
 
-from busdoor_ros.core.modal.analyzer import Analyzer, StreamCounters, WindowResult
+from busdoor_ros.core.modal.analyzer import (
+    Analyzer,
+    StreamCounters,
+    WindowResult,
+    analyze_recording,
+    analyze_whole,
+)
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.modal.sdof import transmissibility
 from busdoor_ros.core.modal.window import (
@@ -26,6 +32,8 @@ __all__ = [
     "FitResult",
     "StreamCounters",
     "WindowResult",
+    "analyze_recording",
+    "analyze_whole",
     "diagnostic_level",
     "estimate_door",
     "fit_transmissibility",

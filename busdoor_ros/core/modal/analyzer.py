@@ -8,7 +8,7 @@ time, so both give the same numbers for the same data.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from busdoor_ros.core.modal.window import (
     estimate_door,
     prepare_channel,
 )
-from busdoor_ros.core.recording import AXES
+from busdoor_ros.core.recording import AXES, Recording, stamps_ns
 
 RATE_PROBE_SAMPLES = 32  # stamps used to derive the sample rate
 LAG_S = 2.0  # estimate anyway once a sensor is this far behind the others
@@ -43,8 +43,9 @@ class StreamCounters:
 @dataclass
 class WindowResult:
     t_end_s: float
-    estimates: dict[str, DoorEstimate]
-    counters: dict[str, StreamCounters] = field(default_factory=dict)
+    estimates: dict[str, DoorEstimate]  # per door sensor
+    counters: dict[str, StreamCounters] = field(default_factory=dict)  # per sensor
+    inputs: dict[str, tuple[str, str]] = field(default_factory=dict)  # sensor -> (quality, reason)
 
 
 class _Channel:
@@ -181,6 +182,11 @@ class Analyzer:
 
     # ------------------------------------------------------------ output
 
+    @property
+    def next_update_ns(self) -> int | None:
+        """Data time of the next estimate (None until the first poll after data)."""
+        return self._next_ns
+
     def poll(self) -> list[WindowResult]:
         """Estimates for every hop boundary that all sensors (or all but laggards) have passed."""
         out = []
@@ -225,7 +231,8 @@ class Analyzer:
         }
         self._last_done_ns = b_ns
         counters = {s: copy.copy(ch.counters) for s, ch in self.channels.items()}
-        return WindowResult(b_ns / 1e9, estimates, counters)
+        inputs = {name: (p.quality, p.reason) for name, p in prepared.items()}
+        return WindowResult(b_ns / 1e9, estimates, counters, inputs)
 
     def _windows(self, b_ns: int) -> dict[str, ChannelWindow]:
         dt_out = self.dt_ns * self.cfg.decimate
@@ -261,3 +268,37 @@ class Analyzer:
             )
             for name, w in grid.items()
         }
+
+
+def analyze_recording(rec: Recording, cfg: AnalyzerConfig, progress=None) -> list[WindowResult]:
+    """Rolling estimates over a Recording, fed hop by hop and sensor by sensor like a live
+    stream (so the numbers equal the node's). progress(fraction) is called after each chunk."""
+    analyzer = Analyzer(cfg)
+    ns = stamps_ns(rec.time_s)
+    accel = {s: rec.accel_ms2(s) for s in cfg.sensors}
+    chunk = max(1, int(round(cfg.hop_s * rec.fs_hz)))
+    results = []
+    for i in range(0, rec.n_samples, chunk):
+        for sensor in cfg.sensors:
+            analyzer.push(sensor, ns[i : i + chunk], accel[sensor][i : i + chunk])
+        results += analyzer.poll()
+        if progress is not None:
+            progress(min(1.0, (i + chunk) / rec.n_samples))
+    return results
+
+
+def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
+    """One estimate over the whole recording (window = its length)."""
+    duration_s = rec.n_samples / rec.fs_hz
+    whole = replace(
+        cfg,
+        window_s=duration_s + 1.0 / rec.fs_hz,
+        hop_s=duration_s + 1.0 / rec.fs_hz,
+        min_window_s=min(cfg.min_window_s, duration_s),
+    )
+    analyzer = Analyzer(whole)
+    ns = stamps_ns(rec.time_s)
+    for sensor in whole.sensors:
+        analyzer.push(sensor, ns, rec.accel_ms2(sensor))
+    return analyzer.flush()
+

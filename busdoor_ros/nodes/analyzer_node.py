@@ -1,0 +1,307 @@
+"""analyzer_node: door accelerometers in, eigenfrequency / damping / excitation out, every hop.
+
+Subscribes /busdoor/<sensor>/imu (sensor_msgs/Imu, m/s^2) and feeds busdoor_ros.core.modal's
+Analyzer, the same object `busdoor analyze` uses. Per door sensor it publishes, stamped with the
+window's end in data time:
+  /busdoor/<door>/f0          geometry_msgs/Vector3Stamped  x = f0 [Hz], y/z = 95 % interval
+  /busdoor/<door>/zeta        geometry_msgs/Vector3Stamped  x = damping ratio [-], y/z = 95 %
+  /busdoor/<door>/excitation  geometry_msgs/Vector3Stamped  x = excitation [Hz], y/z = -3 dB band
+  /busdoor/<door>/spectrum    std_msgs/Float64MultiArray    rows: freq [Hz], door PSD
+                              [(m/s^2)^2/Hz], |transmissibility| portal -> door [-] (NaN if none)
+and /diagnostics (diagnostic_msgs/DiagnosticArray): OK, WARN (f0 outside the baseline band or
+no resonance), ERROR (sensor fault), STALE (no data for stale_timeout_s). No number is
+published when there is no usable signal; the diagnostics say why.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.modal import Analyzer, AnalyzerConfig, WindowResult, diagnostic_level
+from busdoor_ros.core.modal.window import FAULT
+from busdoor_ros.nodes import common
+
+BATCH_SAMPLES = 64  # messages per sensor handed to the core at once (results do not depend on it)
+LEVELS = {
+    "OK": DiagnosticStatus.OK,
+    "WARN": DiagnosticStatus.WARN,
+    "ERROR": DiagnosticStatus.ERROR,
+    "STALE": DiagnosticStatus.STALE,
+}
+
+# name -> (default, description, read_only, range (lo, hi) or None)
+PARAMETERS = {
+    "sensors": (["portal", "left", "right"], "sensors to subscribe (/busdoor/<s>/imu)", True, None),
+    "reference_sensor": ("portal", "sensor used as input (''=output-only)", True, None),
+    "axis": ("y", "analysed axis: x, y or z", True, None),
+    "window_s": (60.0, "analysis window length [s]", True, (1.0, 3600.0)),
+    "hop_s": (1.0, "time between estimates [s] (data time)", True, (0.05, 600.0)),
+    "min_window_s": (20.0, "data needed before the first estimate [s]", True, (1.0, 3600.0)),
+    "fs_hz": (0.0, "sample rate [Hz]; 0 = derive from the stamps", True, (0.0, 100000.0)),
+    "highpass_hz": (
+        0.3,
+        "high-pass corner against gravity and drift [Hz]; 0=off",
+        True,
+        (0.0, 1000.0),
+    ),
+    "highpass_order": (4, "high-pass Butterworth order", True, (1, 12)),
+    "bandpass_hz": ([0.0, 0.0], "optional band-pass (low, high) [Hz]; 0,0 = off", True, None),
+    "bandpass_order": (4, "band-pass Butterworth order (per corner)", True, (1, 12)),
+    "decimate": (1, "decimation factor after an anti-alias low-pass; 1 = none", True, (1, 64)),
+    "search_band_hz": ([5.0, 20.0], "band searched for the eigenfrequency [Hz]", True, None),
+    "excitation_band_hz": ([0.5, 5.0], "band of the excitation peak [Hz]", True, None),
+    "input_model": ("continuous", "portal between samples: continuous | foh", True, None),
+    "clip_level_ms2": (2.0 * 9.80665, "|a| counted as clipped [m/s^2]", True, (0.0, 10000.0)),
+    "max_gap_fraction": (
+        0.02,
+        "missing share of a window that makes it unusable",
+        True,
+        (0.0, 1.0),
+    ),
+    "baseline_f0_hz": (
+        10.44,
+        "healthy eigenfrequency [Hz]; 0 = no drift check",
+        False,
+        (0.0, 1000.0),
+    ),
+    "f0_warn_band_rel": (0.05, "WARN when |f0 - baseline| > this x baseline", False, (0.0, 1.0)),
+    "stale_timeout_s": (
+        3.0,
+        "STALE after this long without messages [s] (wall time)",
+        False,
+        (0.1, 3600.0),
+    ),
+}
+
+
+class AnalyzerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("analyzer_node", **kwargs)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for name, (default, text, read_only, rng) in PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(default, text, read_only, rng))
+        self.cfg = self._config()
+        self.analyzer = Analyzer(self.cfg)
+        self.history: collections.deque[WindowResult] = collections.deque(maxlen=10000)
+        self.bad_messages = 0
+        self._pending = {s: [] for s in self.cfg.sensors}
+        self._last_rx_s = {s: None for s in self.cfg.sensors}
+        self._stale_reported: set[str] = set()
+        self._pub = {}
+        for door in self.cfg.doors:
+            self._pub[door] = {
+                "f0": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/f0", 10),
+                "zeta": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/zeta", 10),
+                "excitation": self.create_publisher(
+                    Vector3Stamped, f"/busdoor/{door}/excitation", 10
+                ),
+                "spectrum": self.create_publisher(
+                    Float64MultiArray, f"/busdoor/{door}/spectrum", 10
+                ),
+            }
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        for sensor in self.cfg.sensors:
+            self.create_subscription(
+                Imu,
+                common.imu_topic(sensor),
+                lambda msg, s=sensor: self._on_imu(s, msg),
+                common.ANALYSIS_QOS,
+            )
+        self.create_timer(1.0, self._check_stale)
+        self.get_logger().info(
+            f"analyzing {', '.join(self.cfg.doors)} (reference {self.cfg.reference or 'none'}), "
+            f"window {self.cfg.window_s:g} s, hop {self.cfg.hop_s:g} s"
+        )
+
+    # ---------------------------------------------------------------- parameters
+
+    def _config(self) -> AnalyzerConfig:
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        band = tuple(float(v) for v in p["bandpass_hz"])
+        try:
+            return AnalyzerConfig(
+                sensors=tuple(p["sensors"]),
+                reference=p["reference_sensor"],
+                axis=p["axis"],
+                window_s=p["window_s"],
+                hop_s=p["hop_s"],
+                min_window_s=min(p["min_window_s"], p["window_s"]),
+                fs_hz=p["fs_hz"],
+                highpass_hz=p["highpass_hz"],
+                highpass_order=p["highpass_order"],
+                bandpass_hz=None if band == (0.0, 0.0) else band,
+                bandpass_order=p["bandpass_order"],
+                decimate=p["decimate"],
+                search_band_hz=tuple(p["search_band_hz"]),
+                excitation_band_hz=tuple(p["excitation_band_hz"]),
+                input_model=p["input_model"],
+                clip_level_ms2=p["clip_level_ms2"],
+                max_gap_fraction=p["max_gap_fraction"],
+            )
+        except (ParameterError, TypeError, ValueError) as exc:
+            raise ParameterError(f"analyzer_node: {exc}") from None
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for param in params:
+            value = param.value
+            is_band = param.name in ("search_band_hz", "excitation_band_hz", "bandpass_hz")
+            if is_band and (len(value) != 2 or (value[0] >= value[1] and any(value))):
+                return SetParametersResult(
+                    successful=False, reason=f"{param.name} needs [low, high], low < high"
+                )
+            if param.name == "axis" and value not in ("x", "y", "z"):
+                return SetParametersResult(successful=False, reason="axis must be x, y or z")
+            if param.name == "input_model" and value not in ("continuous", "foh"):
+                return SetParametersResult(
+                    successful=False, reason="input_model must be continuous or foh"
+                )
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------- input
+
+    def _on_imu(self, sensor: str, msg: Imu) -> None:
+        try:
+            a = msg.linear_acceleration
+            stamp = common.ns_from_time(msg.header.stamp)
+            pending = self._pending[sensor]
+            pending.append((stamp, a.x, a.y, a.z))
+            self._last_rx_s[sensor] = time.monotonic()
+            due = self.analyzer.next_update_ns
+            if len(pending) >= BATCH_SAMPLES or (due is not None and stamp >= due) or due is None:
+                self._flush_and_poll()
+        except (BusdoorError, ValueError, IndexError, FloatingPointError) as exc:
+            self.bad_messages += 1
+            self.get_logger().error(f"{sensor}: message dropped: {exc}", throttle_duration_sec=5.0)
+
+    def _flush_and_poll(self) -> None:
+        for sensor, pending in self._pending.items():
+            if pending:
+                rows = np.array(pending, dtype=np.float64)
+                stamps = np.array([row[0] for row in pending], dtype=np.int64)
+                pending.clear()
+                self.analyzer.push(sensor, stamps, rows[:, 1:])
+        for result in self.analyzer.poll():
+            self.history.append(result)
+            self._publish(result)
+
+    # ---------------------------------------------------------------- output
+
+    def _publish(self, result: WindowResult) -> None:
+        stamp = common.time_from_ns(int(round(result.t_end_s * 1e9)))
+        baseline = self.get_parameter("baseline_f0_hz").value
+        band_rel = self.get_parameter("f0_warn_band_rel").value
+        statuses = []
+        for door, est in result.estimates.items():
+            pubs, frame = self._pub[door], common.frame_id(door)
+            if est.has_estimate:
+                pubs["f0"].publish(_vector(stamp, frame, est.f0_hz, est.f0_hz_ci95))
+                pubs["zeta"].publish(_vector(stamp, frame, est.zeta, est.zeta_ci95))
+            if est.excitation_hz is not None:
+                pubs["excitation"].publish(
+                    _vector(stamp, frame, est.excitation_hz, est.excitation_hz_ci95)
+                )
+            if est.spectrum is not None:
+                pubs["spectrum"].publish(_spectrum(est.spectrum))
+            level = diagnostic_level(est, baseline, band_rel)
+            if level == "WARN" and est.has_estimate:
+                text = f"f0 {est.f0_hz:.3f} Hz outside {baseline:g} Hz +- {100 * band_rel:g} %"
+            elif est.has_estimate:
+                text = f"f0 {est.f0_hz:.3f} Hz, zeta {est.zeta:.4f} ({est.quality})"
+            else:
+                text = f"no estimate: {est.reason}"
+            values = {k: v for k, v in est.as_dict().items() if k != "sensor"}
+            values.update(vars(result.counters[door]))
+            statuses.append(_status(door, level, text, values))
+        ref = self.cfg.reference
+        if ref:
+            quality, reason = result.inputs.get(ref, ("", ""))
+            level = "ERROR" if quality == FAULT else "OK"
+            statuses.append(_status(ref, level, reason or "input OK", vars(result.counters[ref])))
+        self._send(stamp, statuses)
+
+    def _check_stale(self) -> None:
+        now = time.monotonic()
+        timeout = self.get_parameter("stale_timeout_s").value
+        statuses = []
+        for sensor, last in self._last_rx_s.items():
+            if last is None or now - last > timeout:
+                since = "never" if last is None else f"for {now - last:.1f} s"
+                statuses.append(
+                    _status(sensor, "STALE", f"no data on {common.imu_topic(sensor)} ({since})", {})
+                )
+        if statuses:
+            self._send(self.get_clock().now().to_msg(), statuses)
+
+    def _send(self, stamp, statuses) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = stamp
+        msg.status = statuses
+        self._diagnostics.publish(msg)
+
+
+def _descriptor(default, text, read_only, rng) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=text, read_only=read_only)
+    if rng is not None and isinstance(default, float):
+        desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
+    elif rng is not None and isinstance(default, int):
+        desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
+    return desc
+
+
+def _vector(stamp, frame: str, value: float, ci) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    msg.vector.x = float(value)
+    msg.vector.y, msg.vector.z = (float(ci[0]), float(ci[1])) if ci else (np.nan, np.nan)
+    return msg
+
+
+def _spectrum(spec) -> Float64MultiArray:
+    n = spec.freq_hz.size
+    trans = spec.transmissibility
+    gain = np.abs(trans) if trans is not None else np.full(n, np.nan)
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label="freq_hz,psd_m2s4_per_hz,transmissibility", size=3, stride=3 * n),
+        MultiArrayDimension(label="bin", size=n, stride=n),
+    ]
+    msg.data = np.concatenate([spec.freq_hz, spec.psd, gain]).tolist()
+    return msg
+
+
+def _status(sensor: str, level: str, message: str, values: dict) -> DiagnosticStatus:
+    status = DiagnosticStatus()
+    status.level = LEVELS[level]
+    status.name = f"busdoor analyzer: {sensor}"
+    status.hardware_id = common.frame_id(sensor)
+    status.message = message
+    status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
+    return status
+
+
+def _text(value) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    return "" if value is None else str(value)
+
+
+def main(args=None) -> None:
+    common.run(AnalyzerNode, args)
