@@ -227,9 +227,8 @@ def _variants(name, data: GapData, rows, base: Fit):
                     lambda th, g: ({"k_stop_n_per_m": float(m * th[0]), "gap_m": g},
                                    th[0] > 0)), 2
         elif name == "stiffness_drift":
-            duration = data.duration_s
 
-            def drift(r, leaf_on=on):
+            def drift(r, leaf_on=on, duration=data.duration_s):
                 # k(t) = k (1 + dk_rel t / T): the term k dk_rel (t/T) z / m, k/m from the baseline
                 b = np.mean([base.b_z[leaf] for leaf in leaf_on])
                 return (b * r["t"] / duration * r["z"])[:, None]

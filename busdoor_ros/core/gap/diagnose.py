@@ -129,7 +129,8 @@ class Diagnosis:
             "units": {"gap": "held-out residual energy / door y energy (0.5 Hz - Nyquist)",
                       "params": "SI, names carry units; mass assumed"},
             "held_out_s": [list(b) for b in self.split.held_out_s()],
-            "train_s": [[i0 / self.split.fs_hz, i1 / self.split.fs_hz] for i0, i1 in self.split.train],
+            "train_s": [[i0 / self.split.fs_hz, i1 / self.split.fs_hz]
+                        for i0, i1 in self.split.train],
             "unmodelled_axes": self.axes,
             "decision": {"rule": "cross-validated margin", "margin_rel": self.settings.margin_rel,
                          "min_block_wins": _min_wins(self.split),
@@ -143,12 +144,21 @@ def _min_wins(split: BlockSplit) -> int:
     return max(1, len(split.held_out) - 1)
 
 
-def predict(fit: Fit, data: GapData) -> dict[str, np.ndarray]:
-    """Door y accelerations the fitted model gives for the measured portal motion."""
-    return simulate_model(fit, data).accel_ms2
+def predict(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0) -> dict:
+    """Door y accelerations the fitted model gives for the measured portal motion on each
+    held-out block, simulated from rest warm_s before the block (the door forgets its initial
+    state in ~0.25 s); NaN elsewhere."""
+    warm = int(round(warm_s * data.fs_hz))
+    out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
+    for i0, i1 in split.held_out:
+        start = max(0, i0 - warm)
+        resp = simulate_model(fit, data, start, i1)
+        for d in data.doors:
+            out[d][start:i1] = resp.accel_ms2[d]
+    return out
 
 
-def simulate_model(fit: Fit, data: GapData):
+def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
     """The simulator's door integrator (respond) with the fitted leaves and effect; door names
     mapped onto the simulator's leaves. Returns the DoorResponse keyed by door name."""
     names = dict(zip(data.doors, LEAVES, strict=False))
@@ -159,8 +169,8 @@ def simulate_model(fit: Fit, data: GapData):
     effects = []
     for e in fit.sim_effects():
         effects.append(type(e)(e.name, dict(e.params), tuple(names[d] for d in e.leaves)))
-    resp = respond(data.portal_ms2, data.fs_hz, sim_leaves, tuple(effects),
-                   t0_s=0.0, duration_s=data.duration_s)
+    resp = respond(data.portal_ms2[i0:i1], data.fs_hz, sim_leaves, tuple(effects),
+                   t0_s=i0 / data.fs_hz, duration_s=data.duration_s)
     for table in (resp.z_m, resp.v_m_per_s, resp.accel_ms2):
         for d in data.doors:
             table[d] = table.pop(names[d]) if d != names[d] else table[d]
@@ -200,7 +210,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     for name in settings.candidates:
         fit = fit_candidate(name, data, split, base, states)
         if fit.feasible:
-            res = metrics.residual(data, predict(fit, data), split)
+            res = metrics.residual(data, predict(fit, data, split), split)
             gap, blocks = res.gap(), res.block_energies(split)
             residuals[name] = res
         else:

@@ -43,11 +43,21 @@ class Residual:
         ])
 
 
-def residual(data: GapData, predicted_ms2: dict[str, np.ndarray], split: BlockSplit) -> Residual:
-    r, ref = {}, {}
-    for leaf in data.doors:
-        ref[leaf] = highpass(data.accel_ms2[leaf], data.fs_hz, BAND_LO_HZ)
-        r[leaf] = highpass(data.accel_ms2[leaf] - predicted_ms2[leaf], data.fs_hz, BAND_LO_HZ)
+def residual(
+    data: GapData, predicted_ms2: dict[str, np.ndarray], split: BlockSplit, warm_s: float = 2.0
+) -> Residual:
+    """Residual and reference per held-out block, each high-passed over the block and the warm_s
+    before it (the span a held-out prediction is simulated over); zero outside the blocks."""
+    warm = int(round(warm_s * data.fs_hz))
+    r = {leaf: np.zeros(data.n_samples) for leaf in data.doors}
+    ref = {leaf: np.zeros(data.n_samples) for leaf in data.doors}
+    for i0, i1 in split.held_out:
+        start = max(0, i0 - warm)
+        for leaf in data.doors:
+            a = data.accel_ms2[leaf][start:i1]
+            ref[leaf][i0:i1] = highpass(a, data.fs_hz, BAND_LO_HZ)[i0 - start:]
+            e = a - predicted_ms2[leaf][start:i1]
+            r[leaf][i0:i1] = highpass(e, data.fs_hz, BAND_LO_HZ)[i0 - start:]
     return Residual(r, ref, split.mask("held_out"))
 
 
@@ -69,11 +79,13 @@ def splits(
             f_hz, p = welch(seg, fs=fs, nperseg=min(seg.size, int(4 * fs)))
             inband = f_hz >= BAND_LO_HZ
             p_share = p[inband] / (np.sum(p[inband]) + 1e-300)
-            idx = np.clip(np.searchsorted(edges, f_hz[inband], side="right") - 1, 0, band_e.size - 1)
+            idx = np.searchsorted(edges, f_hz[inband], side="right") - 1
+            idx = np.clip(idx, 0, band_e.size - 1)
             np.add.at(band_e, idx, float(np.sum(seg**2)) * p_share)
     band_share = band_e / (band_e.sum() + 1e-300)
     out["band"] = [
-        _part("band", [float(edges[i]), float(min(edges[i + 1], fs / 2))], "Hz", s, s * total / ref_energy)
+        _part("band", [float(edges[i]), float(min(edges[i + 1], fs / 2))], "Hz", s,
+              s * total / ref_energy)
         for i, s in enumerate(band_share)
     ]
 

@@ -1,0 +1,207 @@
+"""gap_node: the sim-to-real gap on a rolling window, live.
+
+Subscribes /busdoor/<sensor>/imu (portal and the door leaves), keeps the last window_s of
+samples that arrived for every sensor (matched by header stamp), and every update_period_s runs
+the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker thread, so the
+subscriptions never stall. Publishes
+
+  /busdoor/gap/value      std_msgs/Float64          held-out gap of the baseline (0 = perfect)
+  /busdoor/gap/after      std_msgs/Float64          ... with the best-ranked effect added
+  /busdoor/gap/effect     std_msgs/String           the chosen effect name ('none' if none)
+  /busdoor/gap/band       geometry_msgs/Vector3Stamped  x, y = the band (Hz) holding most of
+                                                     the gap, z = its share
+  /diagnostics            diagnostic_msgs/DiagnosticArray  'busdoor gap': OK (none), WARN (an
+                                                     effect named), ERROR (diagnosis failed);
+                                                     key/values: effect, gaps, where entries
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64, String
+
+from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.gap import Settings, diagnose
+from busdoor_ros.core.recording import Recording, time_s_from_ns
+from busdoor_ros.nodes import common
+
+HARDWARE_ID = "busdoor_gap"
+
+
+def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi)]
+
+
+class GapNode(Node):
+    """Rolling-window gap diagnosis; `last` holds the latest Diagnosis, `runs` counts them."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("gap_node", **kwargs)
+        ro = {"read_only": True}
+        self.declare_parameter("sensors", ["portal", "left", "right"], ParameterDescriptor(
+            description="portal first, then the door leaves (topics /busdoor/<sensor>/imu)", **ro))
+        self.declare_parameter("window_s", 60.0, ParameterDescriptor(
+            description="length of the rolling window in s", floating_point_range=_float_range(
+                20.0, 3600.0)))
+        self.declare_parameter("min_window_s", 30.0, ParameterDescriptor(
+            description="first diagnosis once this many s of data are in the window",
+            floating_point_range=_float_range(20.0, 3600.0)))
+        self.declare_parameter("update_period_s", 10.0, ParameterDescriptor(
+            description="wall time between diagnoses in s",
+            floating_point_range=_float_range(0.1, 3600.0)))
+        self.declare_parameter("n_blocks", 6, ParameterDescriptor(
+            description="interleaved train / held-out blocks per window (even number)",
+            integer_range=[IntegerRange(from_value=2, to_value=40, step=2)]))
+        self.declare_parameter("margin_rel", Settings.margin_rel, ParameterDescriptor(
+            description="relative held-out improvement an effect must reach to be named",
+            floating_point_range=_float_range(0.0, 0.99)))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._check(self._params())
+        self.sensors = tuple(self.get_parameter("sensors").value)
+        self._buffers: dict[str, deque] = {s: deque() for s in self.sensors}
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._pending = None  # (Diagnosis | None, error | None) handed from the worker
+        self._last_run = -np.inf
+        self.last = None
+        self.runs = 0
+        self.error: str | None = None
+        for s in self.sensors:
+            self.create_subscription(Imu, common.imu_topic(s),
+                                     lambda msg, s=s: self._on_imu(s, msg), common.ANALYSIS_QOS)
+        self._pub_value = self.create_publisher(Float64, "/busdoor/gap/value", 10)
+        self._pub_after = self.create_publisher(Float64, "/busdoor/gap/after", 10)
+        self._pub_effect = self.create_publisher(String, "/busdoor/gap/effect", 10)
+        self._pub_band = self.create_publisher(Vector3Stamped, "/busdoor/gap/band", 10)
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(0.2, self._tick)
+
+    # -- parameters
+    def _params(self) -> dict:
+        names = ("window_s", "min_window_s", "update_period_s", "n_blocks", "margin_rel")
+        return {n: self.get_parameter(n).value for n in names}
+
+    @staticmethod
+    def _check(p: dict) -> str | None:
+        if p["min_window_s"] > p["window_s"]:
+            return f"min_window_s ({p['min_window_s']}) must not exceed window_s ({p['window_s']})"
+        if p["n_blocks"] % 2:
+            return f"n_blocks must be even, got {p['n_blocks']}"
+        return None
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        p = self._params()
+        p.update({q.name: q.value for q in params})
+        reason = self._check(p)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
+
+    # -- data
+    def _on_imu(self, sensor: str, msg: Imu) -> None:
+        buf = self._buffers[sensor]
+        buf.append((common.ns_from_time(msg.header.stamp), common.imu_accel(msg)))
+        keep_ns = int(self.get_parameter("window_s").value * 1.2e9)
+        while buf and buf[-1][0] - buf[0][0] > keep_ns:
+            buf.popleft()
+
+    def window(self) -> Recording | None:
+        """The aligned samples of the last window_s, or None when not enough."""
+        stamps = None
+        tables = {}
+        for s in self.sensors:
+            rows = dict(self._buffers[s])
+            tables[s] = rows
+            stamps = set(rows) if stamps is None else stamps & set(rows)
+        if not stamps or len(stamps) < 2:
+            return None
+        ns = np.array(sorted(stamps), dtype=np.int64)
+        ns = ns[ns >= ns[-1] - int(self.get_parameter("window_s").value * 1e9)]
+        t = time_s_from_ns(ns)
+        if t[-1] - t[0] < self.get_parameter("min_window_s").value:
+            return None
+        accel = {s: np.array([tables[s][k] for k in ns]) for s in self.sensors}
+        return Recording(t - t[0], accel, "m/s^2", "gap_node window")
+
+    # -- diagnosis
+    def _tick(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, None
+        if pending is not None:
+            self._publish(*pending)
+        busy = self._worker is not None and self._worker.is_alive()
+        now = time.monotonic()
+        if busy or now - self._last_run < self.get_parameter("update_period_s").value:
+            return
+        rec = self.window()
+        if rec is None:
+            return
+        self._last_run = now
+        p = self._params()
+        settings = Settings(n_blocks=int(p["n_blocks"]), margin_rel=float(p["margin_rel"]))
+        self._worker = threading.Thread(target=self._run, args=(rec, settings), daemon=True)
+        self._worker.start()
+
+    def _run(self, rec: Recording, settings: Settings) -> None:
+        try:
+            result = (diagnose(rec, settings=settings), None)
+        except BusdoorError as exc:
+            result = (None, str(exc))
+        except Exception as exc:  # noqa: BLE001 - a node reports, never dies on bad data
+            result = (None, f"{type(exc).__name__}: {exc}")
+        with self._lock:
+            self._pending = result
+
+    def _publish(self, diag, error: str | None) -> None:
+        status = DiagnosticStatus(name="busdoor gap", hardware_id=HARDWARE_ID)
+        if error is not None:
+            self.error = error
+            self.get_logger().error(f"gap diagnosis failed: {error}")
+            status.level = DiagnosticStatus.ERROR
+            status.message = error
+        else:
+            self.last, self.error = diag, None
+            self.runs += 1
+            self._pub_value.publish(Float64(data=float(diag.gap_before)))
+            self._pub_after.publish(Float64(data=float(diag.gap_after)))
+            self._pub_effect.publish(String(data=diag.effect))
+            bands = [w for w in diag.where if w["kind"] == "band"]
+            if bands:
+                band = Vector3Stamped()
+                band.header.stamp = self.get_clock().now().to_msg()
+                band.header.frame_id = common.frame_id("portal")
+                band.vector.x, band.vector.y = (float(v) for v in bands[0]["range"])
+                band.vector.z = float(bands[0]["share"])
+                self._pub_band.publish(band)
+            status.level = DiagnosticStatus.OK if diag.effect == "none" else DiagnosticStatus.WARN
+            status.message = (f"effect {diag.effect}: gap {diag.gap_before:.3g} -> "
+                              f"{diag.gap_after:.3g}")
+            values = [("effect", diag.effect), ("gap_before", f"{diag.gap_before:.6g}"),
+                      ("gap_after", f"{diag.gap_after:.6g}"),
+                      ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
+            for c in diag.ranking:
+                values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))
+            for w in diag.where:
+                rng = w["range"] if isinstance(w["range"], str) else \
+                    f"{w['range'][0]:.4g}-{w['range'][1]:.4g} {w['unit']}"
+                values.append((f"where {w['kind']} {rng}", f"{100 * w['share']:.1f} %"))
+            status.values = [KeyValue(key=k, value=v) for k, v in values]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+
+def main(args=None) -> None:
+    common.run(GapNode, args)
