@@ -26,6 +26,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [f"{n} = {PACKAGE}.nodes.{n}:main" for n in NODES]
-        + [f"busdoor = {PACKAGE}.cli:main"],
+        + [f"busdoor = {PACKAGE}.cli:main", f"graph = {PACKAGE}.graph:main"],
     },
 )

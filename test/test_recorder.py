@@ -193,3 +193,44 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
     assert ros_graph.spin_until(lambda: again.done, 20.0)
     assert ros_graph.spin_until(lambda: len(listener.stamps) == recs[1].n_samples, 5.0)
     np.testing.assert_array_equal(np.array(listener.stamps) / 1e9, recs[1].time_s)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM"])  # SIGINT takes the same path (rclpy's handler)
+def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig):
+    """`graph` as systemd runs it: stopped by a signal, the open split is closed, nothing lost."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    n = int(2 * FS_HZ)
+    rec = Recording(np.arange(n) / FS_HZ, {s: np.full((n, 3), 0.01) for s in SENSORS}, "g")
+    write_csv(rec, tmp_path / "in.csv")
+    bags = tmp_path / "bags"
+    config = tmp_path / "graph.yaml"
+    config.write_text(f"""
+busdoor_graph:
+  ros__parameters: {{source: replay, nodes: [recorder_node], threads: 2}}
+replay_node:
+  ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 0.0}}
+recorder_node:
+  ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true}}
+""")
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    command = [sys.executable, "-m", "busdoor_ros.graph", "--config", str(config)]
+    proc = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and "done; published" not in proc.stdout.readline():
+            pass
+        time.sleep(0.5)  # the last messages reach the recorder
+        assert list((bags / PARTIAL_DIR).iterdir())  # a split is open
+        proc.send_signal(getattr(signal, sig))
+        assert proc.wait(timeout=15) == 0
+    finally:
+        proc.kill()
+    (split,) = _closed(bags)
+    assert read_recording(split).n_samples == n
+    assert not list((bags / PARTIAL_DIR).iterdir())

@@ -1,0 +1,204 @@
+"""`graph`: the whole suite in one process, one MultiThreadedExecutor, one YAML file.
+
+The YAML is a plain ROS 2 parameter file (each node reads its own `<node>: ros__parameters:`
+section, so the same file serves `ros2 run ... --ros-args --params-file`), plus a section
+`busdoor_graph` saying what runs:
+
+    busdoor_graph:
+      ros__parameters:
+        source: driver               # driver | replay
+        drivers: [driver_left]       # driver node names, one per serial port, own sections
+        nodes: [analyzer_node, model_node, gap_node, recorder_node]
+        threads: 4                   # executor threads (0 = one per CPU)
+        exit_when_done: false        # replay source: shut down once the replay has finished
+
+A node listed but not installed in this build is skipped with a warning. SIGINT and SIGTERM
+shut the executor down; every node is then destroyed in reverse order of creation, which
+closes the recorder's open split, so a stopped service loses nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from busdoor_ros.core.errors import ParameterError
+
+GRAPH_SECTION = "busdoor_graph"
+NODE_CLASSES = {  # node kind -> "module:Class"
+    "replay_node": "busdoor_ros.nodes.replay_node:ReplayNode",
+    "driver_node": "busdoor_ros.nodes.driver_node:DriverNode",
+    "analyzer_node": "busdoor_ros.nodes.analyzer_node:AnalyzerNode",
+    "model_node": "busdoor_ros.nodes.model_node:ModelNode",
+    "gap_node": "busdoor_ros.nodes.gap_node:GapNode",
+    "recorder_node": "busdoor_ros.nodes.recorder_node:RecorderNode",
+}
+DEFAULTS = {
+    "source": "replay",
+    "drivers": ["driver_node"],
+    "nodes": ["analyzer_node", "model_node", "gap_node", "recorder_node"],
+    "threads": 4,
+    "exit_when_done": False,
+}
+
+
+def default_config() -> Path:
+    """config/graph.yaml of the installed package (colcon or pip), else of the source tree."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory("busdoor_ros")) / "config")
+    except Exception:  # not in an ament index (plain venv)
+        pass
+    candidates += [
+        Path(sys.prefix) / "share/busdoor_ros/config",
+        Path(__file__).parents[1] / "config",
+    ]
+    for directory in candidates:
+        if (directory / "graph.yaml").exists():
+            return directory / "graph.yaml"
+    raise ParameterError(f"no graph.yaml in {[str(c) for c in candidates]}; pass --config")
+
+
+def load_plan(config: Path, source: str | None = None) -> dict:
+    """The busdoor_graph section of `config`, defaults filled in and checked."""
+    try:
+        document = yaml.safe_load(config.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f"{config}: cannot read the graph config ({exc})") from None
+    section = (document.get(GRAPH_SECTION) or {}).get("ros__parameters") or {}
+    unknown = set(section) - set(DEFAULTS)
+    if unknown:
+        raise ParameterError(f"{config}: {GRAPH_SECTION}: unknown key(s) {sorted(unknown)}")
+    plan = {**DEFAULTS, **section}
+    if source:
+        plan["source"] = source
+    if plan["source"] not in ("replay", "driver"):
+        raise ParameterError(f"{config}: {GRAPH_SECTION}.source must be replay or driver")
+    for kind in plan["nodes"]:
+        if kind not in NODE_CLASSES or kind in ("replay_node", "driver_node"):
+            raise ParameterError(f"{config}: {GRAPH_SECTION}.nodes: {kind!r} is not a node kind")
+    return plan
+
+
+def _node_class(kind: str):
+    module_name, class_name = NODE_CLASSES[kind].split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        return None
+    return getattr(module, class_name)
+
+
+class Graph:
+    """The nodes of a plan on one context and one MultiThreadedExecutor."""
+
+    def __init__(self, plan: dict, context, logger=None) -> None:
+        from rclpy.executors import MultiThreadedExecutor
+
+        self.plan, self.context = plan, context
+        threads = plan["threads"] or os.cpu_count()
+        self.executor = MultiThreadedExecutor(num_threads=threads, context=context)
+        self.nodes: list = []
+        self.skipped: list[str] = []
+        self.source = None
+        try:
+            if plan["source"] == "replay":
+                self.source = self._add("replay_node")
+            else:
+                for name in plan["drivers"]:
+                    self._add("driver_node", node_name=name)
+            for kind in plan["nodes"]:
+                self._add(kind)
+        except BaseException:
+            self.close()
+            raise
+
+    def _add(self, kind: str, **kwargs):
+        cls = _node_class(kind)
+        if cls is None:
+            self.skipped.append(kind)
+            return None
+        node = cls(context=self.context, **kwargs)
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def node(self, name: str):
+        return next((n for n in self.nodes if n.get_name() == name), None)
+
+    def replay_done(self) -> bool:
+        return bool(self.source is not None and getattr(self.source, "done", False))
+
+    def spin(self, stop=lambda: False, drain_s: float = 1.0) -> None:
+        """Spin until the context shuts down (signal) or stop() is true, then drain_s more."""
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            while self.context.ok() and not stop():
+                self.executor.spin_once(timeout_sec=0.1)
+            deadline = time.monotonic() + drain_s
+            while self.context.ok() and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+
+    def close(self) -> None:
+        """Destroy every node, newest first (the recorder closes its split), then the executor."""
+        self.executor.shutdown(timeout_sec=2.0)
+        for node in reversed(self.nodes):
+            node.destroy_node()
+        self.nodes.clear()
+
+
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="graph", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", type=Path, help="graph YAML (default: the package's)")
+    parser.add_argument("--source", choices=("replay", "driver"), help="override the config's")
+    args = parser.parse_args(remove_ros_args(args=["graph", *argv])[1:])
+    try:
+        config = args.config or default_config()
+        plan = load_plan(config, args.source)
+    except ParameterError as exc:
+        print(f"graph: error: {exc}", file=sys.stderr)
+        return 2
+    ros_args = argv[argv.index("--ros-args") + 1 :] if "--ros-args" in argv else []
+    # SIGINT and SIGTERM: rclpy's handlers shut the context down, spin() returns, close() runs.
+    rclpy.init(args=["graph", "--ros-args", "--params-file", str(config), *ros_args])
+    context = rclpy.get_default_context()
+    graph = None
+    try:
+        graph = Graph(plan, context)
+        log = graph.nodes[0].get_logger() if graph.nodes else None
+        if log:
+            running = ", ".join(n.get_name() for n in graph.nodes)
+            log.info(f"graph from {config}: {running}; {plan['threads'] or 'all'} threads")
+            if graph.skipped:
+                log.warning(f"not in this build, skipped: {', '.join(graph.skipped)}")
+        stop = graph.replay_done if plan["exit_when_done"] else (lambda: False)
+        graph.spin(stop)
+    except (ValueError, ParameterError) as exc:  # a node refused its parameters
+        print(f"graph: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if graph is not None:
+            graph.close()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
