@@ -1,0 +1,147 @@
+"""Graph test: the bundled sample replayed through analyzer_node in-process.
+
+The node's estimates equal `busdoor analyze`'s core (analyze_recording) for the same data, its
+topics carry them stamped with the data's time, and they match the simulator's ground truth.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from busdoor_ros.core.bags import read_recording
+from busdoor_ros.core.modal import AnalyzerConfig, analyze_recording
+
+STOP_S = 24.0  # replay this much of the sample (the replay runs ~200 rows/s on 2 busy cores)
+PARAMS = {"window_s": 16.0, "min_window_s": 12.0, "hop_s": 1.0}
+SAMPLE_SEED = 20260213  # tools/make_sample.py
+
+
+def _truth_if_current(rec):
+    """The simulator's truth for the bundled sample, or None if the sample predates the sim."""
+    from busdoor_ros.core.sim import Scenario, simulate
+
+    sim = simulate(Scenario(), seed=SAMPLE_SEED)
+    n = rec.n_samples
+    same = all(
+        np.allclose(sim.recording.accel[s][:n], rec.in_units("g").accel[s], atol=1e-9)
+        for s in rec.sensors
+    )
+    return sim.truth if same else None
+
+
+def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
+    from busdoor_ros.nodes.replay_node import ReplayNode
+
+    ctx = ros_graph.context
+    analyzer = ros_graph.add(
+        AnalyzerNode(
+            context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMS.items()]
+        )
+    )
+    listener = ros_graph.add(Node("analyzer_listener", context=ctx))
+    got = {"f0": [], "zeta": [], "diag": []}
+    listener.create_subscription(Vector3Stamped, "/busdoor/left/f0", got["f0"].append, 100)
+    listener.create_subscription(Vector3Stamped, "/busdoor/left/zeta", got["zeta"].append, 100)
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    listener.create_subscription(DiagnosticArray, "/diagnostics", got["diag"].append, 100)
+    replay = ros_graph.add(
+        ReplayNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("recording", value=str(bundled_sample.csv)),
+                Parameter("rate_factor", value=0.0),
+                Parameter("stop_s", value=STOP_S),
+            ],
+        )
+    )
+    assert ros_graph.spin_until(lambda: replay.done, timeout_s=120.0), "replay did not finish"
+    assert replay.error is None
+    n_expected = int(STOP_S) - 1  # boundaries 1 .. 23 s; 24 s needs a sample at or after it
+    ros_graph.spin_until(lambda: len(analyzer.history) >= n_expected, timeout_s=10.0)
+    ros_graph.spin_for(0.3)
+
+    # Same data through the CLI's core: the same numbers.
+    rec = read_recording(bundled_sample.csv).select(0.0, STOP_S)
+    cfg = AnalyzerConfig(**PARAMS)
+    offline = analyze_recording(rec, cfg)
+    node = list(analyzer.history)
+    assert [r.t_end_s for r in node] == [r.t_end_s for r in offline]
+    assert len(node) == n_expected
+    with_estimates = 0
+    for a, b in zip(node, offline, strict=True):
+        for door in cfg.doors:
+            ea, eb = a.estimates[door], b.estimates[door]
+            assert (ea.quality, ea.has_estimate) == (eb.quality, eb.has_estimate)
+            if ea.has_estimate:
+                with_estimates += 1
+                for key in ("f0_hz", "zeta", "excitation_hz"):
+                    assert getattr(ea, key) == pytest.approx(getattr(eb, key), rel=1e-9)
+    assert with_estimates >= 2 * (n_expected - 12)
+    for result in node:
+        assert all(c.gaps == 0 and c.duplicates == 0 for c in result.counters.values())
+
+    # Published topics: stamped with data time, x = value inside [y, z].
+    good = [r for r in node if r.estimates["left"].has_estimate]
+    assert len(got["f0"]) == len(good) and len(got["zeta"]) == len(good)
+    last = got["f0"][-1]
+    assert last.header.stamp.sec == int(good[-1].t_end_s) and last.header.frame_id == "busdoor_left"
+    assert last.vector.y < last.vector.x < last.vector.z
+    assert last.vector.x == pytest.approx(good[-1].estimates["left"].f0_hz, rel=1e-12)
+    levels = {s.name: s.level for msg in got["diag"][-3:] for s in msg.status}
+    assert levels.get("busdoor analyzer: left") is not None
+
+    # Ground truth of the simulator that made the sample.
+    truth = _truth_if_current(rec)
+    if truth is None:
+        warnings.warn("bags/sample.csv predates the simulator: truth check skipped", stacklevel=1)
+        return
+    final = good[-1].estimates
+    for door, est in final.items():
+        lo, hi = est.f0_hz_ci95
+        assert abs(est.f0_hz - truth.f0_hz[door]) < max(2 * (hi - lo) / 2, 0.003 * est.f0_hz)
+        assert abs(est.zeta - truth.zeta[door]) < 0.12 * truth.zeta[door]
+
+
+def test_stale_without_data(ros_graph):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
+
+    ctx = ros_graph.context
+    ros_graph.add(
+        AnalyzerNode(context=ctx, parameter_overrides=[Parameter("stale_timeout_s", value=0.2)])
+    )
+    listener = ros_graph.add(Node("stale_listener", context=ctx))
+    got = []
+    listener.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    assert ros_graph.spin_until(lambda: bool(got), timeout_s=5.0)
+    assert {s.level for s in got[-1].status} == {DiagnosticStatus.STALE}
+    assert len(got[-1].status) == 3
+
+
+def test_bad_parameters_are_refused(ros_graph):
+    from rclpy.parameter import Parameter
+
+    from busdoor_ros.core.errors import ParameterError
+    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
+
+    ctx = ros_graph.context
+    with pytest.raises(ParameterError, match="reference"):
+        AnalyzerNode(context=ctx, parameter_overrides=[Parameter("reference_sensor", value="roof")])
+    node = ros_graph.add(AnalyzerNode(context=ctx))
+    result = node.set_parameters([Parameter("f0_warn_band_rel", value=5.0)])[0]
+    assert not result.successful  # outside the declared range
+    result = node.set_parameters([Parameter("window_s", value=10.0)])[0]
+    assert not result.successful  # read-only: needs a restart
+    assert node.set_parameters([Parameter("baseline_f0_hz", value=10.2)])[0].successful
