@@ -167,3 +167,19 @@ def test_parameters_are_validated(ros_graph, bundled_sample):
     assert not result.successful  # read-only: needs a restart
     assert node.set_parameters([Parameter("rate_factor", value=0.0)])[0].successful
     assert ros_graph.spin_until(lambda: node.done, timeout_s=10)
+
+
+def test_demo_prints_what_arrived_per_topic(tmp_path, bundled_sample, capsys):
+    from busdoor_ros.cli import main as busdoor
+    from busdoor_ros.core.recording import write_csv
+
+    rec = read_csv(bundled_sample.csv).select(None, 1.0)  # 256 samples: the demo's loop, quickly
+    short = tmp_path / "short.csv"
+    write_csv(rec, short)
+    assert busdoor(["demo", "--recording", str(short)]) == 0
+    out = capsys.readouterr().out
+    for s in SENSORS:
+        row = next(line.split() for line in out.splitlines() if line.startswith(imu_topic(s)))
+        assert int(row[1]) == rec.n_samples
+        assert float(row[2]) == pytest.approx(rec.fs_hz)
+        assert float(row[3]) == pytest.approx(np.sqrt(np.mean(rec.axis_ms2(s, "y") ** 2)), abs=1e-4)
