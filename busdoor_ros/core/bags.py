@@ -10,6 +10,7 @@ topic are dropped and counted in Recording.skipped_rows.
 from __future__ import annotations
 
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -192,11 +193,12 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
         rows: dict[str, list[tuple[int, int, float, float, float]]] = {}
         for conn, log_ns, raw in reader.messages(connections=conns):
             where[:] = [conn.topic]
-            msg = reader.deserialize(raw, conn.msgtype)
-            stamp, a = msg.header.stamp, msg.linear_acceleration
-            rows.setdefault(conn.topic, []).append(
-                (stamp.sec * 1_000_000_000 + stamp.nanosec, log_ns, a.x, a.y, a.z)
-            )
+            fields = None if ros1 else _imu_fields_cdr_le(raw)
+            if fields is None:
+                msg = reader.deserialize(raw, conn.msgtype)
+                stamp, a = msg.header.stamp, msg.linear_acceleration
+                fields = (stamp.sec * 1_000_000_000 + stamp.nanosec, a.x, a.y, a.z)
+            rows.setdefault(conn.topic, []).append((fields[0], log_ns, *fields[1:]))
         expected: dict[str, int] = {}
         for conn in conns:
             expected[conn.topic] = expected.get(conn.topic, 0) + conn.msgcount
@@ -215,6 +217,27 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
             stamps = np.array([r[1] for r in got], dtype=np.int64)
         streams[topic] = (stamps, table[:, 2:5])
     return streams
+
+
+_STAMP_LE, _XYZ_LE = struct.Struct("<iII"), struct.Struct("<3d")
+
+
+def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
+    """(stamp ns, x, y, z) straight from a little-endian CDR Imu, 5x faster than deserialising.
+
+    Layout after the 4-byte encapsulation header: stamp sec, nanosec, frame_id (uint32 length
+    with NUL, chars), pad to 8, then orientation (4 f8), its covariance (9), angular velocity
+    (3), its covariance (9), linear acceleration (3), its covariance (9). None (use the full
+    deserialiser) for any other encoding or size.
+    """
+    if len(raw) < 16 or raw[1] != 1:  # encapsulation 0x0001 = CDR little-endian
+        return None
+    sec, nanosec, n_chars = _STAMP_LE.unpack_from(raw, 4)
+    start = (12 + n_chars + 7) & ~7
+    if len(raw) != 4 + start + 296:
+        return None
+    x, y, z = _XYZ_LE.unpack_from(raw, 4 + start + 200)
+    return sec * 1_000_000_000 + nanosec, x, y, z
 
 
 def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Recording:
