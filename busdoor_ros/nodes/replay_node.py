@@ -290,7 +290,8 @@ class ReplayNode(Node):
         if self._exit_when_done:
             for pub in getattr(self, "_imu_pubs", {}).values():
                 pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
-            self.context.try_shutdown()
+            # from inside spin (an error may end the replay in __init__, before spin starts)
+            self._timer = self.create_timer(0.0, self.context.try_shutdown)
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name=f"{self.get_name()}: replay", hardware_id="busdoor")
