@@ -41,8 +41,12 @@ class Discretization:
     Cy: np.ndarray
     Dy: np.ndarray
     powers: np.ndarray  # (L+1, ns, ns): Phi^0 .. Phi^L
-    Ta: np.ndarray  # (L ns, L m): block j, i = Phi^(j-i) Ga for i <= j (lifted, see module)
-    Tb: np.ndarray
+    P: np.ndarray  # (L ns, ns): Phi^1 .. Phi^L stacked, block-start state -> the block's states
+    T: np.ndarray  # (m, 2L, L ns): per input channel, [u_prev; u] of a block -> forced states
+
+    @property
+    def block(self) -> int:
+        return self.powers.shape[0] - 1
 
 
 def discretize(model: LinearModel, dt_s: float, hold: str = "foh") -> Discretization:
@@ -65,25 +69,15 @@ def discretize(model: LinearModel, dt_s: float, hold: str = "foh") -> Discretiza
     for j in range(1, L + 1):
         powers[j] = Phi @ powers[j - 1]
     # Inside a block starting after state x_s: x_{s+j} = Phi^j x_s + sum_{i=1..j} Phi^(j-i)
-    # (Ga u_{s+i-1} + Gb u_{s+i}), j = 1..L. Rows j-1, columns i-1.
-    Ta = np.zeros((L, ns, L, m))
-    Tb = np.zeros((L, ns, L, m))
+    # (Ga u_{s+i-1} + Gb u_{s+i}), j = 1..L. Per channel c, rows i-1 (u_prev) and L+i-1 (u)
+    # map to the states of columns (j-1) ns .. j ns.
+    T = np.zeros((m, 2 * L, L, ns))
     for j in range(1, L + 1):
         for i in range(1, j + 1):
-            Ta[j - 1, :, i - 1] = powers[j - i] @ Ga
-            Tb[j - 1, :, i - 1] = powers[j - i] @ Gb
-    return Discretization(
-        dt_s,
-        hold,
-        Phi,
-        Ga,
-        Gb,
-        Cy,
-        Dy,
-        powers,
-        Ta.reshape(L * ns, L * m),
-        Tb.reshape(L * ns, L * m),
-    )
+            T[:, i - 1, j - 1] = (powers[j - i] @ Ga).T
+            T[:, L + i - 1, j - 1] = (powers[j - i] @ Gb).T
+    P = powers[1:].reshape(L * ns, ns)
+    return Discretization(dt_s, hold, Phi, Ga, Gb, Cy, Dy, powers, P, T.reshape(m, 2 * L, L * ns))
 
 
 class Stream:
@@ -135,18 +129,31 @@ class Stream:
             self.x = X[-1].copy()
         self.u_prev = U[-1].copy()
         self.n_samples += N
-        return X @ d.Cy.T + U @ d.Dy.T
+        # Cy = [I; A_acc]: the state is the first outputs, only the accelerations need products
+        Y = np.empty((N, d.Cy.shape[0]))
+        Y[:, :ns] = X
+        Y[:, ns:] = X @ d.Cy[ns:].T + U @ d.Dy[ns:].T
+        return Y
 
     def _lifted(self, U: np.ndarray, Uprev: np.ndarray) -> np.ndarray:
         d = self.disc
-        L = _BLOCK
+        L = d.block
         N, m = U.shape
         ns = d.Phi.shape[0]
         nb = -(-N // L)
         pad = nb * L - N
-        Uc = np.vstack([U, np.zeros((pad, m))]).reshape(nb, L * m)
-        Up = np.vstack([Uprev, np.zeros((pad, m))]).reshape(nb, L * m)
-        forced = (Up @ d.Ta.T + Uc @ d.Tb.T).reshape(nb, L, ns)
+        forced = np.zeros((nb, L * ns))
+        for c in range(m):  # channel by channel, skipping silent ones (no force in base mode)
+            if not (np.any(U[:, c]) or np.any(Uprev[:, c])):
+                continue
+            both = np.hstack(
+                [
+                    np.concatenate([Uprev[:, c], np.zeros(pad)]).reshape(nb, L),
+                    np.concatenate([U[:, c], np.zeros(pad)]).reshape(nb, L),
+                ]
+            )
+            forced += both @ d.T[c]
+        forced = forced.reshape(nb, L, ns)
         starts = np.empty((nb, ns))
         x = self.x
         PhiL = d.powers[L]
@@ -154,7 +161,7 @@ class Stream:
             starts[b] = x
             x = PhiL @ x + forced[b, -1]
         # powers[1..L] map a block-start state to the block's L states.
-        X = np.einsum("jab,nb->nja", d.powers[1:], starts) + forced
+        X = (starts @ d.P.T).reshape(nb, L, ns) + forced
         return X.reshape(nb * L, ns)[:N]
 
 
