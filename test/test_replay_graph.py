@@ -69,6 +69,7 @@ def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
     node = replay(ros_graph, recording=str(bundled_sample.csv), rate_factor=0.0)
     total = expected.n_samples * len(SENSORS)
     assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=60)
+    ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=5)
     ros_graph.spin_for(0.1)  # nothing extra arrives afterwards
     assert node.error is None
     assert node.counts == {imu_topic(s): expected.n_samples for s in SENSORS}
@@ -148,11 +149,9 @@ def test_bad_recording_is_an_error_not_a_crash(ros_graph, tmp_path):
     listener = ros_graph.add(Listener(context=ros_graph.context))
     node = replay(ros_graph, recording=str(bad), units="g")
     assert node.done and str(bad) in node.error
-    ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=2)
-    # the ERROR went out at construction, possibly before discovery: the node's own state is the
-    # contract; the diagnostics message is checked where it arrives
-    for msg in listener.diagnostics:
-        assert msg.status[0].level == DiagnosticStatus.ERROR
+    assert ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=5)
+    status = listener.diagnostics[0].status[0]
+    assert status.level == DiagnosticStatus.ERROR and str(bad) in status.message
 
 
 def test_parameters_are_validated(ros_graph, bundled_sample):

@@ -36,6 +36,7 @@ from busdoor_ros.nodes import common
 
 STAMPS = ("keep", "now")
 _WAIT_POLL_S = 0.01
+_DISCOVERY_S = 0.5  # lets /diagnostics subscribers match before an error from __init__ goes out
 
 
 class ReplayNode(Node):
@@ -285,13 +286,21 @@ class ReplayNode(Node):
         else:
             counts = ", ".join(f"{t}: {n}" for t, n in self.counts.items())
             self.get_logger().info(f"replay of {self.path} done; published {counts}")
-        self._publish_diagnostics()
         self.done = True
+        # The farewell runs inside spin: a failure in __init__ comes before spin, and before
+        # discovery has matched /diagnostics subscribers, hence the short delay there.
+        delay_s = _DISCOVERY_S if not hasattr(self, "_rows_started") else 0.0
+        self._timer = self.create_timer(
+            delay_s, self._farewell, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def _farewell(self) -> None:
+        self._drop_timer()
+        self._publish_diagnostics()
         if self._exit_when_done:
             for pub in getattr(self, "_imu_pubs", {}).values():
                 pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
-            # from inside spin (an error may end the replay in __init__, before spin starts)
-            self._timer = self.create_timer(0.0, self.context.try_shutdown)
+            self.context.try_shutdown()
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name=f"{self.get_name()}: replay", hardware_id="busdoor")
