@@ -68,7 +68,8 @@ def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
     listener = ros_graph.add(Listener(context=ros_graph.context))
     node = replay(ros_graph, recording=str(bundled_sample.csv), rate_factor=0.0)
     total = expected.n_samples * len(SENSORS)
-    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=60)
+    # generous: on a loaded 2-core machine the whole sample has taken 50 s
+    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=240)
     ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=5)
     ros_graph.spin_for(0.1)  # nothing extra arrives afterwards
     assert node.error is None
