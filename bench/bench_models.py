@@ -104,9 +104,12 @@ _PUBLISHER = textwrap.dedent("""
     msgs = [make_imu(k * 1_000_000_000 // 256, (0.0, 0.01 * (k % 7), 9.8), frame_id("portal"))
             for k in range(n)]
     t0 = time.perf_counter()
+    burst = max(1, int(rate * 0.005))  # 5 ms bursts: paced without a busy-waiting core
     for k, msg in enumerate(msgs):
-        while time.perf_counter() < t0 + k / rate:
-            pass
+        if k % burst == 0:
+            delay = t0 + k / rate - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
         pub.publish(msg)
     print(time.perf_counter() - t0, flush=True)
     time.sleep(1.0)

@@ -145,3 +145,11 @@ def test_simulate_refuses_bad_input():
         simulate(model, np.arange(3) / FS, u0=[1.0, 2.0])
     with pytest.raises(ParameterError, match="hold"):
         discretize(model, 1 / FS, "cubic")
+
+
+def test_step_equals_process():
+    disc = discretize(build("2dof"), 1 / FS)
+    U = np.random.default_rng(5).normal(size=(50, 2))
+    a, b = Stream(disc, np.r_[0.01, 0, 0, 0]), Stream(disc, np.r_[0.01, 0, 0, 0])
+    stepped = np.array([a.step(u) for u in U])
+    np.testing.assert_allclose(stepped, b.process(U), rtol=0, atol=1e-15)

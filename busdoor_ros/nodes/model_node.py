@@ -377,7 +377,7 @@ class ModelNode(Node):
         self._step(self._t0_ns + round(t_s * 1e9), force, 0.0)
 
     def _step(self, stamp_ns: int, force_n: float, base_ms2: float) -> None:
-        y = self._stream.process(np.array([[force_n, base_ms2]]))[0]
+        y = self._stream.step(np.array((force_n, base_ms2)))
         self._k += 1
         self.pub.publish(make_imu(stamp_ns, (0.0, y[self._out], 0.0), self.frame))
         self.published += 1

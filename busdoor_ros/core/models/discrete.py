@@ -135,6 +135,17 @@ class Stream:
         Y[:, ns:] = X @ d.Cy[ns:].T + U @ d.Dy[ns:].T
         return Y
 
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """One sample (the node's case): process(u[None])[0] with less overhead."""
+        d = self.disc
+        if self.u_prev is None:
+            self.u_prev = u
+        else:
+            self.x = d.Phi @ self.x + d.Ga @ self.u_prev + d.Gb @ u
+            self.u_prev = u
+        self.n_samples += 1
+        return d.Cy @ self.x + d.Dy @ u
+
     def _lifted(self, U: np.ndarray, Uprev: np.ndarray) -> np.ndarray:
         d = self.disc
         L = d.block
