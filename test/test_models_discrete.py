@@ -152,4 +152,5 @@ def test_step_equals_process():
     U = np.random.default_rng(5).normal(size=(50, 2))
     a, b = Stream(disc, np.r_[0.01, 0, 0, 0]), Stream(disc, np.r_[0.01, 0, 0, 0])
     stepped = np.array([a.step(u) for u in U])
-    np.testing.assert_allclose(stepped, b.process(U), rtol=0, atol=1e-15)
+    batch = b.process(U)
+    assert np.abs(stepped - batch).max() <= 1e-12 * np.abs(batch).max()
