@@ -16,6 +16,6 @@ model_node:
     hold: foh              # foh (input linear between samples) | zoh (held)
     output_sensor: left    # publishes /busdoor/model/left/imu
     output_coordinate: u   # u (sdof), 1|2 (2dof), x|y (2d), 1x|2x|1y|2y (2d2dof)
-    follow_analyzer: false # digital twin: track /busdoor/<analyzer_sensor>/f0_hz and /zeta
+    follow_analyzer: false # digital twin: track /busdoor/<analyzer_sensor>/f0 and /zeta
     analyzer_sensor: left
     twin_tolerance: 0.002  # relative change that makes the twin switch

@@ -156,11 +156,10 @@ def test_digital_twin_follows_the_analyzer(ros_graph):
     node = model_node(ros_graph, base_topic=imu_topic("portal"), follow_analyzer=True)
     talker = ros_graph.add(Node("fake_analyzer", context=ros_graph.context))
     pubs = {
-        w: talker.create_publisher(Vector3Stamped, f"/busdoor/left/{w}", 10)
-        for w in ("f0_hz", "zeta")
+        w: talker.create_publisher(Vector3Stamped, f"/busdoor/left/{w}", 10) for w in ("f0", "zeta")
     }
     assert ros_graph.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 5.0)
-    for what, value in (("f0_hz", 9.8), ("zeta", 0.05)):
+    for what, value in (("f0", 9.8), ("zeta", 0.05)):
         msg = Vector3Stamped()
         msg.vector.x = value
         pubs[what].publish(msg)

@@ -6,7 +6,8 @@ portal sample's y acceleration drives the model, and the answer carries the inpu
 Either way the predicted absolute door acceleration goes out as sensor_msgs/Imu on
 /busdoor/model/<output_sensor>/imu (y = the model's output coordinate, x = z = 0), and the
 modal properties as JSON on /busdoor/model/modal (std_msgs/String, transient_local).
-With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta.
+With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta
+(/busdoor/<analyzer_sensor>/f0 and /zeta, geometry_msgs/Vector3Stamped, x = value).
 """
 
 from __future__ import annotations
@@ -175,7 +176,8 @@ class ModelNode(Node):
             "analyzer_sensor",
             "left",
             ParameterDescriptor(
-                description="whose /busdoor/<sensor>/f0_hz and /zeta the twin follows", **ro
+                description="whose /busdoor/<sensor>/f0 and /zeta (analyzer_node) the twin follows",
+                **ro,
             ),
         )
         self.declare_parameter(
@@ -204,10 +206,11 @@ class ModelNode(Node):
                 f"{kind} model forced ({self._forcing().kind}) at {self.fs_hz} Hz"
             )
         analyzer = self.get_parameter("analyzer_sensor").value
-        for what in ("f0_hz", "zeta"):
+        # analyzer_node publishes /busdoor/<door>/f0 and /zeta, x = value (docs/analyzer.md)
+        for topic, what in (("f0", "f0_hz"), ("zeta", "zeta")):
             self.create_subscription(
                 Vector3Stamped,
-                f"/busdoor/{analyzer}/{what}",
+                f"/busdoor/{analyzer}/{topic}",
                 lambda msg, what=what: self._on_analyzer(what, msg.vector.x),
                 ANALYSIS_QOS,
             )
