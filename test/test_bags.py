@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -259,14 +261,20 @@ def test_bundled_sample_is_found_small_and_shows_the_thesis_peaks(bundled_sample
         p.stat().st_size for p in bundled_sample.bag.iterdir()
     )
     assert size <= 5_000_000
+    truth = json.loads((bundled_sample.csv.parent / "sample_truth.json").read_text())
     rec = read_csv(bundled_sample.csv)
     assert rec.fs_hz == 256.0 and rec.sensors == ("portal", "left", "right")
     for leaf in ("left", "right"):
         y = rec.axis_ms2(leaf, "y")
-        f, psd = welch(y - y.mean(), fs=rec.fs_hz, nperseg=4096)
+        f, psd = welch(y - y.mean(), fs=rec.fs_hz, nperseg=2048)  # 0.125 Hz bins
         low, high = (f > 0.5) & (f < 5.0), (f > 5.0) & (f < 30.0)
-        assert 1.4 <= f[low][np.argmax(psd[low])] <= 2.0  # road / body bounce near 1.7 Hz
-        assert 10.0 <= f[high][np.argmax(psd[high])] <= 10.9  # door eigenfrequency near 10.44 Hz
+        low_peak_hz, high_peak_hz = f[low][np.argmax(psd[low])], f[high][np.argmax(psd[high])]
+        # like the thesis' Figure 3.2: the bus bounce near 1.7 Hz, the door near 10.44 Hz
+        assert 1.4 <= low_peak_hz <= 2.0
+        assert abs(low_peak_hz - truth["excitation_hz"]) <= 0.25
+        assert 9.5 <= high_peak_hz <= 11.0
+        # a peak of a noisy spectrum, pulled down by the excitation falling off above 2 Hz
+        assert abs(high_peak_hz - truth["f0_hz"][leaf]) <= 0.5
 
 
 def test_write_bag_refuses_bad_input(tmp_path):

@@ -1,11 +1,13 @@
-"""Regenerate the bundled sample: bags/sample.csv (g, thesis layout with a header) and
-bags/sample_mcap/ (rosbag2 mcap, m/s^2), from the simulator with a fixed seed.
+"""Regenerate the bundled sample: bags/sample.csv (g, thesis layout with a header),
+bags/sample_mcap/ (rosbag2 mcap, m/s^2) and bags/sample_truth.json (the simulator's ground
+truth), from the simulator with a fixed seed.
 
     .venv/bin/python tools/make_sample.py
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -35,8 +37,16 @@ def main() -> int:
     )
     size = csv_path.stat().st_size + sum(p.stat().st_size for p in bag_path.iterdir())
     truth = result.truth
+    summary = {  # the simulator's ground truth, for tests and benches that use the sample
+        "seed": SEED,
+        "scenario": "Scenario() defaults",
+        "f0_hz": truth.f0_hz,
+        "zeta": truth.zeta,
+        "excitation_hz": truth.excitation_hz,
+    }
+    (BAGS / "sample_truth.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"{csv_path}, {bag_path}: {rec.n_samples} samples at {rec.fs_hz:g} Hz, {size} bytes")
-    print(f"truth f0_hz={truth.f0_hz} zeta={truth.zeta} excitation_hz={truth.excitation_hz}")
+    print(f"truth: {summary}")
     if not same or size > MAX_BYTES:
         print(f"error: CSV and bag differ ({not same}) or sample exceeds {MAX_BYTES} bytes")
         return 1
