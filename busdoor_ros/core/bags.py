@@ -129,9 +129,11 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
 def _imu_serializer(store, frame: str):
     """(stamp_ns, accel_ms2) -> CDR bytes of an Imu with only linear acceleration filled in."""
     types = store.types
-    Imu, Header, Time = types[IMU_MSGTYPE], types["std_msgs/msg/Header"], types[
-        "builtin_interfaces/msg/Time"
-    ]
+    Imu, Header, Time = (
+        types[IMU_MSGTYPE],
+        types["std_msgs/msg/Header"],
+        types["builtin_interfaces/msg/Time"],
+    )
     Quaternion, Vector3 = types["geometry_msgs/msg/Quaternion"], types["geometry_msgs/msg/Vector3"]
     absent = np.zeros(9)
     absent[0] = -1.0  # REP 145: covariance[0] = -1 marks a field the sensor does not provide
