@@ -9,8 +9,10 @@ topic are dropped and counted in Recording.skipped_rows.
 
 from __future__ import annotations
 
+import os
 import re
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -54,9 +56,6 @@ _SAMPLES = {"bag": "sample_mcap", "csv": "sample.csv"}
 def bundled_sample(kind: str = "bag") -> Path:
     """The bundled sample ('bag' or 'csv'): in the source tree, else in share/busdoor_ros/bags
     of the install prefix (pip: sys.prefix; colcon: the package's prefix or AMENT_PREFIX_PATH)."""
-    import os
-    import sys
-
     name = _SAMPLES[kind]
     here = Path(__file__).resolve()
     share = Path("share") / "busdoor_ros" / "bags" / name
