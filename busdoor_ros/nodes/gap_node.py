@@ -56,10 +56,10 @@ class GapNode(Node):
             description="portal first, then the door leaves (topics /busdoor/<sensor>/imu)", **ro))
         self.declare_parameter("window_s", 60.0, ParameterDescriptor(
             description="length of the rolling window in s", floating_point_range=_float_range(
-                20.0, 3600.0)))
+                15.0, 3600.0)))
         self.declare_parameter("min_window_s", 30.0, ParameterDescriptor(
             description="first diagnosis once this many s of data are in the window",
-            floating_point_range=_float_range(20.0, 3600.0)))
+            floating_point_range=_float_range(15.0, 3600.0)))
         self.declare_parameter("update_period_s", 10.0, ParameterDescriptor(
             description="wall time between diagnoses in s",
             floating_point_range=_float_range(0.1, 3600.0)))
@@ -119,6 +119,9 @@ class GapNode(Node):
 
     def window(self) -> Recording | None:
         """The aligned samples of the last window_s, or None when not enough."""
+        min_ns = self.get_parameter("min_window_s").value * 1e9
+        if any(not b or b[-1][0] - b[0][0] < min_ns for b in self._buffers.values()):
+            return None
         stamps = None
         tables = {}
         for s in self.sensors:

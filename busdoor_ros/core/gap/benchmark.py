@@ -45,6 +45,7 @@ class Case:
     shrink: float
     elapsed_s: float
     source: str
+    in_sample: str = ""  # the peer: the same fits judged on their training residual only
 
 
 @dataclass
@@ -63,6 +64,16 @@ class BenchmarkResult:
     @property
     def accuracy(self) -> float:
         return sum(c.truth == c.found for c in self.cases) / max(1, len(self.cases))
+
+    @property
+    def in_sample_accuracy(self) -> float:
+        """Accuracy of the peer decision (training residual, same margin, no held-out)."""
+        return sum(c.truth == c.in_sample for c in self.cases) / max(1, len(self.cases))
+
+    @property
+    def in_sample_false_alarm_rate(self) -> float:
+        nones = [c for c in self.cases if c.truth == "none"]
+        return sum(c.in_sample != "none" for c in nones) / len(nones) if nones else math.nan
 
     def per_effect_accuracy(self) -> dict[str, float]:
         out = {}
@@ -92,14 +103,18 @@ class BenchmarkResult:
             "per_effect_accuracy": self.per_effect_accuracy(),
             "false_alarm_rate": self.false_alarm_rate,
             "median_shrink": self.median_shrink,
+            "in_sample_accuracy": self.in_sample_accuracy,
+            "in_sample_false_alarm_rate": self.in_sample_false_alarm_rate,
             "median_diagnosis_s": statistics.median(c.elapsed_s for c in self.cases),
         }
 
     def table(self) -> str:
         """The confusion matrix and the scores as plain text."""
         short = [lab[:10] for lab in self.labels]
-        lines = [f"confusion matrix ({self.excitation}; rows = true, columns = found)",
-                 f"{'':18s}" + "".join(f"{s:>11s}" for s in short)]
+        lines = [
+            f"confusion matrix ({self.excitation}; rows = true, columns = found)",
+            f"{'':18s}" + "".join(f"{s:>11s}" for s in short),
+        ]
         for label, row in zip(self.labels, self.confusion(), strict=True):
             lines.append(f"{label:18s}" + "".join(f"{v:11d}" for v in row))
         acc = self.per_effect_accuracy()
@@ -108,10 +123,12 @@ class BenchmarkResult:
         for label in self.labels:
             n = sum(c.truth == label for c in self.cases)
             lines.append(f"  {label:16s}{100 * acc[label]:6.1f} %  (n = {n})")
-        lines.append(f"false alarms      {100 * self.false_alarm_rate:6.1f} %  "
-                     "(none claimed as an effect)")
-        lines.append(f"median shrink     {self.median_shrink:8.3f}  "
-                     "(gap_after / gap_before, correct finds)")
+        lines.append(
+            f"false alarms      {100 * self.false_alarm_rate:6.1f} %  (none claimed as an effect)"
+        )
+        lines.append(
+            f"median shrink     {self.median_shrink:8.3f}  (gap_after / gap_before, correct finds)"
+        )
         return "\n".join(lines)
 
 
@@ -137,7 +154,7 @@ class _FloorPool:
     def excerpt(self, rng: np.random.Generator, n: int) -> tuple[str, np.ndarray]:
         name, base = self.signals[int(rng.integers(len(self.signals)))]
         i0 = int(rng.integers(0, base.shape[0] - n))
-        cut = base[i0:i0 + n]
+        cut = base[i0 : i0 + n]
         return f"{name}[{i0 / 256.0:.1f} s]", cut - cut.mean(axis=0)
 
 
@@ -152,16 +169,36 @@ def draw_scenario(name: str, rng: np.random.Generator, pool: _FloorPool | None =
     f0 = rng.uniform(9.5, 11.5)
     detune = rng.uniform(0.005, 0.02)
     zeta = rng.uniform(0.04, 0.09)
-    leaves = {"left": LeafParams.from_modal(f0 * (1 - detune), zeta),
-              "right": LeafParams.from_modal(f0 * (1 + detune), zeta)}
+    leaves = {
+        "left": LeafParams.from_modal(f0 * (1 - detune), zeta),
+        "right": LeafParams.from_modal(f0 * (1 + detune), zeta),
+    }
     effects = draw_effect(name, rng)
-    kwargs = dict(duration_s=DURATION_S, leaves=leaves, effects=effects,
-                  road_class=str(rng.choice(["C", "D"])), speed_kmh=float(rng.uniform(30, 50)))
+    kwargs = dict(
+        duration_s=DURATION_S,
+        leaves=leaves,
+        effects=effects,
+        road_class=str(rng.choice(["C", "D"])),
+        speed_kmh=float(rng.uniform(30, 50)),
+    )
     source = "sim road"
     if pool is not None:
         source, base = pool.excerpt(rng, int(round(DURATION_S * 256.0)))
         kwargs["base_accel_ms2"] = base
     return Scenario(**kwargs), source
+
+
+def in_sample_choice(diag) -> str:
+    """The peer decision: lowest TRAINING equation-error residual among the feasible candidates
+    that lower it by the same margin; what one would pick without held-out data."""
+    base = next(c for c in diag.ranking if c.name == "none").fit.train_rss
+    margin = diag.settings.margin_rel
+    ok = [
+        c
+        for c in diag.ranking
+        if c.name != "none" and c.fit.feasible and c.fit.train_rss <= (1 - margin) * base
+    ]
+    return min(ok, key=lambda c: c.fit.train_rss).name if ok else "none"
 
 
 def run_benchmark(
@@ -185,8 +222,18 @@ def run_benchmark(
         sim = simulate(scenario, seed=int(rng.integers(2**31)))
         diag = diagnose(sim.recording, settings=settings)
         params = dict(scenario.effects[0].params) if scenario.effects else {}
-        case = Case(i, name, params, diag.effect, diag.gap_before, diag.gap_after, diag.shrink,
-                    diag.elapsed_s, source)
+        case = Case(
+            i,
+            name,
+            params,
+            diag.effect,
+            diag.gap_before,
+            diag.gap_after,
+            diag.shrink,
+            diag.elapsed_s,
+            source,
+            in_sample_choice(diag),
+        )
         cases.append(case)
         if progress:
             progress(case)

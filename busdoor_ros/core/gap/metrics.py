@@ -38,9 +38,9 @@ class Residual:
         return num / den if den > 0 else float("nan")
 
     def block_energies(self, split: BlockSplit) -> np.ndarray:
-        return np.array([
-            sum(float(np.sum(self.r[k][i0:i1] ** 2)) for k in self.r) for i0, i1 in split.held_out
-        ])
+        return np.array(
+            [sum(float(np.sum(self.r[k][i0:i1] ** 2)) for k in self.r) for i0, i1 in split.held_out]
+        )
 
 
 def residual(
@@ -55,9 +55,9 @@ def residual(
         start = max(0, i0 - warm)
         for leaf in data.doors:
             a = data.accel_ms2[leaf][start:i1]
-            ref[leaf][i0:i1] = highpass(a, data.fs_hz, BAND_LO_HZ)[i0 - start:]
+            ref[leaf][i0:i1] = highpass(a, data.fs_hz, BAND_LO_HZ)[i0 - start :]
             e = a - predicted_ms2[leaf][start:i1]
-            r[leaf][i0:i1] = highpass(e, data.fs_hz, BAND_LO_HZ)[i0 - start:]
+            r[leaf][i0:i1] = highpass(e, data.fs_hz, BAND_LO_HZ)[i0 - start :]
     return Residual(r, ref, split.mask("held_out"))
 
 
@@ -84,8 +84,13 @@ def splits(
             np.add.at(band_e, idx, float(np.sum(seg**2)) * p_share)
     band_share = band_e / (band_e.sum() + 1e-300)
     out["band"] = [
-        _part("band", [float(edges[i]), float(min(edges[i + 1], fs / 2))], "Hz", s,
-              s * total / ref_energy)
+        _part(
+            "band",
+            [float(edges[i]), float(min(edges[i + 1], fs / 2))],
+            "Hz",
+            s,
+            s * total / ref_energy,
+        )
         for i, s in enumerate(band_share)
     ]
 
@@ -93,18 +98,24 @@ def splits(
     win = int(round(window_s * fs))
     parts = []
     for i0, i1 in split.held_out:
-        for w0 in range(i0, i1, win):
-            w1 = min(w0 + win, i1)
-            if w1 - w0 < win // 2:
-                continue
+        starts = list(range(i0, i1, win))
+        if len(starts) > 1 and i1 - starts[-1] < win // 2:
+            starts.pop()  # a short tail joins the window before it
+        for j, w0 in enumerate(starts):
+            w1 = starts[j + 1] if j + 1 < len(starts) else i1
             e = sum(float(np.sum(res.r[k][w0:w1] ** 2)) for k in res.r)
             parts.append(_part("window", [w0 / fs, w1 / fs], "s", e / total, e / ref_energy))
     out["window"] = parts
 
     # sensor and axis: the modelled y axes carry the gap; x and z are reported beside it
     out["sensor_axis"] = [
-        _part("sensor_axis", f"{leaf}_y", "", float(np.sum(res.r[leaf][res.held] ** 2)) / total,
-              float(np.sum(res.r[leaf][res.held] ** 2)) / ref_energy)
+        _part(
+            "sensor_axis",
+            f"{leaf}_y",
+            "",
+            float(np.sum(res.r[leaf][res.held] ** 2)) / total,
+            float(np.sum(res.r[leaf][res.held] ** 2)) / ref_energy,
+        )
         for leaf in res.r
     ]
 

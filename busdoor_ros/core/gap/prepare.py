@@ -80,8 +80,8 @@ def prepare(rec: Recording, f_lo_hz: float = 3.0) -> GapData:
     if len(doors) > 2:
         raise RecordingError(f"{where}: at most two door leaves, got {list(doors)}")
     fs = rec.fs_hz
-    if rec.n_samples < int(20 * fs):
-        raise RecordingError(f"{where}: {rec.duration_s:.3g} s is too short, need >= 20 s")
+    if rec.n_samples < int(15 * fs):
+        raise RecordingError(f"{where}: {rec.duration_s:.3g} s is too short, need >= 15 s")
     t = np.arange(rec.n_samples) / fs
     portal = rec.axis_ms2(PORTAL, "y")
     portal = portal - portal.mean()

@@ -1,0 +1,48 @@
+"""Graph test: replay a simulated recording with a known effect -> gap_node, in one process."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from busdoor_ros.core.recording import write_csv  # noqa: E402
+from busdoor_ros.core.sim import Effect, Scenario, simulate  # noqa: E402
+from busdoor_ros.nodes.gap_node import GapNode  # noqa: E402
+from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
+
+
+def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
+    effect = Effect("tonal_force", {"f_n": 90.0, "freq_hz": 21.0, "phase_rad": 1.0})
+    # 128 Hz and 17 s keep the replay short; the gap needs >= 15 s
+    sim = simulate(Scenario(duration_s=17.0, fs_hz=128.0, effects=(effect,)), seed=5)
+    csv = tmp_path / "tonal.csv"
+    write_csv(sim.recording, csv)
+    gap = ros_graph.add(GapNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("window_s", value=20.0),
+        Parameter("min_window_s", value=16.5),
+        Parameter("update_period_s", value=0.5),
+        Parameter("n_blocks", value=4),
+    ]))
+    seen = []
+    listener = ros_graph.add(rclpy_node("listener", ros_graph.context))
+    listener.create_subscription(String, "/busdoor/gap/effect", lambda m: seen.append(m.data), 10)
+    replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("recording", value=str(csv)),
+        Parameter("rate_factor", value=0.0),
+    ]))
+    assert ros_graph.spin_until(lambda: replay.done, timeout_s=120.0), replay.error
+    assert replay.error is None
+    assert ros_graph.spin_until(lambda: "tonal_force" in seen, timeout_s=60.0), (seen, gap.error)
+    diag = gap.last
+    assert diag.effect == "tonal_force" and diag.gap_after < 0.5 * diag.gap_before
+    assert diag.chosen.params["freq_hz"] == pytest.approx(21.0, abs=0.02)
+
+
+def rclpy_node(name, context):
+    from rclpy.node import Node
+
+    return Node(name, context=context)
