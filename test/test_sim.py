@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from busdoor_ros.core.sim import (
     Effect,
     LeafParams,
     Scenario,
+    read_floor_csv,
     resample_base,
     respond,
     simulate,
@@ -436,3 +438,19 @@ def test_cli_writes_a_readable_recording(tmp_path, capsys):
         np.testing.assert_array_equal(rec.accel[sensor], ref.recording.accel[sensor])
     assert "cubic_stiffness" in capsys.readouterr().out
     assert cli_main(["simulate", "--set", "k3", "--csv", str(out)]) == 2
+
+
+BRATISLAVA = Path("/work/shared/data/bratislava-bus/L83_4940_Alexyho_Svantnerova.csv")
+
+
+def test_bus_floor_data_drives_the_doors():
+    if not BRATISLAVA.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(BRATISLAVA)
+    assert base.shape[1] == 3 and base.shape[0] == pytest.approx(88 * 256, rel=0.05)
+    assert np.abs(base.mean(axis=0)).max() < 1e-3  # gravity and mean removed (m/s^2)
+    run = simulate(Scenario(base_accel_ms2=base), seed=1)
+    assert np.array_equal(run.truth.portal_accel_ms2, base[:, 1])
+    for leaf in LEAVES:
+        assert 0.01 < run.recording.accel[leaf][:, 1].std() < 0.2  # g, the scale of a drive
+    assert 0.5 <= run.truth.excitation_hz <= 5.0

@@ -221,11 +221,17 @@ def _external_motion(base: np.ndarray) -> PortalMotion:
     return motion
 
 
-def resample_base(accel_ms2: np.ndarray, fs_in_hz: float, fs_out_hz: float = 256.0) -> np.ndarray:
+def resample_base(
+    accel_ms2: np.ndarray,
+    fs_in_hz: float,
+    fs_out_hz: float = 256.0,
+    highpass_hz: float | None = None,
+) -> np.ndarray:
     """External acceleration (n,) or (n, 3) -> fs_out_hz, mean (and with it gravity) removed.
 
     Polyphase resampling (scipy.signal.resample_poly, its anti-alias FIR) at the rational ratio
-    fs_out / fs_in, e.g. 500 Hz -> 256 Hz is up 64, down 125.
+    fs_out / fs_in, e.g. 500 Hz -> 256 Hz is up 64, down 125. highpass_hz optionally removes
+    quasi-static content (cornering, braking) with a zero-phase 2nd-order Butterworth.
     """
     a = np.asarray(accel_ms2, dtype=np.float64)
     if a.ndim not in (1, 2) or a.shape[0] < 16 or not np.all(np.isfinite(a)):
@@ -234,10 +240,18 @@ def resample_base(accel_ms2: np.ndarray, fs_in_hz: float, fs_out_hz: float = 256
         raise ParameterError(f"resample_base: rates must be > 0, got {fs_in_hz}, {fs_out_hz}")
     ratio = Fraction(fs_out_hz / fs_in_hz).limit_denominator(1000)
     a = a - a.mean(axis=0)
-    return scipy.signal.resample_poly(a, ratio.numerator, ratio.denominator, axis=0)
+    out = scipy.signal.resample_poly(a, ratio.numerator, ratio.denominator, axis=0)
+    if highpass_hz:
+        if not 0 < highpass_hz < fs_out_hz / 2:
+            raise ParameterError(f"resample_base: highpass_hz {highpass_hz} not in (0, fs/2)")
+        sos = scipy.signal.butter(2, highpass_hz, "highpass", fs=fs_out_hz, output="sos")
+        out = scipy.signal.sosfiltfilt(sos, out, axis=0)
+    return out
 
 
-def read_floor_csv(path, fs_in_hz: float = 500.0, fs_out_hz: float = 256.0) -> np.ndarray:
+def read_floor_csv(
+    path, fs_in_hz: float = 500.0, fs_out_hz: float = 256.0, highpass_hz: float | None = None
+) -> np.ndarray:
     """A bus floor recording ('x y z' header, m/s^2, gravity on z) -> (n, 3) base at fs_out_hz.
 
     Our choice of axes: the file's y (horizontal, across the bus on these boards) drives the door
@@ -249,4 +263,4 @@ def read_floor_csv(path, fs_in_hz: float = 500.0, fs_out_hz: float = 256.0) -> n
         raise ParameterError(f"{path}: cannot read floor accelerations ({exc})") from None
     if data.shape[1] != 3:
         raise ParameterError(f"{path}: expected 3 columns x y z, got {data.shape[1]}")
-    return resample_base(data, fs_in_hz, fs_out_hz)
+    return resample_base(data, fs_in_hz, fs_out_hz, highpass_hz)
