@@ -180,6 +180,29 @@ def welch_spectrum(chan: WelchSegments, ref: WelchSegments | None = None) -> Spe
     )
 
 
+def smoothed_spectrum(
+    dft: np.ndarray, n: int, fs_hz: float, bins: int, ref_dft: np.ndarray | None = None
+) -> Spectrum:
+    """Daniell spectrum: the window's periodogram (and cross-periodogram ref -> chan) averaged
+    over `bins` adjacent DFT bins, one-sided density like welch_spectrum. It reuses the DFT the
+    fits need, so a rolling update costs no extra FFT; resolution bins * fs / n.
+    """
+    bins = max(1, int(bins))
+    scale = 2.0 / (fs_hz * n)
+
+    def smooth(v):
+        m = v.size // bins
+        return v[: m * bins].reshape(m, bins).mean(axis=1)
+
+    freq_hz = smooth(np.fft.rfftfreq(n, 1.0 / fs_hz))
+    psd = smooth(dft.real**2 + dft.imag**2) * scale
+    if ref_dft is None:
+        return Spectrum(freq_hz, psd)
+    psd_ref = smooth(ref_dft.real**2 + ref_dft.imag**2) * scale
+    csd = smooth(np.conj(ref_dft) * dft) * scale
+    return Spectrum(freq_hz, psd, psd_ref, csd)
+
+
 def periodogram_dft(x: np.ndarray, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """(freq_hz, X_k) of the rectangular-window DFT of the mean-removed window."""
     x = np.asarray(x, dtype=np.float64)

@@ -250,6 +250,15 @@ class Analyzer:
         t_last = max(ends) if ends else b_ns
         grid = {}
         for name, (stamps, vals) in picked.items():
+            contiguous = (
+                stamps.size == n_w
+                and stamps[-1] == t_last
+                and stamps[-1] - stamps[0] == (n_w - 1) * dt_out
+            )
+            if contiguous:  # the usual case: no re-gridding needed
+                cols = vals.T.copy()  # contiguous rows: fast FFTs and dot products
+                grid[name] = ChannelWindow(cols[0], cols[1], cols[2] > 0.5, cols[3] > 0.5)
+                continue
             filt = np.zeros(n_w)
             raw = np.zeros(n_w)
             valid = np.zeros(n_w, dtype=bool)
@@ -301,4 +310,3 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     for sensor in whole.sensors:
         analyzer.push(sensor, ns, rec.accel_ms2(sensor))
     return analyzer.flush()
-

@@ -50,12 +50,19 @@ class FitResult:
         return (max(0.0, self.zeta - Z95 * self.zeta_se), self.zeta + Z95 * self.zeta_se)
 
 
+def _gram(jac: np.ndarray) -> np.ndarray:
+    """J^T J of the real residual vector [Re r; Im r] (J complex) or of r itself (J real)."""
+    # einsum, not BLAS: a threaded gemm on a busy 2-core machine costs milliseconds here.
+    return np.einsum("ki,kj->ij", jac.conj(), jac).real
+
+
 def _levenberg_marquardt(residual_jac, theta, valid, max_iter=40, tol=1e-10):
-    """Minimise |r(theta)|^2; residual_jac(theta) -> (r, J); valid(theta) -> bool."""
+    """Minimise sum |r(theta)|^2 over real theta; residual_jac(theta) -> (r, J), complex or
+    real (a complex residual is its real and imaginary parts); valid(theta) -> bool."""
     r, jac = residual_jac(theta)
-    cost, lam, converged, it = float(r @ r), 1e-3, False, 0
+    cost, lam, converged, it = float(np.vdot(r, r).real), 1e-3, False, 0
     for it in range(1, max_iter + 1):
-        jtj, jtr = jac.T @ jac, jac.T @ r
+        jtj, jtr = _gram(jac), np.einsum("ki,k->i", jac.conj(), r).real
         diag = np.diag(jtj).copy()
         diag[diag == 0] = 1.0
         while True:
@@ -66,7 +73,7 @@ def _levenberg_marquardt(residual_jac, theta, valid, max_iter=40, tol=1e-10):
             trial = theta + step if step is not None else theta
             if step is not None and valid(trial):
                 r_new, jac_new = residual_jac(trial)
-                cost_new = float(r_new @ r_new)
+                cost_new = float(np.vdot(r_new, r_new).real)
                 if cost_new <= cost:
                     break
             lam *= 10.0
@@ -108,40 +115,38 @@ def fit_transmissibility(
         gain = np.asarray(input_gain, dtype=float)[sel]
         x, sx = x * gain, sx * gain * gain
 
+    jac = np.empty((f.size, 4), dtype=complex)
+
     def residual_jac(theta):
         f0, zeta, ta, tb = theta
         h, inv_d, dh_f0, dh_z, dd_f0, dd_z = transmissibility_terms(f, f0, zeta)
-        c1, c2 = w_ref * w_ref * inv_d, w_ref * iw * inv_d
+        c1, c2 = (w_ref * w_ref) * inv_d, (w_ref * iw) * inv_d
         trans = ta * c1 + tb * c2
         e = y - h * x - trans
-        var = sy + (h.real**2 + h.imag**2) * sx
-        sig = np.sqrt(var)
-        r = e / sig
-        cols = []
-        for dh, dd in ((dh_f0, dd_f0), (dh_z, dd_z)):
-            de = -(x * dh - trans * dd)
-            dsig = sx * (h.real * dh.real + h.imag * dh.imag) / sig
-            cols.append(de / sig - e * dsig / var)
-        cols += [-c1 / sig, -c2 / sig]
-        jac = np.stack(cols, axis=1)
-        return (
-            np.concatenate([r.real, r.imag]),
-            np.concatenate([jac.real, jac.imag], axis=0),
-        )
+        inv_var = 1.0 / (sy + (h.real**2 + h.imag**2) * sx)
+        inv_sig = np.sqrt(inv_var)
+        # d(e / sig) = de / sig - e dsig / sig^2, dsig = sx Re(conj(h) dh) / sig
+        e_w = e * (sx * inv_var * inv_sig)
+        for col, dh, dd in ((0, dh_f0, dd_f0), (1, dh_z, dd_z)):
+            dsig_sig = h.real * dh.real + h.imag * dh.imag
+            jac[:, col] = (trans * dd - x * dh) * inv_sig - e_w * dsig_sig
+        jac[:, 2] = -c1 * inv_sig
+        jac[:, 3] = -c2 * inv_sig
+        return e * inv_sig, jac.copy()
 
     # Linear transient coefficients for the initial (f0, zeta), then the full fit.
     theta0 = np.array([f0_init_hz, zeta_init, 0.0, 0.0])
     r0, j0 = residual_jac(theta0)
-    lin = np.linalg.lstsq(j0[:, 2:], -r0, rcond=None)[0]
-    theta0[2:] = lin
+    theta0[2:] = np.linalg.solve(_gram(j0[:, 2:]), -np.einsum("ki,k->i", j0[:, 2:].conj(), r0).real)
 
     def valid(theta):
         return band_hz[0] < theta[0] < band_hz[1] and 1e-4 < theta[1] < 0.9
 
     theta, r, jac, it, ok = _levenberg_marquardt(residual_jac, theta0, valid)
-    dof = max(r.size - theta.size, 1)
-    ratio = float(r @ r) / dof / 0.5  # each real part of a unit complex normal has variance 1/2
-    cov = _covariance(jac) * (float(r @ r) / dof)
+    dof = max(2 * r.size - theta.size, 1)
+    cost = float(np.vdot(r, r).real)
+    ratio = cost / dof / 0.5  # each real part of a unit complex normal has variance 1/2
+    cov = _covariance(jac) * (cost / dof)
     return FitResult(
         "transmissibility-eiv-ml",
         float(theta[0]),
@@ -224,8 +229,8 @@ def _scoring(model, per, theta, valid, objective, max_iter=60, tol=1e-10):
     for it in range(1, max_iter + 1):
         s, ds = model(theta)
         g = ds / s[:, None]
-        fisher = g.T @ g
-        score = g.T @ (per / s - 1.0)
+        fisher = _gram(g)
+        score = np.einsum("ki,k->i", g, per / s - 1.0)
         diag = np.diag(fisher).copy()
         diag[diag == 0] = 1.0
         while True:
@@ -250,6 +255,6 @@ def _scoring(model, per, theta, valid, objective, max_iter=60, tol=1e-10):
 
 def _covariance(jac: np.ndarray) -> np.ndarray:
     try:
-        return np.linalg.inv(jac.T @ jac)
+        return np.linalg.inv(_gram(jac))
     except np.linalg.LinAlgError:
         return np.full((jac.shape[1], jac.shape[1]), np.inf)

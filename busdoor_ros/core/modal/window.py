@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.dsp import Spectrum, parabolic_peak, welch_segments, welch_spectrum
+from busdoor_ros.core.dsp import Spectrum, parabolic_peak, smoothed_spectrum
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.recording import G_MS2
@@ -43,7 +43,8 @@ class AnalyzerConfig:
     # 'continuous' (band-limited: real sensors with anti-alias filters) or 'foh' (linear between
     # samples, as in our simulator's exact integration; H is then scaled by sinc^2(pi f / fs)).
     input_model: str = "continuous"
-    welch_segment_s: float = 8.0  # initial guesses, excitation peak and published spectrum
+    spectrum_resolution_hz: float = 0.125  # Daniell smoothing: initial guesses, excitation
+    #                                        peak and the published spectrum
     spectrum_max_hz: float = 30.0
     max_gap_fraction: float = 0.02
     clip_level_ms2: float = 2.0 * G_MS2  # |a| at or above this counts as clipped (+-2 g sensor)
@@ -141,14 +142,14 @@ def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tupl
     n = win.valid.size
     if n < cfg.min_window_s * fs_hz:
         return NO_SIGNAL, f"warming up: {n / fs_hz:.1f} of {cfg.min_window_s:g} s"
-    gaps = 1.0 - float(np.mean(win.valid))
+    gaps = 1.0 - np.count_nonzero(win.valid) / n
     if gaps > cfg.max_gap_fraction:
         return FAULT, f"too many gaps: {100 * gaps:.1f} % of the window missing or NaN"
-    clipped = float(np.mean(win.clipped))
+    clipped = np.count_nonzero(win.clipped) / n
     if clipped > cfg.max_clip_fraction:
         return FAULT, f"saturated: {100 * clipped:.2f} % of samples at the clip level"
-    raw = win.raw[win.valid]
-    stuck = float(np.mean(np.diff(raw) == 0.0)) if raw.size > 1 else 1.0
+    raw = win.raw if gaps == 0 else win.raw[win.valid]
+    stuck = np.count_nonzero(raw[1:] == raw[:-1]) / (raw.size - 1) if raw.size > 1 else 1.0
     if stuck > cfg.max_stuck_fraction:
         return FAULT, f"sensor dead: value stuck in {100 * stuck:.0f} % of steps"
     return GOOD, ""
@@ -165,7 +166,6 @@ class PreparedChannel:
     dft: np.ndarray | None = None  # rectangular-window DFT of the mean-removed filtered axis
     periodogram: np.ndarray | None = None  # |dft|^2
     noise: float = 0.0  # mean |dft|^2 in the noise band (white sensor noise)
-    welch: object = None  # dsp.WelchSegments
 
     @property
     def usable(self) -> bool:
@@ -183,8 +183,7 @@ def prepare_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> Pr
     nyq = fs_hz / 2.0
     sel = (freq_hz >= cfg.noise_band_rel[0] * nyq) & (freq_hz <= cfg.noise_band_rel[1] * nyq)
     noise = float(np.mean(per[sel])) if np.any(sel) else 0.0
-    welch = welch_segments(y, fs_hz, cfg.welch_segment_s)
-    return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise, welch)
+    return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise)
 
 
 def _peak_and_half_power(freq_hz, values, band):
@@ -221,11 +220,12 @@ def estimate_door(
     mode = "reference" if use_ref else "output-only"
     note = "" if use_ref or ref is None else f"reference unusable ({ref.reason}); "
 
-    valid = door.win.valid
     y = door.win.filtered
-    rms = float(np.sqrt(np.mean(y[valid] ** 2)))
-    peak = float(np.max(np.abs(y[valid])))
-    spec = welch_spectrum(door.welch, ref.welch if use_ref else None)
+    y_ok = y if door.win.valid.all() else y[door.win.valid]
+    rms = float(np.sqrt(np.sum(y_ok * y_ok) / y_ok.size))  # no BLAS: its threads stall here
+    peak = float(np.max(np.abs(y_ok)))
+    bins = int(round(cfg.spectrum_resolution_hz * n / fs_hz))
+    spec = smoothed_spectrum(door.dft, n, fs_hz, bins, ref.dft if use_ref else None)
     keep = spec.freq_hz <= cfg.spectrum_max_hz
     published = Spectrum(
         spec.freq_hz[keep],
