@@ -454,3 +454,20 @@ def test_bus_floor_data_drives_the_doors():
     for leaf in LEAVES:
         assert 0.01 < run.recording.accel[leaf][:, 1].std() < 0.2  # g, the scale of a drive
     assert 0.5 <= run.truth.excitation_hz <= 5.0
+
+
+def test_cli_writes_bag_and_truth(tmp_path):
+    import json
+
+    from busdoor_ros.core.bags import read_bag
+
+    bag, truth_path = tmp_path / "drive", tmp_path / "truth.json"
+    args = ["simulate", "--seed", "2", "--duration", "2", "--bag", str(bag)]
+    assert cli_main([*args, "--truth", str(truth_path)]) == 0
+    ref = simulate(Scenario(duration_s=2.0), 2)
+    rec = read_bag(bag).in_units("g")
+    for sensor in ref.recording.sensors:
+        np.testing.assert_allclose(rec.accel[sensor], ref.recording.accel[sensor], rtol=1e-15)
+    truth = json.loads(truth_path.read_text())
+    assert truth["f0_hz"] == pytest.approx(ref.truth.f0_hz)
+    assert truth["effects"] == []
