@@ -15,7 +15,7 @@ from busdoor_ros.core.sim import Effect, Scenario, simulate
 @pytest.fixture(scope="module")
 def tonal_csv(tmp_path_factory):
     effect = Effect("tonal_force", {"f_n": 80.0, "freq_hz": 27.0, "phase_rad": 0.3})
-    sim = simulate(Scenario(duration_s=40.0, effects=(effect,)), seed=11)
+    sim = simulate(Scenario(duration_s=30.0, effects=(effect,)), seed=11)
     path = tmp_path_factory.mktemp("gap") / "tonal.csv"
     write_csv(sim.recording, path)
     return path

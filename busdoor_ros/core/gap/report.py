@@ -37,7 +37,7 @@ def write_report(diag, out_dir: str | Path) -> Path:
         meas = before.ref[leaf][held]
         for sig, label in ((meas, "measured"),
                            (meas - before.r[leaf][held], f"baseline ({diag.baseline})"),
-                           (meas - after.r[leaf][held], f"with {diag.effect}"),
+                           (meas - after.r[leaf][held], f"base-excited + {diag.effect}"),
                            (after.r[leaf][held], "residual after")):
             f_hz, p = welch(sig, fs=fs, nperseg=nper)
             ax.semilogy(f_hz, p, label=label, lw=1)
