@@ -6,9 +6,9 @@ topics carry them stamped with the data's time, and they match the simulator's g
 
 from __future__ import annotations
 
+import json
 import warnings
 
-import numpy as np
 import pytest
 
 from busdoor_ros.core.bags import read_recording
@@ -16,20 +16,12 @@ from busdoor_ros.core.modal import AnalyzerConfig, analyze_recording
 
 STOP_S = 24.0  # replay this much of the sample (the replay runs ~200 rows/s on 2 busy cores)
 PARAMS = {"window_s": 16.0, "min_window_s": 12.0, "hop_s": 1.0}
-SAMPLE_SEED = 20260213  # tools/make_sample.py
 
 
-def _truth_if_current(rec):
-    """The simulator's truth for the bundled sample, or None if the sample predates the sim."""
-    from busdoor_ros.core.sim import Scenario, simulate
-
-    sim = simulate(Scenario(), seed=SAMPLE_SEED)
-    n = rec.n_samples
-    same = all(
-        np.allclose(sim.recording.accel[s][:n], rec.in_units("g").accel[s], atol=1e-9)
-        for s in rec.sensors
-    )
-    return sim.truth if same else None
+def _sample_truth(bundled_sample):
+    """bags/sample_truth.json (written by tools/make_sample.py with the sample), or None."""
+    path = bundled_sample.csv.with_name("sample_truth.json")
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
@@ -100,15 +92,17 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
     assert levels.get("busdoor analyzer: left") is not None
 
     # Ground truth of the simulator that made the sample.
-    truth = _truth_if_current(rec)
+    truth = _sample_truth(bundled_sample)
     if truth is None:
-        warnings.warn("bags/sample.csv predates the simulator: truth check skipped", stacklevel=1)
+        warnings.warn("bags/sample_truth.json missing: truth check skipped", stacklevel=1)
         return
-    final = good[-1].estimates
-    for door, est in final.items():
-        lo, hi = est.f0_hz_ci95
-        assert abs(est.f0_hz - truth.f0_hz[door]) < max(2 * (hi - lo) / 2, 0.003 * est.f0_hz)
-        assert abs(est.zeta - truth.zeta[door]) < 0.12 * truth.zeta[door]
+    for door, est in good[-1].estimates.items():
+        # Within 4 standard errors (twice the 95 % half-width) and the issue's tolerances.
+        f0, zeta = truth["f0_hz"][door], truth["zeta"][door]
+        (f_lo, f_hi), (z_lo, z_hi) = est.f0_hz_ci95, est.zeta_ci95
+        assert abs(est.f0_hz - f0) < min(f_hi - f_lo, 0.003 * f0)
+        assert abs(est.zeta - zeta) < min(z_hi - z_lo, 0.12 * zeta)
+        assert abs(est.excitation_hz - truth["excitation_hz"]) < 0.5
 
 
 def test_stale_without_data(ros_graph):
