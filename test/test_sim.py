@@ -463,7 +463,9 @@ def test_cli_writes_bag_and_truth(tmp_path):
 
     bag, truth_path = tmp_path / "drive", tmp_path / "truth.json"
     args = ["simulate", "--seed", "2", "--duration", "2", "--bag", str(bag)]
-    assert cli_main([*args, "--truth", str(truth_path)]) == 0
+    plot = tmp_path / "spectra.png"
+    assert cli_main([*args, "--truth", str(truth_path), "--plot", str(plot)]) == 0
+    assert plot.read_bytes()[:4] == b"\x89PNG"
     ref = simulate(Scenario(duration_s=2.0), 2)
     rec = read_bag(bag).in_units("g")
     for sensor in ref.recording.sensors:

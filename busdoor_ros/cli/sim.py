@@ -49,6 +49,9 @@ def register(subparsers) -> None:
     p.add_argument("--csv", metavar="OUT.csv", help="write the recording as CSV (g)")
     p.add_argument("--bag", metavar="OUT", help="write the recording as rosbag2 (mcap, m/s^2)")
     p.add_argument("--truth", metavar="OUT.json", help="write the ground truth as JSON")
+    p.add_argument(
+        "--plot", metavar="OUT.png", help="plot the y spectra (like the thesis' Figure 3.2)"
+    )
     p.set_defaults(run=run)
 
 
@@ -66,8 +69,8 @@ def parse_sets(items: list[str]) -> dict[str, float]:
 
 
 def run(args) -> int:
-    if not (args.csv or args.bag or args.truth):
-        raise ParameterError("nothing to write: give --csv, --bag and/or --truth")
+    if not (args.csv or args.bag or args.truth or args.plot):
+        raise ParameterError("nothing to write: give --csv, --bag, --truth and/or --plot")
     params = parse_sets(args.set)
     leaves = tuple(s.strip() for s in args.effect_leaves.split(",") if s.strip())
     effects = () if args.effect == "none" and not params else (Effect(args.effect, params, leaves),)
@@ -94,7 +97,9 @@ def run(args) -> int:
     if args.truth:
         with open(args.truth, "w") as handle:
             json.dump(summary, handle, indent=2)
-    written = ", ".join(p for p in (args.csv, args.bag, args.truth) if p)
+    if args.plot:
+        plot_spectra(result, args.plot)
+    written = ", ".join(p for p in (args.csv, args.bag, args.truth, args.plot) if p)
     print(f"{written}: {rec.n_samples} samples at {rec.fs_hz:g} Hz, seed {args.seed}")
     f0 = ", ".join(f"{leaf} {summary['f0_hz'][leaf]:.4g} Hz" for leaf in LEAVES)
     zeta = ", ".join(f"{leaf} {summary['zeta'][leaf]:.4g}" for leaf in LEAVES)
@@ -124,3 +129,31 @@ def truth_summary(result) -> dict:
         "integrator": truth.integrator,
         "n_substeps": truth.n_substeps,
     }
+
+
+def plot_spectra(result, path: str) -> None:
+    """FFT amplitude of the y channels (in g), truth f0 and excitation marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rec, truth = result.recording, result.truth
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for ax, sensor in zip(axes, rec.sensors, strict=True):
+        y = rec.accel[sensor][:, 1]
+        amp = 2 * np.abs(np.fft.rfft(y - y.mean())) / y.size
+        freq = np.fft.rfftfreq(y.size, 1 / rec.fs_hz)
+        ax.plot(freq, amp, lw=0.6)
+        ax.axvline(truth.excitation_hz, color="C2", ls="--", lw=0.8, label="excitation (truth)")
+        if sensor in truth.f0_hz:
+            ax.axvline(truth.f0_hz[sensor], color="C3", ls="--", lw=0.8, label="f0 (truth)")
+        ax.set_ylabel(f"{sensor} y [g]")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlim(0, 30)
+    axes[-1].set_xlabel("frequency [Hz]")
+    fig.suptitle(f"FFT amplitude of the y accelerations, {rec.source}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
