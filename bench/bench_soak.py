@@ -1,0 +1,163 @@
+"""Soak: one simulated hour through the whole graph (busdoor_ros.graph.Graph) in one process.
+
+The simulator makes the drive (seeded, truth known); replay_node plays it flat out (rate
+factor 0: as fast as the graph takes it) into analyzer, model, gap and recorder on one
+MultiThreadedExecutor, exactly as `graph` runs them. Reported: replay published vs recorder
+written vs analyzer received (no message may be lost), RSS at start / middle / end (flat
+memory), the effective rate factor, and the analyzer's last f0 against the simulator's truth.
+
+    .venv/bin/python bench/bench_soak.py [--sim-s 3600] [--seed 1] [--threads 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+
+from busdoor_ros.core.recording import write_csv  # noqa: E402
+from busdoor_ros.core.sim.scenario import Scenario, simulate  # noqa: E402
+from busdoor_ros.graph import DEFAULTS, Graph  # noqa: E402
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def params_file(path: Path, csv: Path, bags: Path) -> None:
+    path.write_text(f"""
+replay_node:
+  ros__parameters: {{recording: "{csv}", rate_factor: 0.0, wait_for_subscribers_s: 10.0}}
+analyzer_node:
+  ros__parameters: {{sensors: [portal, left, right], reference_sensor: portal, window_s: 60.0,
+                     hop_s: 5.0}}
+model_node:
+  ros__parameters: {{model: sdof, base_topic: /busdoor/portal/imu, output_sensor: left}}
+recorder_node:
+  ros__parameters: {{directory: "{bags}", split_duration_s: 600.0, reliable: true}}
+""")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sim-s", type=float, default=3600.0, help="simulated drive length")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=4)
+    parser.add_argument("--nodes", default=",".join(DEFAULTS["nodes"]))
+    parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    args = parser.parse_args()
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_soak_"))
+    t0 = time.monotonic()
+    sim = simulate(Scenario(duration_s=args.sim_s), seed=args.seed)
+    csv = tmp / "drive.csv"
+    write_csv(sim.recording, csv)
+    truth = {k: round(v, 3) for k, v in sim.truth.f0_hz.items()}
+    print(f"# simulated {args.sim_s:g} s (seed {args.seed}) in {time.monotonic() - t0:.0f} s; "
+          f"truth f0 {truth}; {os.cpu_count()} CPUs; load {os.getloadavg()[0]:.1f}")  # fmt: skip
+    params = tmp / "soak.yaml"
+    params_file(params, csv, tmp / "bags")
+
+    context = Context()
+    rclpy.init(args=["soak", "--ros-args", "--params-file", str(params)], context=context,
+               domain_id=args.domain)  # fmt: skip
+    plan = {**DEFAULTS, "source": "replay", "threads": args.threads,
+            "nodes": [n for n in args.nodes.split(",") if n]}  # fmt: skip
+    graph = Graph(plan, context)
+    replay, analyzer, recorder = (graph.node(n) for n in ("replay_node", "analyzer_node",
+                                                          "recorder_node"))  # fmt: skip
+    print(f"# nodes: {', '.join(n.get_name() for n in graph.nodes)}; skipped: {graph.skipped}")
+    received = {"analyzer": 0}
+    if analyzer is not None:
+        on_imu = analyzer._on_imu
+
+        def counting(sensor, msg):
+            received["analyzer"] += 1
+            on_imu(sensor, msg)
+
+        analyzer._on_imu = counting  # the subscription's lambda looks the method up per call
+    n_total = sim.recording.n_samples * len(sim.recording.sensors)
+
+    def published() -> int:
+        return sum(replay.counts.values())
+
+    print(f"{'wall s':>7} {'sim s':>7} {'x real':>6} {'published':>9} {'recorded':>9} "
+          f"{'analyzed':>9} {'RSS MB':>7} {'f0 left':>8} {'f0 right':>8}")  # fmt: skip
+    start_wall, rss = time.monotonic(), {"start": rss_mb()}
+    marks = [0.0, 0.25, 0.5, 0.75]
+    try:
+        while not replay.done:
+            graph.executor.spin_once(timeout_sec=0.05)
+            share = published() / n_total
+            if marks and share >= marks[0]:
+                marks.pop(0)
+                if share >= 0.5 and "middle" not in rss:
+                    rss["middle"] = rss_mb()
+                _row(start_wall, published(), n_total, args.sim_s, recorder, received, analyzer)
+        drain_until = time.monotonic() + 20
+        while time.monotonic() < drain_until and (
+            (recorder and recorder.recorder.stats.messages < published())
+            or (analyzer and received["analyzer"] < published())
+        ):
+            graph.executor.spin_once(timeout_sec=0.05)
+        rss["end"] = rss_mb()
+        _row(start_wall, published(), n_total, args.sim_s, recorder, received, analyzer)
+    finally:
+        graph.close()  # closes the recorder's split
+        context.try_shutdown()
+    wall = time.monotonic() - start_wall
+    print(f"# published {published()} of {n_total}; recorded "
+          f"{recorder.recorder.stats.messages if recorder else '-'} in "
+          f"{recorder.recorder.stats.splits_closed if recorder else '-'} splits; analyzer took "
+          f"{received['analyzer']}; lost to recorder "
+          f"{published() - recorder.recorder.stats.messages if recorder else '-'}, to analyzer "
+          f"{published() - received['analyzer']}")  # fmt: skip
+    print(
+        f"# RSS MB start {rss['start']:.0f}, middle {rss.get('middle', float('nan')):.0f}, "
+        f"end {rss['end']:.0f}; wall {wall:.0f} s = {args.sim_s / wall:.2f} x real time"
+    )
+    if analyzer is not None and analyzer.history:
+        for door, f0_true in sim.truth.f0_hz.items():
+            last = [r for r in analyzer.history if _f0(r, door) is not None]
+            if last:
+                print(
+                    f"# {door}: f0 at the end {_f0(last[-1], door):.3f} Hz, truth "
+                    f"{f0_true:.3f} Hz, error {100 * (_f0(last[-1], door) / f0_true - 1):+.2f} %"
+                )
+    return 0
+
+
+def _f0(result, door):
+    """The analyzer's f0 estimate of `door` in a WindowResult, or None."""
+    est = result.estimates.get(door)
+    return None if est is None or est.f0_hz is None else float(est.f0_hz)
+
+
+def _row(start_wall, published, n_total, sim_s, recorder, received, analyzer) -> None:
+    wall = time.monotonic() - start_wall
+    sim_done = sim_s * published / n_total
+    f0 = {}
+    if analyzer is not None and analyzer.history:
+        for door in ("left", "right"):
+            values = [_f0(r, door) for r in analyzer.history]
+            values = [v for v in values if v is not None]
+            f0[door] = values[-1] if values else float("nan")
+    print(f"{wall:7.0f} {sim_done:7.0f} {sim_done / max(wall, 1e-9):6.2f} {published:9d} "
+          f"{recorder.recorder.stats.messages if recorder else 0:9d} {received['analyzer']:9d} "
+          f"{rss_mb():7.0f} {f0.get('left', float('nan')):8.3f} "
+          f"{f0.get('right', float('nan')):8.3f}", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    sys.exit(main())
