@@ -15,6 +15,10 @@ estimates per method. Peers run in the same loop on the same data:
                      decimated to 64 Hz; the pole chosen automatically (see _pick_pole)
 Metrics: median |f0 error| %, relative RMSE of zeta %, coverage of the stated 95 % intervals,
 median compute time per window and leaf.
+
+    .venv/bin/python bench/bench_analyzer_accuracy.py --thesis-check bags/sample.csv
+
+runs the thesis' method and ours on the bundled sample against bags/sample_truth.json.
 """
 
 from __future__ import annotations
@@ -220,14 +224,50 @@ def summarise(rows, names):
     return "\n".join(lines)
 
 
+def thesis_check(csv_path: str) -> int:
+    """The thesis' method and ours on the bundled sample, against its sample_truth.json."""
+    import json
+    from pathlib import Path
+
+    from busdoor_ros.core.recording import read_csv
+
+    rec = read_csv(csv_path)
+    truth = json.loads(Path(csv_path).with_name("sample_truth.json").read_text())
+    n = rec.n_samples
+    df = FS / n
+    print(f"{csv_path}: {n} samples, {n / FS:.3f} s, FFT resolution {df:.4f} Hz\n")
+    print(f"{'method':34s} {'left f0':>8s} {'zeta':>7s} {'right f0':>9s} {'zeta':>7s}")
+    rows = [("truth (simulator)", {d: (truth["f0_hz"][d], truth["zeta"][d]) for d in LEAVES})]
+    whole = analyze_whole(rec, AnalyzerConfig()).estimates
+    rows.append(("ours (reference, EIV-ML)", {d: (whole[d].f0_hz, whole[d].zeta) for d in LEAVES}))
+    oo = analyze_whole(rec, AnalyzerConfig(sensors=LEAVES, reference="")).estimates
+    rows.append(("ours (output-only, Whittle)", {d: (oo[d].f0_hz, oo[d].zeta) for d in LEAVES}))
+    full = (0.0, FS / 2)
+    for name, band in (("thesis app. A, global arg-max", full), ("thesis app. A, 5-20 Hz", BAND)):
+        rows.append((name, {d: thesis_app_a(rec.axis_ms2(d, "y"), FS, band) for d in LEAVES}))
+    rows.append(
+        (
+            "welch half-power, 5-20 Hz",
+            {d: welch_half_power(rec.axis_ms2(d, "y"), FS) for d in LEAVES},
+        )
+    )
+    for name, vals in rows:
+        (fl, zl), (fr, zr) = vals["left"], vals["right"]
+        print(f"{name:34s} {fl:8.3f} {zl:7.4f} {fr:9.3f} {zr:7.4f}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--windows", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--methods", nargs="*", default=list(METHODS))
+    parser.add_argument("--thesis-check", metavar="CSV", help="only run the thesis check on CSV")
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     warnings.filterwarnings("ignore")
+    if args.thesis_check:
+        return thesis_check(args.thesis_check)
     rows = []
     for w in range(args.windows):
         rec, truth, tonal = make_window(args.seed * 100000 + w)

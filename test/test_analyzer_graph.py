@@ -139,3 +139,24 @@ def test_bad_parameters_are_refused(ros_graph):
     result = node.set_parameters([Parameter("window_s", value=10.0)])[0]
     assert not result.successful  # read-only: needs a restart
     assert node.set_parameters([Parameter("baseline_f0_hz", value=10.2)])[0].successful
+
+
+def test_cli_json_holds_the_core_numbers(bundled_sample, tmp_path, capsys):
+    from busdoor_ros.cli import main
+    from busdoor_ros.core.modal import analyze_whole
+
+    out = tmp_path / "out.json"
+    assert main(["analyze", str(bundled_sample.bag), "--json", str(out), "--window", "30"]) == 0
+    table = capsys.readouterr().out
+    assert "left" in table and "right" in table and "f0 Hz" in table
+    data = json.loads(out.read_text())
+    whole = analyze_whole(read_recording(bundled_sample.bag), AnalyzerConfig(window_s=30.0))
+    for door in ("left", "right"):
+        got, want = data["sensors"][door], whole.estimates[door]
+        for key in ("f0_hz", "f0_hz_ci95", "zeta", "zeta_ci95", "excitation_hz", "quality"):
+            assert key in got
+        assert got["f0_hz"] == pytest.approx(want.f0_hz, rel=1e-12)
+        assert got["f0_hz_ci95"][0] < got["f0_hz"] < got["f0_hz_ci95"][1]
+        assert got["method"] == "transmissibility-eiv-ml"
+    assert len(data["windows"]) == 52 and data["windows"][-1]["t_end_s"] == 52.0
+    assert main(["analyze", str(tmp_path / "missing.csv")]) == 2

@@ -38,7 +38,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--reference",
         default="portal",
-        help="reference (input) sensor; '' for output-only (default portal, if present)",
+        help="reference (input) sensor; '' for output-only of every sensor but the portal "
+        "(default portal, if present)",
     )
     p.add_argument(
         "--search-band",
@@ -56,9 +57,11 @@ def run(args) -> int:
     for reason, count in rec.skipped_rows.items():
         print(f"busdoor analyze: skipped {count} row(s): {reason}", file=sys.stderr)
     reference = args.reference if args.reference in rec.sensors else ""
+    # Output-only analyses the door sensors; the portal is never a door.
+    sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
     try:
         cfg = AnalyzerConfig(
-            sensors=rec.sensors,
+            sensors=sensors,
             reference=reference,
             axis=args.axis,
             window_s=args.window or 60.0,

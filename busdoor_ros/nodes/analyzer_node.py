@@ -31,7 +31,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal import Analyzer, AnalyzerConfig, WindowResult, diagnostic_level
 from busdoor_ros.core.modal.window import FAULT
 from busdoor_ros.nodes import common
@@ -184,7 +184,7 @@ class AnalyzerNode(Node):
             due = self.analyzer.next_update_ns
             if len(pending) >= BATCH_SAMPLES or (due is not None and stamp >= due) or due is None:
                 self._flush_and_poll()
-        except (BusdoorError, ValueError, IndexError, FloatingPointError) as exc:
+        except Exception as exc:  # a bad message must never take the graph down
             self.bad_messages += 1
             self.get_logger().error(f"{sensor}: message dropped: {exc}", throttle_duration_sec=5.0)
 
