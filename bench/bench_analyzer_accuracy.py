@@ -12,7 +12,9 @@ estimates per method. Peers run in the same loop on the same data:
   thesis app. A      FFT, lfilter(butter(4, 0.1)) over the spectrum, arg-max, half-power
   welch half-power   scipy-style Welch (8 s Hann), arg-max, half-power
   pyOMA2 SSIcov / FDD / EFDD, koma-python covssi: output-only on portal/left/right y,
-                     decimated to 64 Hz; the pole chosen automatically (see _pick_pole)
+                     decimated to 64 Hz; the pole chosen automatically (see _pick_pole;
+                     for pyOMA2 SSIcov among the poles its stability labels mark stable);
+                     FDD/EFDD peak-picked at the door's Welch peak
 Metrics: median |f0 error| %, relative RMSE of zeta %, coverage of the stated 95 % intervals,
 median compute time per window and leaf.
 
@@ -155,7 +157,9 @@ def pyoma_ssi(rec):
     ssi = SSI(name="ssi", method="cov", br=20, ordmax=40, step=2, calc_unc=False)
     setup.add_algorithms(ssi)
     setup.run_by_name("ssi")
-    fn, xi = ssi.result.Fn_poles, ssi.result.Xi_poles  # (modes, orders)
+    stable = ssi.result.Lab == 1  # pyOMA2's own stability labels (frequency, damping, shape)
+    fn = np.where(stable, ssi.result.Fn_poles, np.nan)  # (modes, orders)
+    xi = np.where(stable, ssi.result.Xi_poles, np.nan)
     by_f = [fn[:, o] for o in range(4, fn.shape[1], 2)]
     by_z = [xi[:, o] for o in range(4, fn.shape[1], 2)]
     peaks = _welch_peaks(rec)
@@ -196,6 +200,11 @@ METHODS = {
     "pyOMA2 EFDD": lambda r: pyoma_fdd(r, True),
     "koma covssi": koma_ssi,
 }
+
+
+def _zeta_rmse(rows, name):
+    err = [(r["zeta"] - r["zeta_true"]) / r["zeta_true"] for r in rows if r["method"] == name]
+    return float(np.sqrt(np.mean(np.where(np.isfinite(err), err, 1.0) ** 2)))
 
 
 def summarise(rows, names):
@@ -285,6 +294,7 @@ def main() -> int:
                         window=w,
                         leaf=leaf,
                         tonal=tonal and leaf == "left",
+                        line_in_window=tonal,
                         f0=f0,
                         zeta=zeta,
                         f0_ci=f_ci,
@@ -298,16 +308,15 @@ def main() -> int:
             print(f"... {w + 1} windows", file=sys.stderr, flush=True)
     print(f"{args.windows} windows x 2 leaves, 60 s at 256 Hz, noise 10 % of door RMS\n")
     print(summarise(rows, args.methods))
+    print("\nwindows without an excitation line:")
+    print(summarise([r for r in rows if not r["line_in_window"]], args.methods))
     print("\nwindows with an excitation line within 4 % of f0 (left leaf only):")
     print(summarise([r for r in rows if r["tonal"]], args.methods))
-    ref = [r for r in rows if r["method"] == "ours (reference)"]
-    z_ours = np.sqrt(
-        np.nanmean([((r["zeta"] - r["zeta_true"]) / r["zeta_true"]) ** 2 for r in ref])
+    ours_rmse = _zeta_rmse(rows, "ours (reference)")
+    ratios = ", ".join(
+        f"{m} {_zeta_rmse(rows, m) / ours_rmse:.0f}x" for m in args.methods if "ours" not in m
     )
-    print(
-        f"\nzeta rel RMSE ratio peer / ours (reference), from the table above: see rows; "
-        f"ours = {100 * z_ours:.2f} %"
-    )
+    print(f"\nzeta rel RMSE, peer / ours (reference): {ratios}")
     return 0
 
 
