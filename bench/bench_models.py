@@ -170,6 +170,19 @@ def bench_headroom(rates: list[float], seconds: float) -> None:
         lag = (t_last - t_first) - send_s if t_first else float("inf")
         return got == n and lag < 0.25, got / n
 
+    from busdoor_ros.core.models import Stream
+
+    stream = Stream(discretize(build("sdof"), 1 / PORTAL_HZ))
+    u = np.array([0.0, 0.1])
+    n_steps = 20000
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        stream.step(u)
+    step_us = (time.perf_counter() - t0) / n_steps * 1e6
+    print(
+        f"\nmodel_node's model update alone (Stream.step, sdof): {step_us:.1f} us/sample "
+        f"= {1e6 / step_us:.3g} samples/s ({1e6 / step_us / PORTAL_HZ:.0f} x 256)"
+    )
     print(f"\nHeadroom: input rate followed without loss ({seconds:g} s per trial, one executor)")
     print(f"{'rate Hz':>8s} {'x256':>6s} {'model_node':>14s} {'bare subscriber':>16s}")
     best = {"model_node": 0.0, "bare": 0.0}
