@@ -43,7 +43,6 @@ from busdoor_ros.core.recording import SENSORS
 from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
     frame_id,
-    imu_accel,
     make_imu,
     model_imu_topic,
     ns_from_time,
@@ -192,6 +191,7 @@ class ModelNode(Node):
         if sensor not in SENSORS:
             raise ParameterError(f"model_node: output_sensor {sensor!r} not one of {SENSORS}")
         self.frame = frame_id(sensor)
+        self._msg = make_imu(0, (0.0, 0.0, 0.0), self.frame)
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
         self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)
         self._rebuild(reset=True)
@@ -370,7 +370,7 @@ class ModelNode(Node):
                     "assumes a uniform rate of fs_hz"
                 )
         self._last_stamp_ns = stamp_ns
-        self._step(stamp_ns, 0.0, float(imu_accel(msg)[1]))
+        self._step(stamp_ns, 0.0, msg.linear_acceleration.y)
 
     def _on_timer(self) -> None:
         if self._t0_ns is None:
@@ -382,7 +382,11 @@ class ModelNode(Node):
     def _step(self, stamp_ns: int, force_n: float, base_ms2: float) -> None:
         y = self._stream.step(np.array((force_n, base_ms2)))
         self._k += 1
-        self.pub.publish(make_imu(stamp_ns, (0.0, y[self._out], 0.0), self.frame))
+        # one message object reused: only stamp and y change (the per-sample cost is rclpy's)
+        msg = self._msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.linear_acceleration.y = float(y[self._out])
+        self.pub.publish(msg)
         self.published += 1
 
 
