@@ -91,7 +91,7 @@ class DriverNode(Node):
         self.silence_s, self.reconnect_s = p["silence_s"], p["reconnect_s"]
         self.splitter = LineSplitter()
         self.sensors = self.parser.sensors
-        self.frames = [frame_id(s) for s in self.sensors]
+        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), frame_id(s)) for s in self.sensors]
         self.imu_pubs = [self.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in self.sensors]
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -274,8 +274,14 @@ class DriverNode(Node):
             self.get_logger().debug(f"{self.port}: {result.kind}: {result.detail}")
 
     def _publish(self, stamp_ns: int, sample: Sample) -> None:
-        for pub, frame, accel in zip(self.imu_pubs, self.frames, sample.accel_ms2, strict=True):
-            pub.publish(make_imu(stamp_ns, accel, frame))
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        for pub, msg, (ax, ay, az) in zip(self.imu_pubs, self._msgs, sample.accel_ms2.tolist(),
+                                          strict=True):  # fmt: skip
+            # One message per sensor, refilled: publish() serializes it at once (as replay does).
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            accel = msg.linear_acceleration
+            accel.x, accel.y, accel.z = ax, ay, az
+            pub.publish(msg)
         self.counts["samples"] += 1
         window = self._window
         if window[0] is None:
