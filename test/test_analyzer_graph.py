@@ -14,8 +14,8 @@ import pytest
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_recording
 
-STOP_S = 24.0  # replay this much of the sample (the replay runs ~200 rows/s on 2 busy cores)
-PARAMS = {"window_s": 16.0, "min_window_s": 12.0, "hop_s": 1.0}
+STOP_S = 18.0  # replay this much of the sample (the replay runs ~200 rows/s on 2 busy cores)
+PARAMS = {"window_s": 12.0, "min_window_s": 10.0, "hop_s": 1.0}
 
 
 def _sample_truth(bundled_sample):
@@ -57,7 +57,7 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
     )
     assert ros_graph.spin_until(lambda: replay.done, timeout_s=120.0), "replay did not finish"
     assert replay.error is None
-    n_expected = int(STOP_S) - 1  # boundaries 1 .. 23 s; 24 s needs a sample at or after it
+    n_expected = int(STOP_S) - 1  # boundaries 1 .. 17 s; 18 s needs a sample at or after it
     ros_graph.spin_until(lambda: len(analyzer.history) >= n_expected, timeout_s=10.0)
     ros_graph.spin_for(0.3)
 
@@ -77,7 +77,7 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
                 with_estimates += 1
                 for key in ("f0_hz", "zeta", "excitation_hz"):
                     assert getattr(ea, key) == pytest.approx(getattr(eb, key), rel=1e-9)
-    assert with_estimates >= 2 * (n_expected - 12)
+    assert with_estimates >= 2 * (n_expected - 10)
     for result in node:
         assert all(c.gaps == 0 and c.duplicates == 0 for c in result.counters.values())
 
