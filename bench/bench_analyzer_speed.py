@@ -88,6 +88,36 @@ def _median_ms(func, n):
     return 1000 * float(np.median(wall)), 1000 * float(np.median(cpu))
 
 
+def callback_capacity() -> tuple[float, int]:
+    """Messages per CPU second the analyzer node's own work sustains (its Imu callback with
+    the batching, pushes and every hop's estimate), fed 60 s of 3-sensor data directly, no DDS;
+    and the number of estimates made."""
+    import rclpy
+    from rclpy.context import Context
+
+    from busdoor_ros.nodes import common
+    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
+
+    rec = simulate(Scenario(duration_s=80.0), seed=2).recording
+    ns = stamps_ns(rec.time_s)
+    msgs = [
+        (s, common.make_imu(int(ns[i]), rec.accel_ms2(s)[i], common.frame_id(s)))
+        for i in range(rec.n_samples)
+        for s in rec.sensors
+    ]
+    context = Context()
+    rclpy.init(context=context)
+    node = AnalyzerNode(context=context)
+    t = time.process_time()
+    for sensor, msg in msgs:
+        node._on_imu(sensor, msg)
+    cpu = time.process_time() - t
+    n_estimates = len(node.history)
+    node.destroy_node()
+    context.try_shutdown()
+    return len(msgs) / cpu, n_estimates
+
+
 def throughput(kind: str, rate: float):
     import rclpy
     from rclpy.context import Context
@@ -156,6 +186,11 @@ def main() -> int:
     for what, upd, fft in (("CPU ", upd_cpu, fft_cpu), ("wall", upd_wall, fft_wall)):
         print(f"  {what} {upd:7.2f} ms = {upd / fft:5.1f} x one 15360-point rfft ({fft:.3f} ms)")
     print()
+    capacity, n_est = callback_capacity()
+    print(
+        f"analyzer node's own work (callback, pushes, {n_est} estimates over 80 s of data): "
+        f"{capacity:,.0f} msg per CPU second = {capacity / DEFAULT_LOAD:.0f} x the default load\n"
+    )
     print(
         f"{'rate msg/s':>10s} {'x load':>6s} {'subscriber':>10s} {'sent':>6s} {'got':>6s} "
         f"{'lag s':>6s} {'kept up':>7s}"
