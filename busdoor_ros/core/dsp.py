@@ -203,12 +203,6 @@ def smoothed_spectrum(
     return Spectrum(freq_hz, psd, psd_ref, csd)
 
 
-def periodogram_dft(x: np.ndarray, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """(freq_hz, X_k) of the rectangular-window DFT of the mean-removed window."""
-    x = np.asarray(x, dtype=np.float64)
-    return np.fft.rfftfreq(x.size, 1.0 / fs_hz), np.fft.rfft(x - x.mean())
-
-
 def parabolic_peak(freq_hz: np.ndarray, values: np.ndarray, i: int) -> float:
     """Sub-bin peak location by a parabola through log values at i-1, i, i+1."""
     if i <= 0 or i >= len(values) - 1:
