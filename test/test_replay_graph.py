@@ -50,7 +50,7 @@ def replay(ros_graph, **params) -> ReplayNode:
     return ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=overrides))
 
 
-def assert_exact(listener: Listener, expected, stamp_shift_ns: int = 0) -> None:
+def assert_exact(listener: Listener, expected) -> None:
     """Every sample of `expected` (a Recording) on every sensor, in order, bit-exact."""
     for s in expected.sensors:
         msgs = listener.got[s]
@@ -58,8 +58,7 @@ def assert_exact(listener: Listener, expected, stamp_shift_ns: int = 0) -> None:
         assert {m.header.frame_id for m in msgs} == {f"busdoor_{s}"}
         assert all(m.orientation_covariance[0] == -1 for m in msgs)
         assert all(m.angular_velocity_covariance[0] == -1 for m in msgs)
-        own_ns = stamps_ns(expected.time_s)
-        np.testing.assert_array_equal(listener.stamps(s), own_ns + stamp_shift_ns)
+        np.testing.assert_array_equal(listener.stamps(s), stamps_ns(expected.time_s))
         np.testing.assert_array_equal(listener.accel(s), expected.accel_ms2(s))  # float64-exact
 
 
@@ -183,3 +182,17 @@ def test_demo_prints_what_arrived_per_topic(tmp_path, bundled_sample, capsys):
         assert int(row[1]) == rec.n_samples
         assert float(row[2]) == pytest.approx(rec.fs_hz)
         assert float(row[3]) == pytest.approx(np.sqrt(np.mean(rec.axis_ms2(s, "y") ** 2)), abs=1e-4)
+
+
+def test_rate_change_mid_replay_loses_nothing(ros_graph, bundled_sample):
+    rec = read_csv(bundled_sample.csv)
+    expected = rec.select(None, rec.time_s[0] + 2.0)
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(bundled_sample.csv), stop_s=2.0, rate_factor=1.0)
+    assert ros_graph.spin_until(lambda: listener.count() > 30, timeout_s=10)
+    assert node.set_parameters([Parameter("rate_factor", value=0.0)])[0].successful
+    assert ros_graph.spin_until(lambda: listener.count() > 600, timeout_s=10)
+    assert node.set_parameters([Parameter("rate_factor", value=4.0)])[0].successful
+    total = 3 * expected.n_samples
+    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=30)
+    assert_exact(listener, expected)
