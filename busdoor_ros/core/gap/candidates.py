@@ -9,8 +9,8 @@ per leaf, the two leaves stacked so an effect's coefficient is shared where the 
 law shares it (one Effect with the same parameters on the leaves it acts on). The effect may act on
 both leaves or on one; each choice is fitted and the one with the smallest training residual kept.
 The nonlinear knobs (v_eps of the friction, gap_m of the stops, freq_hz of the tonal force) are
-scanned on the training residual. Physical signs (f_c, k_stop, k_c, c_c >= 0) are required: a fit
-that needs a negative one is marked infeasible and can never be chosen.
+scanned on the training residual. Physical signs (f_c, k_c > 0, k_stop > k/4) are required: a
+fit that needs otherwise is marked infeasible and can never be chosen.
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from acceler
 V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
 GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.8, 0.87, 0.93, 0.97, 0.99)
 TONAL_MIN_HZ = 2.0
+# A stop is stiff: k_stop below k/4 is a small stiffness correction, not play in a lock.
+STOP_MIN_REL = 0.25
 
 
 @dataclass
@@ -218,14 +220,16 @@ def _variants(name, data: GapData, rows, base: Fit):
                     lambda th, v: ({"f_c_n": float(m * th[0]), "v_eps_m_per_s": v},
                                    th[0] > 0)), 2
         elif name == "impacts":
-            z_abs = np.concatenate([np.abs(rows[leaf]["nl"][0][0]) for leaf in on])
+            z_abs = np.concatenate([np.abs(rows[leaf]["nl"][0][0][rows[leaf]["nl"][1]])
+                                    for leaf in on])
+            k_rel = float(np.mean([base.b_z[leaf] for leaf in on]))  # k/m of the leaves
             for gap in np.quantile(z_abs, GAP_QUANTILES):
                 def stop(r, g=float(gap)):
                     return _nl(r, lambda z, zd: np.sign(z) * np.maximum(np.abs(z) - g, 0.0))
 
                 yield on, float(gap), stop, (
-                    lambda th, g: ({"k_stop_n_per_m": float(m * th[0]), "gap_m": g},
-                                   th[0] > 0)), 2
+                    lambda th, g, k_rel=k_rel: ({"k_stop_n_per_m": float(m * th[0]), "gap_m": g},
+                                   th[0] > STOP_MIN_REL * k_rel)), 2
         elif name == "stiffness_drift":
 
             def drift(r, leaf_on=on, duration=data.duration_s):

@@ -40,6 +40,7 @@ THESIS_F_N = 25.0  # ch. 5.2
 THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
 THESIS_LEAF = dict(m_kg=80.0, k_n_per_m=344531.52, c_ns_per_m=670.0)
 BASELINES = ("base", "thesis")
+NONLINEAR = ("cubic_stiffness", "coulomb_friction", "impacts")
 
 
 @dataclass
@@ -158,6 +159,23 @@ def predict(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0) -> 
     return out
 
 
+def _refined_states(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0):
+    """nonlinear_states with the candidate's simulated z on the training blocks (+-1 s for the
+    fit filter's memory): a strong nonlinearity changes even the quasi-static motion the
+    baseline model supplied below the fit band."""
+    warm = int(round(warm_s * data.fs_hz))
+    pad = int(round(1.0 * data.fs_hz))
+    z = {d: data.z_f[d] * 0.0 for d in data.doors}
+    v = {d: data.z_f[d] * 0.0 for d in data.doors}
+    for i0, i1 in split.train:
+        start, stop = max(0, i0 - pad - warm), min(data.n_samples, i1 + pad)
+        resp = simulate_model(fit, data, start, stop)
+        for d in data.doors:
+            z[d][start + warm:stop] = resp.z_m[d][warm:] if start + warm < stop else 0.0
+            v[d][start + warm:stop] = resp.v_m_per_s[d][warm:] if start + warm < stop else 0.0
+    return nonlinear_states(data, z, v)
+
+
 def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
     """The simulator's door integrator (respond) with the fitted leaves and effect; door names
     mapped onto the simulator's leaves. Returns the DoorResponse keyed by door name."""
@@ -209,6 +227,9 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     residuals = {"none": base_res}
     for name in settings.candidates:
         fit = fit_candidate(name, data, split, base, states)
+        if fit.feasible and name in NONLINEAR:
+            # once more with the states this candidate's own model gives on the training spans
+            fit = fit_candidate(name, data, split, base, _refined_states(fit, data, split))
         if fit.feasible:
             res = metrics.residual(data, predict(fit, data, split), split)
             gap, blocks = res.gap(), res.block_energies(split)
