@@ -6,8 +6,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
 
 from busdoor_ros.core.recording import write_csv  # noqa: E402
 from busdoor_ros.core.sim import Effect, Scenario, simulate  # noqa: E402
@@ -30,6 +31,10 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     seen = []
     listener = ros_graph.add(rclpy_node("listener", ros_graph.context))
     listener.create_subscription(String, "/busdoor/gap/effect", lambda m: seen.append(m.data), 10)
+    values, statuses = [], []
+    listener.create_subscription(Float64, "/busdoor/gap/value", lambda m: values.append(m.data), 10)
+    listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+        st for st in m.status if st.name == "busdoor gap"), 10)
     replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=[
         Parameter("recording", value=str(csv)),
         Parameter("rate_factor", value=0.0),
@@ -40,6 +45,14 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     diag = gap.last
     assert diag.effect == "tonal_force" and diag.gap_after < 0.5 * diag.gap_before
     assert diag.chosen.params["freq_hz"] == pytest.approx(21.0, abs=0.02)
+    assert ros_graph.spin_until(lambda: statuses and values, timeout_s=5.0)
+    warn = [st for st in statuses if st.level == DiagnosticStatus.WARN]
+    assert warn and "tonal_force" in warn[-1].message
+    keys = {kv.key for kv in warn[-1].values}
+    assert {"effect", "gap_before", "gap_after"} <= keys
+    assert any(k.startswith("where band") for k in keys)
+    assert values[-1] == pytest.approx(diag.gap_before)
+    assert "tonal_force" in gap.report()
 
 
 def rclpy_node(name, context):

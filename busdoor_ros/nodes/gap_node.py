@@ -77,6 +77,9 @@ class GapNode(Node):
         self._worker: threading.Thread | None = None
         self._pending = None  # (Diagnosis | None, error | None) handed from the worker
         self._last_run = -np.inf
+        self._last_msg = -np.inf  # monotonic time of the latest Imu
+        self._published_run = -np.inf  # start time of the run whose result was published last
+        self._running_since = -np.inf
         self.last = None
         self.runs = 0
         self.error: str | None = None
@@ -111,6 +114,7 @@ class GapNode(Node):
 
     # -- data
     def _on_imu(self, sensor: str, msg: Imu) -> None:
+        self._last_msg = time.monotonic()
         buf = self._buffers[sensor]
         buf.append((common.ns_from_time(msg.header.stamp), common.imu_accel(msg)))
         keep_ns = int(self.get_parameter("window_s").value * 1.2e9)
@@ -151,7 +155,7 @@ class GapNode(Node):
         rec = self.window()
         if rec is None:
             return
-        self._last_run = now
+        self._last_run = self._running_since = now
         p = self._params()
         settings = Settings(n_blocks=int(p["n_blocks"]), margin_rel=float(p["margin_rel"]))
         self._worker = threading.Thread(target=self._run, args=(rec, settings), daemon=True)
@@ -167,7 +171,24 @@ class GapNode(Node):
         with self._lock:
             self._pending = result
 
+    def settled(self) -> bool:
+        """True once a diagnosis of data that stopped arriving has been published (the demo)."""
+        quiet = time.monotonic() - self._last_msg > 0.5
+        return quiet and self._published_run > self._last_msg
+
+    def report(self) -> str:
+        """One paragraph on the latest diagnosis (the demo's reporter)."""
+        if self.error:
+            return f"gap_node: diagnosis failed: {self.error}"
+        if self.last is None:
+            return "gap_node: no diagnosis yet (window shorter than min_window_s?)"
+        d = self.last
+        where = ", ".join(f"{w['kind']} {_fmt(w)} {100 * w['share']:.0f} %" for w in d.where[:4])
+        return (f"gap_node: {self.runs} diagnoses; latest: effect {d.effect}, held-out gap "
+                f"{d.gap_before:.4g} -> {d.gap_after:.4g}; where: {where}")
+
     def _publish(self, diag, error: str | None) -> None:
+        self._published_run = self._running_since
         status = DiagnosticStatus(name="busdoor gap", hardware_id=HARDWARE_ID)
         if error is not None:
             self.error = error
@@ -197,13 +218,27 @@ class GapNode(Node):
             for c in diag.ranking:
                 values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))
             for w in diag.where:
-                rng = w["range"] if isinstance(w["range"], str) else \
-                    f"{w['range'][0]:.4g}-{w['range'][1]:.4g} {w['unit']}"
-                values.append((f"where {w['kind']} {rng}", f"{100 * w['share']:.1f} %"))
+                values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
             status.values = [KeyValue(key=k, value=v) for k, v in values]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(msg)
+
+
+def _fmt(w: dict) -> str:
+    r = w["range"]
+    return r if isinstance(r, str) else f"{r[0]:.4g}-{r[1]:.4g} {w['unit']}"
+
+
+def demo_factory(setup):
+    """For busdoor demo's NODE_FACTORIES / REPORTERS: a gap node diagnosing every second."""
+    from rclpy.parameter import Parameter
+
+    node = GapNode(context=setup.context, parameter_overrides=[
+        Parameter("update_period_s", value=1.0),
+    ])
+    setup.nodes["gap"] = node
+    return node
 
 
 def main(args=None) -> None:
