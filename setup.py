@@ -1,11 +1,20 @@
 """ament_python package; works with colcon (apt ROS 2 Jazzy) and with pip (PyPI wheels)."""
 
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "busdoor_ros"
 NODES = ["replay_node", "analyzer_node", "model_node", "gap_node", "driver_node", "recorder_node"]
+
+
+def bundled_files(top: str) -> list[tuple[str, list[str]]]:
+    """(folder, files) pairs below `top`: data_files copies files only, so rosbag2 folders of the
+    bundled sample are listed with their layout."""
+    folders = sorted({p.parent for p in Path(top).rglob("*") if p.is_file()})
+    return [(str(f), [str(p) for p in sorted(f.iterdir()) if p.is_file()]) for f in folders]
+
 
 setup(
     name=PACKAGE,
@@ -15,8 +24,8 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
-        (f"share/{PACKAGE}/bags", glob("bags/*")),
-    ],
+    ]
+    + [(f"share/{PACKAGE}/{folder}", files) for folder, files in bundled_files("bags")],
     # ROS dependencies live in package.xml (apt/rosdep) or requirements.txt (PyPI).
     install_requires=["setuptools"],
     zip_safe=True,

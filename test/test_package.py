@@ -50,3 +50,7 @@ def test_colcon_build_installs_every_node(tmp_path):
         assert (lib / executable).is_file(), executable
     marker = "install/busdoor_ros/share/ament_index/resource_index/packages/busdoor_ros"
     assert (tmp_path / marker).is_file()
+    share = tmp_path / "install" / "busdoor_ros" / "share" / "busdoor_ros"
+    for bundled in (ROOT / "bags").rglob("*"):
+        if bundled.is_file():  # the sample, rosbag2 folder included, is installed as it is
+            assert (share / bundled.relative_to(ROOT)).is_file(), bundled

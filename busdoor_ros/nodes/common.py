@@ -14,6 +14,8 @@ from rclpy.qos import (
 )
 from sensor_msgs.msg import Imu
 
+from busdoor_ros.core.bags import frame_id, imu_topic  # noqa: F401 (the names bags are written with)
+
 # REP 2003: live drivers publish with sensor data QoS (best effort, shallow).
 SENSOR_QOS = qos_profile_sensor_data
 # Replay must not lose a sample: reliable with deep history; best-effort subscribers still match.
@@ -26,16 +28,8 @@ ANALYSIS_QOS = QoSProfile(
 )
 
 
-def imu_topic(sensor: str) -> str:
-    return f"/busdoor/{sensor}/imu"
-
-
 def model_imu_topic(sensor: str) -> str:
     return f"/busdoor/model/{sensor}/imu"
-
-
-def frame_id(sensor: str) -> str:
-    return f"busdoor_{sensor}"
 
 
 def time_from_ns(stamp_ns: int) -> Time:
