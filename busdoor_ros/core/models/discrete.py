@@ -26,7 +26,8 @@ from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models.linear import LinearModel
 
 HOLDS = ("zoh", "foh")
-_BLOCK = 32
+_BLOCK = 32  # samples per lifted block
+_GROUP = 32  # blocks per group in the second level (the block starts' own recursion)
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class Discretization:
     powers: np.ndarray  # (L+1, ns, ns): Phi^0 .. Phi^L
     P: np.ndarray  # (L ns, ns): Phi^1 .. Phi^L stacked, block-start state -> the block's states
     T: np.ndarray  # (m, 2L, L ns): per input channel, [u_prev; u] of a block -> forced states
+    group_powers: np.ndarray  # (G+1, ns, ns): (Phi^L)^0 .. (Phi^L)^G
+    Pg: np.ndarray  # (G ns, ns): a group's first block start -> its next G block starts
+    Tg: np.ndarray  # (G ns, G ns): the blocks' end-of-block forced states -> block starts
 
     @property
     def block(self) -> int:
@@ -77,7 +81,31 @@ def discretize(model: LinearModel, dt_s: float, hold: str = "foh") -> Discretiza
             T[:, i - 1, j - 1] = (powers[j - i] @ Ga).T
             T[:, L + i - 1, j - 1] = (powers[j - i] @ Gb).T
     P = powers[1:].reshape(L * ns, ns)
-    return Discretization(dt_s, hold, Phi, Ga, Gb, Cy, Dy, powers, P, T.reshape(m, 2 * L, L * ns))
+    # Second level, the same lifting one floor up: block starts s_{b+1} = Phi^L s_b + g_b.
+    G = _GROUP
+    group_powers = np.empty((G + 1, ns, ns))
+    group_powers[0] = np.eye(ns)
+    for j in range(1, G + 1):
+        group_powers[j] = powers[L] @ group_powers[j - 1]
+    Tg = np.zeros((G, ns, G, ns))  # (j-1, i) = (Phi^L)^(j-1-i): g_i -> s_j, j = 1..G
+    for j in range(1, G + 1):
+        for i in range(j):
+            Tg[j - 1, :, i] = group_powers[j - 1 - i]
+    return Discretization(
+        dt_s,
+        hold,
+        Phi,
+        Ga,
+        Gb,
+        Cy,
+        Dy,
+        powers,
+        P,
+        T.reshape(m, 2 * L, L * ns),
+        group_powers,
+        group_powers[1:].reshape(G * ns, ns),
+        Tg.reshape(G * ns, G * ns),
+    )
 
 
 class Stream:
@@ -165,15 +193,28 @@ class Stream:
             )
             forced += both @ d.T[c]
         forced = forced.reshape(nb, L, ns)
-        starts = np.empty((nb, ns))
-        x = self.x
-        PhiL = d.powers[L]
-        for b in range(nb):
-            starts[b] = x
-            x = PhiL @ x + forced[b, -1]
+        starts = self._block_starts(forced[:, -1])
         # powers[1..L] map a block-start state to the block's L states.
         X = (starts @ d.P.T).reshape(nb, L, ns) + forced
         return X.reshape(nb * L, ns)[:N]
+
+    def _block_starts(self, g: np.ndarray) -> np.ndarray:
+        """s_0 = x, s_{b+1} = Phi^L s_b + g_b for all b, lifted over groups of G blocks."""
+        d = self.disc
+        nb, ns = g.shape
+        G = d.group_powers.shape[0] - 1
+        ng = -(-nb // G)
+        gp = np.vstack([g, np.zeros((ng * G - nb, ns))]).reshape(ng, G * ns)
+        forced = gp @ d.Tg.T  # (ng, G ns): s_{b0+j} - (Phi^L)^j s_{b0}, j = 1..G
+        heads = np.empty((ng, ns))
+        x = self.x
+        PhiLG = d.group_powers[G]
+        for k in range(ng):
+            heads[k] = x
+            x = PhiLG @ x + forced[k, -ns:]
+        after = (heads @ d.Pg.T + forced).reshape(ng, G, ns)  # s_{b0+1} .. s_{b0+G}
+        starts = np.concatenate([heads[:, None, :], after[:, :-1]], axis=1)
+        return starts.reshape(ng * G, ns)[:nb]
 
 
 @dataclass(frozen=True)
