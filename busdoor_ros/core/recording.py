@@ -101,7 +101,7 @@ class Recording:
         if t1_s is not None:
             keep &= self.time_s < t1_s
         accel = {name: values[keep] for name, values in self.accel.items()}
-        return Recording(self.time_s[keep], accel, self.units, self.source)
+        return Recording(self.time_s[keep], accel, self.units, self.source, dict(self.skipped_rows))
 
     def _sensor(self, sensor: str) -> np.ndarray:
         try:

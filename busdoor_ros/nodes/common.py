@@ -62,7 +62,10 @@ def imu_accel(msg: Imu) -> np.ndarray:
 
 
 def run(node_class, args=None) -> None:
-    """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly."""
+    """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly.
+
+    A node that ends on a failure it recorded in `node.error` exits with status 1.
+    """
     rclpy.init(args=args)
     node = node_class()
     try:
@@ -70,5 +73,8 @@ def run(node_class, args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        error = getattr(node, "error", None)
         node.destroy_node()
         rclpy.try_shutdown()
+    if error:
+        raise SystemExit(1)
