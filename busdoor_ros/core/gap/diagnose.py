@@ -203,9 +203,9 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
     train = split.mask("train")
     t = data.t_s[train]
     s, co = np.sin(w * t), np.cos(w * t)
-    y = sum(data.a_f[d][train] for d in data.doors)
-    phase = math.atan2(float(co @ y), float(s @ y))
-    pred = -amp * np.sin(w * data.t_s + phase) * -1.0
+    y = sum(data.accel_ms2[d][train] for d in data.doors)
+    phase = math.atan2(float(co @ y), float(s @ y))  # y ~ amp sin(w t + phase)
+    pred = amp * np.sin(w * data.t_s + phase)
     return {d: pred for d in data.doors}, phase
 
 
