@@ -56,7 +56,9 @@ def write_report(diag, out_dir: str | Path) -> Path:
 
     # 3. gap by band and by amplitude, before and after
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4))
-    for parts, label in ((diag.splits, "before"), (diag.splits_after, f"after ({diag.effect})")):
+    labelled = ((diag.splits, f"before ({diag.baseline})"),
+                (diag.splits_after, f"after (base-excited + {diag.effect})"))
+    for parts, label in labelled:
         bands = parts["band"]
         centres = [0.5 * (b["range"][0] + b["range"][1]) for b in bands]
         a1.semilogy(centres, [max(b["gap"], 1e-9) for b in bands], drawstyle="steps-mid",
