@@ -160,3 +160,16 @@ def test_cli_json_holds_the_core_numbers(bundled_sample, tmp_path, capsys):
         assert got["method"] == "transmissibility-eiv-ml"
     assert len(data["windows"]) == 52 and data["windows"][-1]["t_end_s"] == 52.0
     assert main(["analyze", str(tmp_path / "missing.csv")]) == 2
+
+
+@pytest.mark.parametrize("frame", ["", "a", "busdoor_left", "x" * 13, "ümlaut"])
+def test_imu_read_from_cdr_bytes_equals_the_message(frame):
+    from rclpy.serialization import serialize_message
+
+    from busdoor_ros.nodes.analyzer_node import imu_stamp_accel
+    from busdoor_ros.nodes.common import make_imu
+
+    msg = make_imu(1_797_162_708_730_658_034, (0.125, -2.5e-3, 9.80665), frame)
+    want = (1_797_162_708_730_658_034, 0.125, -2.5e-3, 9.80665)
+    assert imu_stamp_accel(serialize_message(msg)) == want
+    assert imu_stamp_accel(msg) == want
