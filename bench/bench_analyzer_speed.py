@@ -100,8 +100,10 @@ def callback_capacity() -> tuple[float, int]:
 
     rec = simulate(Scenario(duration_s=80.0), seed=2).recording
     ns = stamps_ns(rec.time_s)
-    msgs = [
-        (s, common.make_imu(int(ns[i]), rec.accel_ms2(s)[i], common.frame_id(s)))
+    from rclpy.serialization import serialize_message
+
+    msgs = [  # serialized, as the node's raw subscriptions receive them
+        (s, serialize_message(common.make_imu(int(ns[i]), rec.accel_ms2(s)[i], common.frame_id(s))))
         for i in range(rec.n_samples)
         for s in rec.sensors
     ]
