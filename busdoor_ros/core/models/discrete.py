@@ -11,8 +11,10 @@ Phi| < 1); no step-size limit as with an explicit integrator.
 
 For speed the recursion is lifted over blocks of L samples: states inside a block are
 Phi^j x_start plus lower-triangular block-Toeplitz maps of the inputs, computed as matrix
-products; only the block starts are a Python loop. A Stream carries (x, last input) across
-calls, so feeding a signal in chunks gives the batch result (to rounding).
+products; the block starts' own recursion is lifted the same way over groups of G blocks, so
+the Python loop runs once per L*G = 1024 samples. Every step is still the exact recursion.
+A Stream carries (x, last input) across calls, so feeding a signal in chunks gives the batch
+result (to rounding).
 """
 
 from __future__ import annotations
