@@ -4,7 +4,7 @@ analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]    # /busdoor/<sensor>/imu
     reference_sensor: portal          # input of the transmissibility fit; '' = output-only
-    axis: y                           # the door's useful axis (thesis ch. 3.2)
+    axis: "y"                         # the door's useful axis (thesis ch. 3.2)
     window_s: 60.0                    # analysis window [s]
     hop_s: 1.0                        # one estimate per hop of data time [s]
     min_window_s: 20.0                # first estimate after this much data [s]

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import json
 import warnings
+from pathlib import Path
 
 import pytest
 
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_recording
 
+REPO = Path(__file__).resolve().parents[1]
 STOP_S = 18.0  # replay this much of the sample (the replay runs ~200 rows/s on 2 busy cores)
 PARAMS = {"window_s": 12.0, "min_window_s": 10.0, "hop_s": 1.0}
 
@@ -173,3 +175,19 @@ def test_imu_read_from_cdr_bytes_equals_the_message(frame):
     want = (1_797_162_708_730_658_034, 0.125, -2.5e-3, 9.80665)
     assert imu_stamp_accel(serialize_message(msg)) == want
     assert imu_stamp_accel(msg) == want
+
+
+def test_config_file_loads_into_the_node(ros_graph):
+    from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
+
+    from busdoor_ros.nodes.analyzer_node import PARAMETERS, AnalyzerNode
+
+    path = REPO / "config" / "analyzer.yaml"
+    params = parameter_dict_from_yaml_file(str(path), target_nodes=["analyzer_node"])
+    assert set(params) == set(PARAMETERS)  # every parameter documented in the file
+    overrides = [Parameter.from_parameter_msg(p) for p in params.values()]
+    node = ros_graph.add(AnalyzerNode(context=ros_graph.context, parameter_overrides=overrides))
+    assert node.cfg.axis == "y" and node.cfg.reference == "portal"
+    defaults = AnalyzerNode(context=ros_graph.context)
+    assert node.cfg == defaults.cfg  # the file holds the defaults
+    defaults.destroy_node()
