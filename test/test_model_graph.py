@@ -112,6 +112,8 @@ def test_parameters_refused_with_reason_and_applied_live(ros_graph):
         ("c", float("nan"), "c must be finite"),
         ("output_coordinate", "y", "not one of"),
         ("hold", "cubic", "hold"),
+        ("twin_tolerance", -0.1, "twin_tolerance must be >= 0"),
+        ("omega", -1.0, "omega must be >= 0"),
     ):
         result = node.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful and reason in result.reason, (name, result.reason)

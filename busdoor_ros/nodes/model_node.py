@@ -231,7 +231,16 @@ class ModelNode(Node):
             if getattr(self, "kind", None) == "matrix"
             else DEFAULTS.get(getattr(self, "kind", "sdof"), {})
         )
-        for name in (*names, "output_coordinate", "forcing", "F", "omega", "hold", "fs_hz"):
+        for name in (
+            *names,
+            "output_coordinate",
+            "forcing",
+            "F",
+            "omega",
+            "hold",
+            "fs_hz",
+            "twin_tolerance",
+        ):
             if self.has_parameter(name):
                 values[name] = self.get_parameter(name).value
         values.update(changes or {})
@@ -258,6 +267,9 @@ class ModelNode(Node):
         for name in ("F", "omega"):
             if name in values and not math.isfinite(values[name]):
                 raise ParameterError(f"{name} must be finite, got {values[name]}")
+        tol = values.get("twin_tolerance", 0.0)
+        if not (math.isfinite(tol) and tol >= 0):
+            raise ParameterError(f"twin_tolerance must be >= 0, got {tol}")
         if values.get("omega", 0.0) < 0:
             raise ParameterError(f"omega must be >= 0 rad/s, got {values['omega']}")
         return model
