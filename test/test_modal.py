@@ -134,8 +134,11 @@ def sim60():
     return simulate(Scenario(duration_s=60.0), seed=7)
 
 
-def test_analyzer_finds_the_simulators_truth(sim60):
-    whole = analyze_whole(sim60.recording, AnalyzerConfig())
+@pytest.mark.parametrize(
+    "options", [{}, {"decimate": 4}, {"bandpass_hz": (4.0, 40.0)}], ids=["plain", "dec4", "bp"]
+)
+def test_analyzer_finds_the_simulators_truth(sim60, options):
+    whole = analyze_whole(sim60.recording, AnalyzerConfig(**options))
     truth = sim60.truth
     for leaf, est in whole.estimates.items():
         assert est.quality == "good" and est.mode == "reference"
@@ -143,7 +146,10 @@ def test_analyzer_finds_the_simulators_truth(sim60):
         se_zeta = (est.zeta_ci95[1] - est.zeta_ci95[0]) / 2 / 1.96
         assert abs(est.f0_hz - truth.f0_hz[leaf]) < 4 * se_f0
         assert abs(est.zeta - truth.zeta[leaf]) < 4 * se_zeta
-        assert abs(est.excitation_hz - truth.excitation_hz) < 0.5  # broad body peak
+        if "bandpass_hz" in options:  # the band-pass removes the excitation band
+            assert est.excitation_hz is None
+        else:
+            assert abs(est.excitation_hz - truth.excitation_hz) < 0.5  # broad body peak
 
 
 def test_streaming_is_independent_of_chunking(sim60):

@@ -38,7 +38,8 @@ class AnalyzerConfig:
     search_band_hz: tuple[float, float] = (5.0, 20.0)  # where the door's eigenfrequency may be
     fit_band_rel: float = 0.35  # fit over f0_init * (1 -/+ this), widened for high damping
     excitation_band_hz: tuple[float, float] = (0.5, 5.0)
-    noise_band_rel: tuple[float, float] = (0.6, 0.9)  # of Nyquist: white sensor noise level
+    noise_band_rel: tuple[float, float] = (0.6, 0.9)  # of Nyquist (or the band-pass' top):
+    #                                                   white sensor noise level
     # How the portal acceleration behaves between samples, for the sampled transmissibility:
     # 'continuous' (band-limited: real sensors with anti-alias filters) or 'foh' (linear between
     # samples, as in our simulator's exact integration; H is then scaled by sinc^2(pi f / fs)).
@@ -180,8 +181,9 @@ def prepare_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> Pr
     freq_hz = np.fft.rfftfreq(y.size, 1.0 / fs_hz)
     dft = np.fft.rfft(y - y.mean())
     per = dft.real**2 + dft.imag**2
-    nyq = fs_hz / 2.0
-    sel = (freq_hz >= cfg.noise_band_rel[0] * nyq) & (freq_hz <= cfg.noise_band_rel[1] * nyq)
+    # The noise band lies below the top of what the filters pass (Nyquist, or the band-pass).
+    top = fs_hz / 2.0 if cfg.bandpass_hz is None else min(fs_hz / 2.0, cfg.bandpass_hz[1])
+    sel = (freq_hz >= cfg.noise_band_rel[0] * top) & (freq_hz <= cfg.noise_band_rel[1] * top)
     noise = float(np.mean(per[sel])) if np.any(sel) else 0.0
     return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise)
 
@@ -248,10 +250,12 @@ def estimate_door(
             "(bus standing?)",
             **base,
         )
-    # Excitation: the portal's dominant low-frequency peak (the door's own when output-only).
-    exc_psd = spec.psd_ref if use_ref else spec.psd
-    exc_hz, exc_ci = _peak_and_half_power(spec.freq_hz, exc_psd, cfg.excitation_band_hz)
-    base.update(excitation_hz=exc_hz, excitation_hz_ci95=exc_ci)
+    # Excitation: the portal's dominant low-frequency peak (the door's own when output-only);
+    # not reported when the optional band-pass removes the excitation band.
+    if cfg.bandpass_hz is None or cfg.bandpass_hz[0] <= cfg.excitation_band_hz[0]:
+        exc_psd = spec.psd_ref if use_ref else spec.psd
+        exc_hz, exc_ci = _peak_and_half_power(spec.freq_hz, exc_psd, cfg.excitation_band_hz)
+        base.update(excitation_hz=exc_hz, excitation_hz_ci95=exc_ci)
 
     # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
     shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
