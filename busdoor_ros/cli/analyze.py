@@ -11,10 +11,10 @@ from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
-    DoorEstimate,
     WindowResult,
     analyze_recording,
     analyze_whole,
+    summary_table,
 )
 
 LONG_S = 300.0  # recordings longer than this get a progress bar on stderr
@@ -88,7 +88,7 @@ def run(args) -> int:
         if progress:
             print(file=sys.stderr)
         out["windows"] = [_window_json(w) for w in windows]
-    print(_table(whole))
+    print(summary_table(whole))
     if args.window:
         good = [w for w in windows if any(e.has_estimate for e in w.estimates.values())]
         print(f"{len(windows)} rolling windows of {cfg.window_s:g} s, {len(good)} with estimates")
@@ -114,40 +114,6 @@ def _jsonable(value):
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     return value
-
-
-def _fmt(value, ci, digits) -> str:
-    if value is None:
-        return "-"
-    return f"{value:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
-
-
-def _table(result: WindowResult) -> str:
-    rows = [
-        ("sensor", "mode", "f0 Hz [95 %]", "zeta [95 %]", "excitation Hz", "rms m/s^2", "quality")
-    ]
-    notes = []
-    for door, e in result.estimates.items():
-        rows.append(_row(door, e))
-        if e.reason:
-            notes.append(f"  {door}: {e.reason}")
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    return "\n".join(lines + notes)
-
-
-def _row(door: str, e: DoorEstimate) -> tuple[str, ...]:
-    exc = "-" if e.excitation_hz is None else f"{e.excitation_hz:.3f}"
-    rms = "-" if e.rms_ms2 is None else f"{e.rms_ms2:.4f}"
-    return (
-        door,
-        e.mode or "-",
-        _fmt(e.f0_hz, e.f0_hz_ci95, 3),
-        _fmt(e.zeta, e.zeta_ci95, 4),
-        exc,
-        rms,
-        e.quality,
-    )
 
 
 def _bar(fraction: float) -> None:

@@ -34,7 +34,13 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.modal import Analyzer, AnalyzerConfig, WindowResult, diagnostic_level
+from busdoor_ros.core.modal import (
+    Analyzer,
+    AnalyzerConfig,
+    WindowResult,
+    diagnostic_level,
+    summary_table,
+)
 from busdoor_ros.core.modal.window import FAULT
 from busdoor_ros.nodes import common
 
@@ -204,6 +210,21 @@ class AnalyzerNode(Node):
             self.history.append(result)
             self._publish(result)
 
+    # ---------------------------------------------------------------- demo
+
+    def settled(self) -> bool:
+        """True once estimates exist and no message arrived for a second (the stream ended)."""
+        lasts = [t for t in self._last_rx_s.values() if t is not None]
+        return bool(self.history) and bool(lasts) and time.monotonic() - max(lasts) > 1.0
+
+    def report(self) -> str:
+        """The newest estimate of every door sensor, as `busdoor analyze` prints it."""
+        if not self.history:
+            return "analyzer: no estimate yet"
+        last = self.history[-1]
+        head = f"analyzer: window ending at t = {last.t_end_s:g} s ({len(self.history)} updates)"
+        return head + "\n" + summary_table(last)
+
     # ---------------------------------------------------------------- output
 
     def _publish(self, result: WindowResult) -> None:
@@ -324,6 +345,13 @@ def _text(value) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_text(v) for v in value) + "]"
     return "" if value is None else str(value)
+
+
+def demo_factory(setup):
+    """For busdoor demo's NODE_FACTORIES / REPORTERS: an analyzer with the default parameters."""
+    node = AnalyzerNode(context=setup.context)
+    setup.nodes["analyzer"] = node
+    return node
 
 
 def main(args=None) -> None:

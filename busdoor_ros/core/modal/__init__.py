@@ -13,6 +13,7 @@ from busdoor_ros.core.modal.analyzer import (
     WindowResult,
     analyze_recording,
     analyze_whole,
+    summary_table,
 )
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.modal.sdof import transmissibility
@@ -34,6 +35,7 @@ __all__ = [
     "WindowResult",
     "analyze_recording",
     "analyze_whole",
+    "summary_table",
     "diagnostic_level",
     "estimate_door",
     "fit_transmissibility",

@@ -310,3 +310,39 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     for sensor in whole.sensors:
         analyzer.push(sensor, ns, rec.accel_ms2(sensor))
     return analyzer.flush()
+
+
+def _fmt(value, ci, digits) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+
+
+def summary_table(result: WindowResult) -> str:
+    """One row per door sensor (mode, f0 and zeta with 95 % intervals, excitation, RMS,
+    quality), the reasons below; what `busdoor analyze` prints and the demo reports."""
+    rows = [
+        ("sensor", "mode", "f0 Hz [95 %]", "zeta [95 %]", "excitation Hz", "rms m/s^2", "quality")
+    ]
+    notes = []
+    for door, e in result.estimates.items():
+        rows.append(_row(door, e))
+        if e.reason:
+            notes.append(f"  {door}: {e.reason}")
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "\n".join(lines + notes)
+
+
+def _row(door: str, e: DoorEstimate) -> tuple[str, ...]:
+    exc = "-" if e.excitation_hz is None else f"{e.excitation_hz:.3f}"
+    rms = "-" if e.rms_ms2 is None else f"{e.rms_ms2:.4f}"
+    return (
+        door,
+        e.mode or "-",
+        _fmt(e.f0_hz, e.f0_hz_ci95, 3),
+        _fmt(e.zeta, e.zeta_ci95, 4),
+        exc,
+        rms,
+        e.quality,
+    )
