@@ -175,17 +175,19 @@ def test_digital_twin_follows_the_analyzer(ros_graph):
 @pytest.mark.parametrize("kind,coord", [("2dof", "2"), ("2d", "y"), ("2d2dof", "1y")])
 def test_every_model_in_the_node_equals_offline(ros_graph, kind, coord):
     """Callbacks driven directly (no spinning): the node's answer is core's simulate."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
     from busdoor_ros.nodes.common import make_imu
 
     node = model_node(
         ros_graph, model=kind, base_topic=imu_topic("portal"), output_coordinate=coord
     )
     sent = []
-    node.pub.publish = lambda msg: sent.append(msg.linear_acceleration.y)
+    node.pub.publish = lambda raw: sent.append(deserialize_message(raw, Imu).linear_acceleration.y)
     t = np.arange(300) / 256.0
     base = np.sin(2 * np.pi * 2.0 * t) + 0.3 * np.cos(2 * np.pi * 7.0 * t)
     for ti, b in zip(stamps_ns(t), base, strict=True):
-        node._on_base(make_imu(int(ti), (0.0, b, 9.8), "busdoor_portal"))
+        node._on_base(serialize_message(make_imu(int(ti), (0.0, b, 9.8), "busdoor_portal")))
     model = build(kind)
     offline = simulate(model, t, base_ms2=base).a[:, model.index(coord)]
     assert np.abs(np.array(sent) - offline).max() <= 1e-9 * np.abs(offline).max()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
@@ -25,6 +26,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
@@ -40,16 +42,17 @@ from busdoor_ros.core.models.builders import (
 from busdoor_ros.core.models.closed_forms import FORCINGS, Forcing
 from busdoor_ros.core.models.discrete import HOLDS
 from busdoor_ros.core.recording import SENSORS
+from busdoor_ros.nodes.analyzer_node import imu_stamp_accel
 from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
     frame_id,
     make_imu,
     model_imu_topic,
-    ns_from_time,
     run,
 )
 
 MODAL_TOPIC = "/busdoor/model/modal"
+_STAMP, _Y = struct.Struct("<iI"), struct.Struct("<d")
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
@@ -191,14 +194,19 @@ class ModelNode(Node):
         if sensor not in SENSORS:
             raise ParameterError(f"model_node: output_sensor {sensor!r} not one of {SENSORS}")
         self.frame = frame_id(sensor)
-        self._msg = make_imu(0, (0.0, 0.0, 0.0), self.frame)
+        # The prediction goes out as CDR bytes patched in place (stamp, y): per sample a few us
+        # instead of building and serializing an Imu (rclpy's publish takes serialized bytes).
+        self._cdr = bytearray(serialize_message(make_imu(0, (0.0, 0.0, 0.0), self.frame)))
+        n_frame = struct.unpack_from("<I", self._cdr, 12)[0]
+        self._y_offset = 4 + ((12 + n_frame + 7) & ~7) + 200 + 8  # linear_acceleration.y
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
         self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)
         self._rebuild(reset=True)
 
         base_topic = self.get_parameter("base_topic").value
         if base_topic:
-            self.create_subscription(Imu, base_topic, self._on_base, ANALYSIS_QOS)
+            # raw=True: stamp and y read straight from the CDR bytes (analyzer_node's reader)
+            self.create_subscription(Imu, base_topic, self._on_base, ANALYSIS_QOS, raw=True)
             self.get_logger().info(f"{kind} model base-excited by {base_topic} at {self.fs_hz} Hz")
         else:
             self.create_timer(1.0 / self.fs_hz, self._on_timer)
@@ -372,8 +380,8 @@ class ModelNode(Node):
 
     # ------------------------------------------------------------ samples
 
-    def _on_base(self, msg: Imu) -> None:
-        stamp_ns = ns_from_time(msg.header.stamp)
+    def _on_base(self, msg: bytes | Imu) -> None:
+        stamp_ns, _, base_y, _ = imu_stamp_accel(msg)
         if self._last_stamp_ns is not None and stamp_ns - self._last_stamp_ns > 1.5e9 / self.fs_hz:
             self.gaps += 1
             if self.gaps == 1 or self.gaps % 100 == 0:
@@ -382,7 +390,7 @@ class ModelNode(Node):
                     "assumes a uniform rate of fs_hz"
                 )
         self._last_stamp_ns = stamp_ns
-        self._step(stamp_ns, 0.0, msg.linear_acceleration.y)
+        self._step(stamp_ns, 0.0, base_y)
 
     def _on_timer(self) -> None:
         if self._t0_ns is None:
@@ -394,11 +402,9 @@ class ModelNode(Node):
     def _step(self, stamp_ns: int, force_n: float, base_ms2: float) -> None:
         y = self._stream.step(np.array((force_n, base_ms2)))
         self._k += 1
-        # one message object reused: only stamp and y change (the per-sample cost is rclpy's)
-        msg = self._msg
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.linear_acceleration.y = float(y[self._out])
-        self.pub.publish(msg)
+        _STAMP.pack_into(self._cdr, 4, *divmod(stamp_ns, 1_000_000_000))
+        _Y.pack_into(self._cdr, self._y_offset, y[self._out])
+        self.pub.publish(bytes(self._cdr))
         self.published += 1
 
 
