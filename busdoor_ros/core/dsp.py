@@ -211,3 +211,17 @@ def parabolic_peak(freq_hz: np.ndarray, values: np.ndarray, i: int) -> float:
     denom = a - 2 * b + c
     shift = 0.0 if denom == 0 else 0.5 * (a - c) / denom
     return float(freq_hz[i] + np.clip(shift, -0.5, 0.5) * (freq_hz[1] - freq_hz[0]))
+
+
+def half_power_band(freq_hz: np.ndarray, power: np.ndarray, i_peak: int) -> tuple[float, float]:
+    """(f1, f2) where `power` falls to half its value at i_peak, linearly interpolated."""
+    half = power[i_peak] / 2.0
+    lo = i_peak
+    while lo > 0 and power[lo] > half:
+        lo -= 1
+    hi = i_peak
+    while hi < power.size - 1 and power[hi] > half:
+        hi += 1
+    f1 = np.interp(half, [power[lo], power[lo + 1]], [freq_hz[lo], freq_hz[lo + 1]])
+    f2 = np.interp(half, [power[hi], power[hi - 1]], [freq_hz[hi], freq_hz[hi - 1]])
+    return float(f1), float(f2)

@@ -10,21 +10,13 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from busdoor_ros.core.dsp import welch_segments, welch_spectrum
+from busdoor_ros.core.dsp import half_power_band, welch_segments, welch_spectrum
 
 
 def half_power_zeta(freq_hz: np.ndarray, power: np.ndarray, i_peak: int) -> float:
-    """(f2 - f1) / (2 f_peak) from linear interpolation of the -3 dB crossings of `power`."""
-    half = power[i_peak] / 2.0
-    lo = i_peak
-    while lo > 0 and power[lo] > half:
-        lo -= 1
-    hi = i_peak
-    while hi < power.size - 1 and power[hi] > half:
-        hi += 1
-    f1 = np.interp(half, [power[lo], power[lo + 1]], [freq_hz[lo], freq_hz[lo + 1]])
-    f2 = np.interp(half, [power[hi], power[hi - 1]], [freq_hz[hi], freq_hz[hi - 1]])
-    return float((f2 - f1) / (2.0 * freq_hz[i_peak]))
+    """(f2 - f1) / (2 f_peak) from the -3 dB crossings of `power`."""
+    f1, f2 = half_power_band(freq_hz, power, i_peak)
+    return (f2 - f1) / (2.0 * float(freq_hz[i_peak]))
 
 
 def thesis_app_a(

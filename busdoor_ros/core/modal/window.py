@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.dsp import Spectrum, parabolic_peak, smoothed_spectrum
+from busdoor_ros.core.dsp import Spectrum, half_power_band, parabolic_peak, smoothed_spectrum
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.recording import G_MS2
@@ -192,17 +192,7 @@ def _peak_and_half_power(freq_hz, values, band):
     """(sub-bin peak frequency, (low, high) half-power frequencies) of `values` in band."""
     sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
     i = sel[int(np.argmax(values[sel]))]
-    peak = parabolic_peak(freq_hz, values, i)
-    half = values[i] / 2.0
-    lo = i
-    while lo > 0 and values[lo] > half:
-        lo -= 1
-    hi = i
-    while hi < len(values) - 1 and values[hi] > half:
-        hi += 1
-    f_lo = np.interp(half, [values[lo], values[lo + 1]], [freq_hz[lo], freq_hz[lo + 1]])
-    f_hi = np.interp(half, [values[hi], values[hi - 1]], [freq_hz[hi], freq_hz[hi - 1]])
-    return peak, (float(f_lo), float(f_hi))
+    return parabolic_peak(freq_hz, values, i), half_power_band(freq_hz, values, i)
 
 
 def estimate_door(
