@@ -173,6 +173,8 @@ def _refined_states(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 
         for d in data.doors:
             z[d][start + warm:stop] = resp.z_m[d][warm:] if start + warm < stop else 0.0
             v[d][start + warm:stop] = resp.v_m_per_s[d][warm:] if start + warm < stop else 0.0
+    if not all(np.all(np.isfinite(x)) for x in (*z.values(), *v.values())):
+        return None  # the first fit diverges: keep it, the held-out simulation will judge
     return nonlinear_states(data, z, v)
 
 
@@ -187,8 +189,9 @@ def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
     effects = []
     for e in fit.sim_effects():
         effects.append(type(e)(e.name, dict(e.params), tuple(names[d] for d in e.leaves)))
-    resp = respond(data.portal_ms2[i0:i1], data.fs_hz, sim_leaves, tuple(effects),
-                   t0_s=i0 / data.fs_hz, duration_s=data.duration_s)
+    with np.errstate(all="ignore"):  # a diverging fitted law gives inf/NaN, judged by callers
+        resp = respond(data.portal_ms2[i0:i1], data.fs_hz, sim_leaves, tuple(effects),
+                       t0_s=i0 / data.fs_hz, duration_s=data.duration_s)
     for table in (resp.z_m, resp.v_m_per_s, resp.accel_ms2):
         for d in data.doors:
             table[d] = table.pop(names[d]) if d != names[d] else table[d]
@@ -229,9 +232,15 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         fit = fit_candidate(name, data, split, base, states)
         if fit.feasible and name in NONLINEAR:
             # once more with the states this candidate's own model gives on the training spans
-            fit = fit_candidate(name, data, split, base, _refined_states(fit, data, split))
+            refined = _refined_states(fit, data, split)
+            if refined is not None:
+                fit = fit_candidate(name, data, split, base, refined)
+        pred = predict(fit, data, split) if fit.feasible else None
+        if pred is not None and not all(np.all(np.isfinite(p[split.mask("held_out")]))
+                                        for p in pred.values()):
+            fit.feasible = False  # the fitted law diverges (e.g. softening): no model
         if fit.feasible:
-            res = metrics.residual(data, predict(fit, data, split), split)
+            res = metrics.residual(data, pred, split)
             gap, blocks = res.gap(), res.block_energies(split)
             residuals[name] = res
         else:
