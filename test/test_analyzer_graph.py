@@ -170,8 +170,7 @@ def test_cli_json_holds_the_core_numbers(bundled_sample, tmp_path, capsys):
 def test_imu_read_from_cdr_bytes_equals_the_message(frame):
     from rclpy.serialization import serialize_message
 
-    from busdoor_ros.nodes.analyzer_node import imu_stamp_accel
-    from busdoor_ros.nodes.common import make_imu
+    from busdoor_ros.nodes.common import imu_stamp_accel, make_imu
 
     msg = make_imu(1_797_162_708_730_658_034, (0.125, -2.5e-3, 9.80665), frame)
     want = (1_797_162_708_730_658_034, 0.125, -2.5e-3, 9.80665)

@@ -16,7 +16,6 @@ published when there is no usable signal; the diagnostics say why.
 from __future__ import annotations
 
 import collections
-import struct
 import time
 
 import numpy as np
@@ -29,7 +28,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -188,7 +186,7 @@ class AnalyzerNode(Node):
     def _on_imu(self, sensor: str, msg: bytes | Imu) -> None:
         """One Imu, serialized (the subscription's raw bytes) or as a message."""
         try:
-            stamp, ax, ay, az = imu_stamp_accel(msg)
+            stamp, ax, ay, az = common.imu_stamp_accel(msg)
             pending = self._pending[sensor]
             pending.append((stamp, ax, ay, az))
             self._last_rx_s[sensor] = time.monotonic()
@@ -278,24 +276,6 @@ class AnalyzerNode(Node):
         msg.header.stamp = stamp
         msg.status = statuses
         self._diagnostics.publish(msg)
-
-
-def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
-    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu.
-
-    Serialized little-endian CDR (what Fast DDS delivers) is read in place: stamp at byte 4,
-    frame_id's length at 12, then, 8-aligned from byte 4, orientation (4), its covariance (9),
-    angular velocity (3) and its covariance (9) doubles before the linear acceleration.
-    Anything else is deserialized the ordinary way.
-    """
-    if isinstance(msg, bytes | bytearray | memoryview) and bytes(msg[:2]) == b"\x00\x01":
-        sec, nanosec, n_frame = struct.unpack_from("<iII", msg, 4)
-        offset = (12 + n_frame + 7) & ~7
-        return (sec * 1_000_000_000 + nanosec, *struct.unpack_from("<3d", msg, 4 + offset + 200))
-    if not isinstance(msg, Imu):
-        msg = deserialize_message(bytes(msg), Imu)
-    a = msg.linear_acceleration
-    return common.ns_from_time(msg.header.stamp), a.x, a.y, a.z
 
 
 def _descriptor(default, text, read_only, rng) -> ParameterDescriptor:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
@@ -12,6 +14,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.bags import frame_id, imu_topic  # noqa: F401 (the names bags are written with)
@@ -59,6 +62,24 @@ def imu_accel(msg: Imu) -> np.ndarray:
     """(3,) linear acceleration of an Imu in m/s^2."""
     a = msg.linear_acceleration
     return np.array((a.x, a.y, a.z))
+
+
+def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
+    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu.
+
+    Serialized little-endian CDR (what Fast DDS delivers) is read in place: stamp at byte 4,
+    frame_id's length at 12, then, 8-aligned from byte 4, orientation (4), its covariance (9),
+    angular velocity (3) and its covariance (9) doubles before the linear acceleration.
+    Anything else is deserialized the ordinary way.
+    """
+    if isinstance(msg, bytes | bytearray | memoryview) and bytes(msg[:2]) == b"\x00\x01":
+        sec, nanosec, n_frame = struct.unpack_from("<iII", msg, 4)
+        offset = (12 + n_frame + 7) & ~7
+        return (sec * 1_000_000_000 + nanosec, *struct.unpack_from("<3d", msg, 4 + offset + 200))
+    if not isinstance(msg, Imu):
+        msg = deserialize_message(bytes(msg), Imu)
+    a = msg.linear_acceleration
+    return ns_from_time(msg.header.stamp), a.x, a.y, a.z
 
 
 def run(node_class, args=None) -> None:

@@ -42,10 +42,10 @@ from busdoor_ros.core.models.builders import (
 from busdoor_ros.core.models.closed_forms import FORCINGS, Forcing
 from busdoor_ros.core.models.discrete import HOLDS
 from busdoor_ros.core.recording import SENSORS
-from busdoor_ros.nodes.analyzer_node import imu_stamp_accel
 from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
     frame_id,
+    imu_stamp_accel,
     make_imu,
     model_imu_topic,
     run,
