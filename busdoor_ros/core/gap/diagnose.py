@@ -41,6 +41,7 @@ THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
 THESIS_LEAF = dict(m_kg=80.0, k_n_per_m=344531.52, c_ns_per_m=670.0)
 BASELINES = ("base", "thesis")
 NONLINEAR = ("cubic_stiffness", "coulomb_friction", "impacts")
+COUPLING_GRID_REL = (0.05, 0.1, 0.2, 0.35, 0.5)  # k_c / k scanned by output error
 
 
 @dataclass
@@ -178,6 +179,51 @@ def _refined_states(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 
     return nonlinear_states(data, z, v)
 
 
+def _train_output_error(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0):
+    """Residual energy of the simulated model on the training blocks (the held-out metric's
+    twin on training data)."""
+    warm = int(round(warm_s * data.fs_hz))
+    total = 0.0
+    for i0, i1 in split.train:
+        start = max(0, i0 - warm)
+        resp = simulate_model(fit, data, start, i1)
+        for d in data.doors:
+            e = data.accel_ms2[d][start:i1] - resp.accel_ms2[d]
+            if not np.all(np.isfinite(e)):
+                return np.inf
+            total += float(np.sum(metrics.highpass(e, data.fs_hz, metrics.BAND_LO_HZ)[i0 - start:]
+                                  ** 2))
+    return total
+
+
+def _coupled_by_output_error(data: GapData, split: BlockSplit, fit0: Fit) -> Fit:
+    """Coupled leaves by output error on the training blocks over a k_c grid.
+
+    Under narrow-band excitation (a bus floor's axle hop near f0) z_left - z_right is nearly a
+    combination of each leaf's own z and z', so the equation-error fit cannot tell the coupling
+    from per-leaf stiffness and damping (it even turns k_c negative). For each k_c on the grid the
+    per-leaf k, c are refitted with the coupling force taken out, and the simulated training
+    residual picks the best (the equation-error fit competes too, if feasible)."""
+    train = split.mask("train")
+    doors = data.doors
+    k_m = float(np.mean([fit0.b_z[d] for d in doors])) if fit0.b_z else 1.0
+    options = [fit0] if fit0.feasible else []
+    for rel in COUPLING_GRID_REL:
+        kc_m = rel * k_m
+        b_z, b_zd = {}, {}
+        for i, d in enumerate(doors):
+            o = doors[1 - i]
+            y = -data.a_f[d][train] - kc_m * (data.z_f[d] - data.z_f[o])[train]
+            x = np.column_stack([data.z_f[d][train], data.zd_f[d][train]])
+            (b_z[d], b_zd[d]), *_ = np.linalg.lstsq(x, y, rcond=None)
+        options.append(Fit("coupled_leaf", tuple(doors), {d: float(v) for d, v in b_z.items()},
+                           {d: float(v) for d, v in b_zd.items()},
+                           {"k_c_n_per_m": MASS_KG * kc_m, "c_c_ns_per_m": 0.0},
+                           fit0.n_params, True, math.nan))
+    scored = [(_train_output_error(f, data, split), i, f) for i, f in enumerate(options)]
+    return min(scored)[2]
+
+
 def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
     """The simulator's door integrator (respond) with the fitted leaves and effect; door names
     mapped onto the simulator's leaves. Returns the DoorResponse keyed by door name."""
@@ -235,6 +281,8 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
             refined = _refined_states(fit, data, split)
             if refined is not None:
                 fit = fit_candidate(name, data, split, base, refined)
+        if name == "coupled_leaf" and len(data.doors) == 2:
+            fit = _coupled_by_output_error(data, split, fit)
         pred = predict(fit, data, split) if fit.feasible else None
         if pred is not None and not all(np.all(np.isfinite(p[split.mask("held_out")]))
                                         for p in pred.values()):
