@@ -1,7 +1,7 @@
 """`busdoor demo`: the product's main job in miniature, one process, one executor.
 
 The graph is built from two lists, so later stages join it without touching the loop:
-- NODE_FACTORIES: f(setup) -> Node, the working nodes (replay first; analyzer, model, gap later).
+- NODE_FACTORIES: f(setup) -> Node, the working nodes (models, then the replay).
 - REPORTERS: f(setup) -> Node with report() -> str, subscribers that print what arrived.
 Any node may define settled() -> bool; after the replay is done the demo spins until every such
 node is settled (or --settle-s passes), then prints each reporter's report in list order.
@@ -46,13 +46,68 @@ def replay_factory(setup: DemoSetup):
 
 
 def imu_summary_factory(setup: DemoSetup):
-    node = ImuSummary(context=setup.context)
+    """What the replay delivered, per sensor topic."""
+    from busdoor_ros.core.recording import SENSORS
+    from busdoor_ros.nodes.common import imu_topic
+
+    topics = {imu_topic(s): imu_topic(s) for s in SENSORS}
+    node = ImuSummary("demo_measured", topics, context=setup.context)
     setup.nodes["imu_summary"] = node
     return node
 
 
-NODE_FACTORIES: list[Callable[[DemoSetup], object]] = [replay_factory]
-REPORTERS: list[Callable[[DemoSetup], object]] = [imu_summary_factory]
+def model_factory(setup: DemoSetup, door: str):
+    """The thesis' SDOF (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m) base-excited by the portal."""
+    from rclpy.parameter import Parameter
+
+    from busdoor_ros.nodes.common import imu_topic
+    from busdoor_ros.nodes.model_node import ModelNode
+
+    node = ModelNode(
+        context=setup.context,
+        cli_args=["--ros-args", "-r", f"__node:=model_{door}"],
+        parameter_overrides=[
+            Parameter("base_topic", value=imu_topic("portal")),
+            Parameter("output_sensor", value=door),
+        ],
+    )
+    setup.nodes[f"model_{door}"] = node
+    return node
+
+
+def model_summary_factory(setup: DemoSetup):
+    """What the model nodes predicted: one door sample per portal sample."""
+    from busdoor_ros.nodes.common import imu_topic, model_imu_topic
+
+    topics = {model_imu_topic(d): imu_topic("portal") for d in DOORS}
+    node = ImuSummary("demo_predicted", topics, context=setup.context)
+    setup.nodes["model_summary"] = node
+    return node
+
+
+def analyzer_factory(setup: DemoSetup):
+    from busdoor_ros.nodes.analyzer_node import demo_factory
+
+    return demo_factory(setup)
+
+
+def gap_factory(setup: DemoSetup):
+    from busdoor_ros.nodes.gap_node import demo_factory
+
+    return demo_factory(setup)
+
+
+DOORS = ("left", "right")
+NODE_FACTORIES: list[Callable[[DemoSetup], object]] = [
+    functools.partial(model_factory, door=d) for d in DOORS
+] + [replay_factory]
+# Reporters join the graph first (the replay waits for subscribers) and print in this order.
+REPORTERS: list[Callable[[DemoSetup], object]] = [
+    imu_summary_factory,
+    model_summary_factory,
+    analyzer_factory,
+    gap_factory,
+]
 
 
 @functools.cache
@@ -60,17 +115,16 @@ def _imu_summary_class():
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
 
-    from busdoor_ros.core.recording import SENSORS
-    from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, ns_from_time
+    from busdoor_ros.nodes.common import ANALYSIS_QOS, ns_from_time
 
     class _ImuSummary(Node):
         """Per topic: messages, rate from the stamps, RMS of y (m/s^2)."""
 
-        def __init__(self, sensors=SENSORS, **kwargs) -> None:
-            super().__init__("demo_imu_summary", **kwargs)
-            self.stats = {imu_topic(s): [0, None, None, 0.0] for s in sensors}
-            for s in sensors:
-                topic = imu_topic(s)
+        def __init__(self, name: str, topics: dict[str, str], **kwargs) -> None:
+            super().__init__(name, **kwargs)
+            self.sources = topics  # topic -> replayed topic whose count it must reach
+            self.stats = {topic: [0, None, None, 0.0] for topic in topics}
+            for topic in topics:
                 self.create_subscription(
                     Imu, topic, lambda msg, t=topic: self._take(t, msg), ANALYSIS_QOS
                 )
@@ -86,22 +140,22 @@ def _imu_summary_class():
 
         def settled(self) -> bool:
             return self.expected is not None and all(
-                self.stats[t][0] >= n for t, n in self.expected.items() if t in self.stats
+                self.stats[t][0] >= self.expected.get(src, 0) for t, src in self.sources.items()
             )
 
         def report(self) -> str:
-            lines = [f"{'topic':<22}{'messages':>10}{'rate_hz':>10}{'y_rms_m/s^2':>14}"]
+            lines = [f"{'topic':<28}{'messages':>10}{'rate_hz':>10}{'y_rms_m/s^2':>14}"]
             for topic, (n, first, last, sum_sq) in self.stats.items():
                 rate = (n - 1) / ((last - first) / 1e9) if n > 1 and last > first else float("nan")
                 rms = np.sqrt(sum_sq / n) if n else float("nan")
-                lines.append(f"{topic:<22}{n:>10}{rate:>10.2f}{rms:>14.4f}")
+                lines.append(f"{topic:<28}{n:>10}{rate:>10.2f}{rms:>14.4f}")
             return "\n".join(lines)
 
     return _ImuSummary
 
 
-def ImuSummary(**kwargs):  # noqa: N802 - a class built lazily so the CLI imports without rclpy
-    return _imu_summary_class()(**kwargs)
+def ImuSummary(name: str, topics: dict[str, str], **kwargs):  # noqa: N802 - built lazily
+    return _imu_summary_class()(name, topics, **kwargs)
 
 
 def register(subparsers) -> None:
