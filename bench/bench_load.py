@@ -75,23 +75,31 @@ def _paced(rate_hz: float, seconds: float, emit, stop: threading.Event) -> None:
         time.sleep(0.002)
 
 
-def run_driver_level(n_sensors: int, rate_hz: float, seconds: float, domain: int) -> dict:
+def run_driver_level(
+    n_sensors: int, rate_hz: float, seconds: float, domain: int, one_port: bool = False
+) -> dict:
+    """one_port: one logger printing all sensors on a line (one pty, one driver)."""
     sensors = SENSOR_NAMES[:n_sensors]
+    groups = [sensors] if one_port else [[s] for s in sensors]
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     executor = MultiThreadedExecutor(num_threads=4, context=context)
     tmp = tempfile.mkdtemp(prefix="bench_load_")
     ptys, nodes = [], []
-    for s in sensors:
+    for group in groups:
         master, slave = os.openpty()
         tty.setraw(slave)
         os.set_blocking(master, False)
-        link = os.path.join(tmp, s)
+        link = os.path.join(tmp, group[0])
         os.symlink(os.ttyname(slave), link)
         ptys.append((master, slave))
-        nodes.append(DriverNode(node_name=f"driver_{s}", context=context, parameter_overrides=[
-            Parameter("port", value=link), Parameter("sensors", value=[s]),
-            Parameter("rate_hz", value=rate_hz), Parameter("range_max", value=16.0)]))  # fmt: skip
+        overrides = [
+            Parameter("port", value=link),
+            Parameter("sensors", value=group),
+            Parameter("rate_hz", value=rate_hz),
+        ]
+        name = f"driver_{group[0]}"
+        nodes.append(DriverNode(node_name=name, context=context, parameter_overrides=overrides))
     analyzer = CountingAnalyzer(context=context, parameter_overrides=[
         Parameter("sensors", value=sensors), Parameter("reference_sensor", value=sensors[0]),
         Parameter("window_s", value=10.0), Parameter("min_window_s", value=2.0),
@@ -107,13 +115,15 @@ def run_driver_level(n_sensors: int, rate_hz: float, seconds: float, domain: int
     def emit(k: int) -> None:
         t_us = round(k * 1e6 / rate_hz)
         a = noise[k % 4096] + 0.5 * np.sin(2 * np.pi * 10.4 * k / rate_hz)
-        line = f"{t_us},{a[0]:.5f},{a[1]:.5f},{a[2]:.5f}\n".encode()
+        group = ",".join(f"{v:.5f}" for v in a)
+        per_line = len(groups[0])
+        line = (f"{t_us}" + f",{group}" * per_line + "\n").encode()
         for master, _ in ptys:
             try:
                 os.write(master, line)
-                written[0] += 1
+                written[0] += per_line
             except BlockingIOError:
-                overrun[0] += 1
+                overrun[0] += per_line
 
     stop = threading.Event()
     writer = threading.Thread(target=_paced, args=(rate_hz, seconds, emit, stop), daemon=True)
@@ -122,7 +132,7 @@ def run_driver_level(n_sensors: int, rate_hz: float, seconds: float, domain: int
     while writer.is_alive():
         executor.spin_once(timeout_sec=0.01)
     cpu1, wall1 = time.process_time(), time.monotonic()
-    published = lambda: sum(n.counts["samples"] for n in nodes)  # noqa: E731
+    published = lambda: sum(n.counts["samples"] * len(n.sensors) for n in nodes)  # noqa: E731
     _spin(executor, 3.0, lambda: analyzer.received >= published() >= written[0] - 2 * n_sensors)
     result = {
         "planned": int(rate_hz * seconds) * n_sensors,
@@ -186,12 +196,14 @@ def main() -> int:
     parser.add_argument("--sensors", type=int, default=6)
     parser.add_argument("--rates", default="250,500,1000,2000")
     parser.add_argument("--seconds", type=float, default=6.0)
+    parser.add_argument("--one-port", action="store_true", help="all sensors on one line")
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     args = parser.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     n = args.sensors
-    print(f"# {n} sensors, {args.seconds:g} s per level, {os.cpu_count()} CPUs, "
-          f"Python {sys.version.split()[0]}")  # fmt: skip
+    layout = "all on one port" if args.one_port else "one port each"
+    print(f"# {n} sensors ({layout}), {args.seconds:g} s per level, {os.cpu_count()} CPUs, "
+          f"load {os.getloadavg()[0]:.1f}, Python {sys.version.split()[0]}")  # fmt: skip
     header = (
         f"{'Hz/sensor':>9} {'msg/s':>7} | {'written':>8} {'overrun':>7} {'published':>9} "
         f"{'analyzed':>8} {'kept %':>7} {'CPU %':>6} | {'bare sent':>9} {'bare rcvd':>9} "
@@ -200,7 +212,7 @@ def main() -> int:
     print(header)
     print("-" * len(header))
     for rate in rates:
-        d = run_driver_level(n, rate, args.seconds, args.domain)
+        d = run_driver_level(n, rate, args.seconds, args.domain, args.one_port)
         b = run_bare_level(n, rate, args.seconds, args.domain)
         kept = 100 * d["received"] / d["planned"]
         bare_kept = 100 * b["received"] / max(b["published"], 1)

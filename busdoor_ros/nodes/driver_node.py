@@ -191,6 +191,8 @@ class DriverNode(Node):
             fd = open_port(self.port, self.baud)
         except OSError as exc:
             self.last_error = f"{self.port}: {os.strerror(exc.errno) if exc.errno else exc}"
+            self.get_logger().warning(f"{self.last_error}; waiting for the port",
+                                      throttle_duration_sec=30.0)  # fmt: skip
             return None
         self._inode = os.fstat(fd).st_ino
         if self.counts["disconnects"]:
