@@ -65,7 +65,7 @@ class RosGraph:
 @pytest.fixture
 def ros_graph():
     """A fresh graph per test; domain from ROS_DOMAIN_ID (rclpy's default 0 when unset)."""
-    rclpy = pytest.importorskip("rclpy")
+    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
@@ -91,6 +91,5 @@ class BundledSample(NamedTuple):
 def bundled_sample() -> BundledSample:
     sample = BundledSample(REPO / "bags" / "sample.csv", REPO / "bags" / "sample_mcap")
     missing = [str(p) for p in sample if not p.exists()]
-    if missing:
-        pytest.skip(f"bundled sample missing: {missing} (run tools/make_sample.py)")
+    assert not missing, f"bundled sample missing: {missing} (run tools/make_sample.py)"
     return sample

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64, String
 
-pytest.importorskip("rclpy")
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import Float64, String  # noqa: E402
-
-from busdoor_ros.core.recording import write_csv  # noqa: E402
-from busdoor_ros.core.sim import Effect, Scenario, simulate  # noqa: E402
-from busdoor_ros.nodes.gap_node import GapNode  # noqa: E402
-from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
+from busdoor_ros.core.recording import write_csv
+from busdoor_ros.core.sim import Effect, Scenario, simulate
+from busdoor_ros.nodes.gap_node import GapNode
+from busdoor_ros.nodes.replay_node import ReplayNode
 
 
 def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):

@@ -8,23 +8,20 @@ import json
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
 
-rclpy = pytest.importorskip("rclpy")
-
-from geometry_msgs.msg import Vector3Stamped  # noqa: E402
-from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Imu  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from busdoor_ros.core.errors import ParameterError  # noqa: E402
-from busdoor_ros.core.models import build, modal_properties, simulate  # noqa: E402
-from busdoor_ros.core.models.closed_forms import Forcing  # noqa: E402
-from busdoor_ros.core.recording import read_csv, stamps_ns  # noqa: E402
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, model_imu_topic, ns_from_time  # noqa: E402
-from busdoor_ros.nodes.model_node import LATCHED_QOS, MODAL_TOPIC, ModelNode  # noqa: E402
-from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
+from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.models import build, modal_properties, simulate
+from busdoor_ros.core.models.closed_forms import Forcing
+from busdoor_ros.core.recording import read_csv, stamps_ns
+from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, model_imu_topic, ns_from_time
+from busdoor_ros.nodes.model_node import LATCHED_QOS, MODAL_TOPIC, ModelNode
+from busdoor_ros.nodes.replay_node import ReplayNode
 
 STOP_S = 3.0  # 768 portal samples: enough for the door's transient, quick on 2 cores
 

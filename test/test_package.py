@@ -8,8 +8,6 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 EXEC_DEPENDS = {
     "rclpy", "sensor_msgs", "std_msgs", "diagnostic_msgs", "geometry_msgs",
@@ -36,8 +34,7 @@ def test_package_xml_is_format_3_with_ros_dependencies():
 
 def test_colcon_build_installs_every_node(tmp_path):
     colcon = shutil.which("colcon", path=str(Path(sys.executable).parent))
-    if colcon is None:
-        pytest.skip("colcon is not installed in this environment (requirements-dev.txt has it)")
+    assert colcon, "colcon missing from the environment (requirements-dev.txt installs it)"
     src = tmp_path / "src" / "busdoor_ros"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
         ".venv", ".git", "build", "install", "log", "__pycache__", "*.egg-info", "out"))

@@ -6,18 +6,15 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu
 
-rclpy = pytest.importorskip("rclpy")
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
-from sensor_msgs.msg import Imu  # noqa: E402
-
-from busdoor_ros.core.recording import SENSORS, read_csv, stamps_ns  # noqa: E402
-from busdoor_ros.nodes.common import imu_topic, ns_from_time  # noqa: E402
-from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
+from busdoor_ros.core.recording import SENSORS, read_csv, stamps_ns
+from busdoor_ros.nodes.common import imu_topic, ns_from_time
+from busdoor_ros.nodes.replay_node import ReplayNode
 
 
 class Listener(Node):
