@@ -23,17 +23,9 @@ from scipy.signal import welch
 
 from busdoor_ros.core.gap.prepare import GapData
 from busdoor_ros.core.gap.split import BlockSplit
-from busdoor_ros.core.sim import Effect, LeafParams
+from busdoor_ros.core.sim import EFFECT_NAMES, Effect, LeafParams
 
-EFFECTS = (
-    "none",
-    "coupled_leaf",
-    "cubic_stiffness",
-    "coulomb_friction",
-    "impacts",
-    "stiffness_drift",
-    "tonal_force",
-)
+EFFECTS = EFFECT_NAMES  # the contract's vocabulary, owned by the simulator that makes them
 MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from accelerations
 V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
 GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.8, 0.87, 0.93, 0.97, 0.99)
