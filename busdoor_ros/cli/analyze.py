@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
-from busdoor_ros.core.bags import read_recording
-from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.bags import find_recordings, read_recording
+from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
     WindowResult,
@@ -26,9 +29,14 @@ def register(subparsers) -> None:
         help="eigenfrequency, damping and excitation of each door sensor (table and JSON)",
         description="Runs the analyzer node's core (busdoor_ros.core.modal) over a CSV (thesis "
         "layout) or a bag: one estimate over the whole recording, and with --window S the "
-        "rolling estimates every --hop seconds as well.",
+        "rolling estimates every --hop seconds as well. Given a folder of recordings (a fleet), "
+        "analyses each in a pool of --jobs processes and prints one summary table.",
     )
-    p.add_argument("recording", metavar="RECORDING", help="CSV or bag")
+    p.add_argument("recording", metavar="RECORDING", help="CSV, bag, or a folder of them")
+    p.add_argument(
+        "--jobs", type=int, default=0, metavar="N",
+        help="processes for a folder of recordings (0 = one per CPU)",
+    )
     p.add_argument("--json", metavar="OUT.json", help="write the results here")
     p.add_argument("--window", type=float, metavar="S", help="rolling window length [s]")
     p.add_argument("--hop", type=float, default=1.0, metavar="S", help="rolling hop [s] (1)")
@@ -53,49 +61,114 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    rec = read_recording(args.recording, args.units, lenient=args.lenient)
-    for reason, count in rec.skipped_rows.items():
-        print(f"busdoor analyze: skipped {count} row(s): {reason}", file=sys.stderr)
-    reference = args.reference if args.reference in rec.sensors else ""
-    # Output-only analyses the door sensors; the portal is never a door.
-    sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
-    try:
-        cfg = AnalyzerConfig(
-            sensors=sensors,
-            reference=reference,
-            axis=args.axis,
-            window_s=args.window or 60.0,
-            hop_s=args.hop,
-            min_window_s=min(20.0, args.window or 60.0),
-            search_band_hz=tuple(args.search_band),
-        )
-    except ParameterError as exc:
-        raise ParameterError(f"options: {exc}") from None
-    if not cfg.doors:
-        raise ParameterError(f"{args.recording}: no door sensor besides the reference {reference}")
-    whole = analyze_whole(rec, cfg)
-    out = {
-        "recording": str(args.recording),
-        "fs_hz": rec.fs_hz,
-        "duration_s": rec.duration_s,
-        "config": _jsonable(dataclasses.asdict(cfg)),
-        "sensors": {d: _jsonable(e.as_dict()) for d, e in whole.estimates.items()},
-        "counters": {s: dataclasses.asdict(c) for s, c in whole.counters.items()},
-    }
-    if args.window:
-        progress = _bar if rec.duration_s > LONG_S else None
-        windows = analyze_recording(rec, cfg, progress)
-        if progress:
-            print(file=sys.stderr)
-        out["windows"] = [_window_json(w) for w in windows]
-    print(summary_table(whole))
-    if args.window:
-        good = [w for w in windows if any(e.has_estimate for e in w.estimates.values())]
-        print(f"{len(windows)} rolling windows of {cfg.window_s:g} s, {len(good)} with estimates")
+    path = Path(args.recording)
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        return run_fleet(args, find_recordings(path))
+    progress = _bar if args.window else None
+    out, table, notes = analyze_file(str(path), _options(args), progress)
+    for note in notes:
+        print(f"busdoor analyze: {note}", file=sys.stderr)
+    print(table)
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(out, handle, indent=1)
     return 0
+
+
+def run_fleet(args, recordings: list[Path]) -> int:
+    """Every recording in its own process; failures are counted and listed, never fatal."""
+    jobs = args.jobs or os.cpu_count() or 1
+    options = _options(args)
+    results: dict[str, dict] = {}
+    failed: dict[str, str] = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(analyze_file, str(p), options, None): str(p) for p in recordings}
+        for done, future in enumerate(as_completed(futures), start=1):
+            name = futures[future]
+            try:
+                results[name] = future.result()[0]
+            except BusdoorError as exc:
+                failed[name] = str(exc)
+            _bar(done / len(futures), f"{done}/{len(futures)} recordings")
+    print(file=sys.stderr)
+    print(fleet_table({k: results[k] for k in sorted(results)}))
+    for name, reason in sorted(failed.items()):
+        print(f"busdoor analyze: {name}: failed: {reason}", file=sys.stderr)
+    print(f"{len(results)} of {len(recordings)} recordings analysed with {jobs} processes"
+          + (f", {len(failed)} failed" if failed else ""))
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"recordings": results, "failed": failed}, handle, indent=1)
+    return 1 if failed else 0
+
+
+def _options(args) -> dict:
+    return {
+        "units": args.units, "lenient": args.lenient, "axis": args.axis,
+        "reference": args.reference, "window_s": args.window, "hop_s": args.hop,
+        "search_band_hz": tuple(args.search_band),
+    }
+
+
+def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, list[str]]:
+    """(JSON-ready result, printed table, notes) of one recording; one process's work."""
+    rec = read_recording(path, options["units"], lenient=options["lenient"])
+    notes = [f"skipped {count} row(s): {reason}" for reason, count in rec.skipped_rows.items()]
+    reference = options["reference"] if options["reference"] in rec.sensors else ""
+    # Output-only analyses the door sensors; the portal is never a door.
+    sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
+    window_s = options["window_s"]
+    try:
+        cfg = AnalyzerConfig(
+            sensors=sensors,
+            reference=reference,
+            axis=options["axis"],
+            window_s=window_s or 60.0,
+            hop_s=options["hop_s"],
+            min_window_s=min(20.0, window_s or 60.0),
+            search_band_hz=options["search_band_hz"],
+        )
+    except ParameterError as exc:
+        raise ParameterError(f"options: {exc}") from None
+    if not cfg.doors:
+        raise ParameterError(f"{path}: no door sensor besides the reference {reference}")
+    whole = analyze_whole(rec, cfg)
+    out = {
+        "recording": path,
+        "fs_hz": rec.fs_hz,
+        "duration_s": rec.duration_s,
+        "skipped_rows": dict(rec.skipped_rows),
+        "config": _jsonable(dataclasses.asdict(cfg)),
+        "sensors": {d: _jsonable(e.as_dict()) for d, e in whole.estimates.items()},
+        "counters": {s: dataclasses.asdict(c) for s, c in whole.counters.items()},
+    }
+    table = summary_table(whole)
+    if window_s:
+        long_file = progress if rec.duration_s > LONG_S else None
+        windows = analyze_recording(rec, cfg, long_file)
+        if long_file:
+            print(file=sys.stderr)
+        out["windows"] = [_window_json(w) for w in windows]
+        good = [w for w in windows if any(e.has_estimate for e in w.estimates.values())]
+        table += (f"\n{len(windows)} rolling windows of {cfg.window_s:g} s, "
+                  f"{len(good)} with estimates")
+    return out, table, notes
+
+
+def fleet_table(results: dict[str, dict]) -> str:
+    """One row per recording and door: f0, zeta, excitation, quality."""
+    rows = [("recording", "sensor", "f0 Hz", "zeta", "excitation Hz", "quality")]
+    for name, out in results.items():
+        for door, e in out["sensors"].items():
+            rows.append((
+                Path(name).name, door,
+                "-" if e["f0_hz"] is None else f"{e['f0_hz']:.3f}",
+                "-" if e["zeta"] is None else f"{e['zeta']:.4f}",
+                "-" if e["excitation_hz"] is None else f"{e['excitation_hz']:.3f}",
+                e["quality"],
+            ))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
 
 
 def _window_json(w: WindowResult) -> dict:
@@ -116,10 +189,10 @@ def _jsonable(value):
     return value
 
 
-def _bar(fraction: float) -> None:
+def _bar(fraction: float, what: str = "") -> None:
     filled = int(40 * fraction)
     print(
-        f"\ranalyze [{'#' * filled}{'.' * (40 - filled)}] {100 * fraction:3.0f} %",
+        f"\ranalyze [{'#' * filled}{'.' * (40 - filled)}] {100 * fraction:3.0f} % {what}",
         end="",
         file=sys.stderr,
         flush=True,

@@ -75,6 +75,22 @@ def is_bag_path(path: str | Path) -> bool:
     return path.is_dir() or path.suffix.lower() in BAG_SUFFIXES
 
 
+def find_recordings(folder: str | Path) -> list[Path]:
+    """The recordings in a fleet folder (not itself a rosbag2 directory): CSV files, bag files
+    and rosbag2 directories directly inside it, sorted by name."""
+    folder = Path(folder)
+    if not folder.is_dir() or (folder / "metadata.yaml").exists():
+        raise RecordingError(f"{folder}: not a folder of recordings")
+    found = [
+        p for p in sorted(folder.iterdir())
+        if (p.is_dir() and (p / "metadata.yaml").exists())
+        or (p.is_file() and (p.suffix.lower() == ".csv" or p.suffix.lower() in BAG_SUFFIXES))
+    ]
+    if not found:
+        raise RecordingError(f"{folder}: no CSV or bag recordings in it")
+    return found
+
+
 def read_recording(path: str | Path, units: str | None = None, lenient: bool = False) -> Recording:
     """Read a CSV or a bag, whichever `path` is; every command that takes a recording uses this.
 
