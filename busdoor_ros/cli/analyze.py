@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -19,6 +17,7 @@ from busdoor_ros.core.modal import (
     analyze_whole,
     summary_table,
 )
+from busdoor_ros.core.report import json_ready, write_json
 
 LONG_S = 300.0  # recordings longer than this get a progress bar on stderr
 
@@ -70,8 +69,7 @@ def run(args) -> int:
         print(f"busdoor analyze: {note}", file=sys.stderr)
     print(table)
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(out, handle, indent=1)
+        write_json(args.json, out)
     return 0
 
 
@@ -97,8 +95,7 @@ def run_fleet(args, recordings: list[Path]) -> int:
     print(f"{len(results)} of {len(recordings)} recordings analysed with {jobs} processes"
           + (f", {len(failed)} failed" if failed else ""))
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump({"recordings": results, "failed": failed}, handle, indent=1)
+        write_json(args.json, {"recordings": results, "failed": failed})
     return 1 if failed else 0
 
 
@@ -138,8 +135,8 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
         "fs_hz": rec.fs_hz,
         "duration_s": rec.duration_s,
         "skipped_rows": dict(rec.skipped_rows),
-        "config": _jsonable(dataclasses.asdict(cfg)),
-        "sensors": {d: _jsonable(e.as_dict()) for d, e in whole.estimates.items()},
+        "config": json_ready(dataclasses.asdict(cfg)),
+        "sensors": {d: json_ready(e.as_dict()) for d, e in whole.estimates.items()},
         "counters": {s: dataclasses.asdict(c) for s, c in whole.counters.items()},
     }
     table = summary_table(whole)
@@ -174,19 +171,8 @@ def fleet_table(results: dict[str, dict]) -> str:
 def _window_json(w: WindowResult) -> dict:
     return {
         "t_end_s": w.t_end_s,
-        "sensors": {d: _jsonable(e.as_dict()) for d, e in w.estimates.items()},
+        "sensors": {d: json_ready(e.as_dict()) for d, e in w.estimates.items()},
     }
-
-
-def _jsonable(value):
-    """NaN / inf -> None (JSON has neither); tuples -> lists."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
 
 
 def _bar(fraction: float, what: str = "") -> None:

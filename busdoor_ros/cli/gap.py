@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 from pathlib import Path
 
 from busdoor_ros.core.bags import read_recording
-from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
 from busdoor_ros.core.gap.diagnose import BASELINES
+from busdoor_ros.core.report import write_json
 
 
 def register(subparsers) -> None:
@@ -52,7 +51,7 @@ def run_diagnose(args) -> int:
     rec = read_recording(args.recording, args.units)
     diag = diagnose(rec, baseline=args.baseline, settings=Settings(margin_rel=args.margin))
     out = diag.to_json()
-    _write_json(args.json, out)
+    write_json(args.json, out)
     if args.report:
         from busdoor_ros.core.gap.report import write_report
 
@@ -78,28 +77,8 @@ def run_benchmark(args) -> int:
     if args.json:
         out = result.summary()
         out["cases"] = [vars(c) for c in result.cases]
-        _write_json(args.json, out)
+        write_json(args.json, out)
     return 0
-
-
-def _write_json(path: str, obj) -> None:
-    try:
-        Path(path).write_text(json.dumps(_finite(obj), indent=1) + "\n")
-    except OSError as exc:
-        raise BusdoorError(f"{path}: cannot write ({exc.strerror})") from None
-
-
-def _finite(obj):
-    """NaN/inf are not JSON: write them as null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if hasattr(obj, "item"):  # numpy scalar
-        return _finite(obj.item())
-    return obj
 
 
 def _fmt_range(w: dict) -> str:
