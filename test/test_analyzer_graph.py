@@ -7,7 +7,6 @@ topics carry them stamped with the data's time, and they match the simulator's g
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import pytest
@@ -97,9 +96,7 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
 
     # Ground truth of the simulator that made the sample.
     truth = _sample_truth(bundled_sample)
-    if truth is None:
-        warnings.warn("bags/sample_truth.json missing: truth check skipped", stacklevel=1)
-        return
+    assert truth is not None, "bags/sample_truth.json (part of the bundled sample) is missing"
     for door, est in good[-1].estimates.items():
         # Within 4 standard errors (twice the 95 % half-width) and the tolerances.
         f0, zeta = truth["f0_hz"][door], truth["zeta"][door]

@@ -18,23 +18,20 @@ import tty
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
 
-rclpy = pytest.importorskip("rclpy")
-
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Imu  # noqa: E402
-
-from busdoor_ros.core.recording import G_MS2  # noqa: E402
-from busdoor_ros.nodes.common import (  # noqa: E402
+from busdoor_ros.core.recording import G_MS2
+from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
     frame_id,
     imu_accel,
     imu_topic,
     ns_from_time,
 )
-from busdoor_ros.nodes.driver_node import DriverNode  # noqa: E402
+from busdoor_ros.nodes.driver_node import DriverNode
 
 
 class PtyLogger(threading.Thread):

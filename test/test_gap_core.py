@@ -3,8 +3,6 @@ held-out blocks disjoint from training, parameters near the truth."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -133,4 +131,3 @@ def test_bad_input_is_a_clear_error():
         diagnose(short)
     with pytest.raises(ParameterError, match="baseline"):
         diagnose(short, baseline="nope")
-    assert math.isfinite(SETTINGS.margin_rel)

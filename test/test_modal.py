@@ -48,7 +48,13 @@ def synth(f0_hz, zeta, seed, duration_s=60.0, noise_rel=0.1):
 def test_transmissibility_closed_forms_and_derivatives():
     f0, zeta = 10.44, 0.064
     assert transmissibility(np.array([0.0]), f0, zeta)[0] == 1.0
-    assert abs(abs(transmissibility(np.array([f0]), f0, zeta)[0]) - peak_gain(zeta)) < 1e-12
+    # |H(f0)| = sqrt(1 + 4 zeta^2) / (2 zeta): at r = 1 the denominator is 2 i zeta
+    at_f0 = abs(transmissibility(np.array([f0]), f0, zeta)[0])
+    assert at_f0 == pytest.approx(np.sqrt(1 + 4 * zeta**2) / (2 * zeta), rel=1e-12)
+    assert peak_gain(zeta) == pytest.approx(at_f0, rel=1e-12)
+    r = np.linspace(0.2, 3.0, 29)  # H = (1 + 2 i zeta r) / (1 - r^2 + 2 i zeta r)
+    closed = (1 + 2j * zeta * r) / (1 - r**2 + 2j * zeta * r)
+    np.testing.assert_allclose(transmissibility(r * f0, f0, zeta), closed, rtol=1e-12)
     f = np.linspace(5, 20, 50)
     h, _, dh_f0, dh_z, _, _ = transmissibility_terms(f, f0, zeta)
     eps = 1e-6

@@ -5,6 +5,7 @@ the digital twin follows the analyzer."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -120,7 +121,8 @@ def test_parameters_refused_with_reason_and_applied_live(ros_graph):
     assert ros_graph.spin_until(
         lambda: listener.modal and listener.modal[-1]["params"]["k"] == 4 * 344531.52293809, 5.0
     )
-    assert listener.modal[-1]["f0_hz"][0] == pytest.approx(2 * 10.444547, rel=1e-6)
+    f0_hz = math.sqrt(4 * 344531.52293809 / 80.0) / (2 * math.pi)  # 4 k: twice the frequency
+    assert listener.modal[-1]["f0_hz"][0] == pytest.approx(f0_hz, rel=1e-9)
 
 
 def test_bad_start_parameters_are_refused(ros_graph):

@@ -104,6 +104,10 @@ def test_ms2_to_g_inverts_the_forward_conversion_bit_for_bit():
     np.testing.assert_array_equal(g_to_ms2(ms2_to_g(values_ms2)), values_ms2)
 
 
+def test_standard_gravity():
+    assert G_MS2 == 9.80665  # m/s^2 per g (CGPM 1901), the thesis' conversion
+
+
 def test_stamps_round_trip_exactly_for_nanosecond_times():
     time_s = np.array([0.0, 0.00390625, 1.2345678, 52.836, 1234.000000001])
     np.testing.assert_array_equal(time_s_from_ns(stamps_ns(time_s)), time_s)

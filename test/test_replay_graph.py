@@ -107,7 +107,7 @@ def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
     period_ns = own[-1] - own[0] + (own[1] - own[0])
     for k in range(3):
         np.testing.assert_array_equal(stamps[k * n:(k + 1) * n] - stamps[0], own + k * period_ns)
-    assert abs(stamps[0] - wall_ns) < 30e9  # shifted to now (system clock)
+    assert wall_ns <= stamps[0] <= time.time_ns()  # shifted to now (system clock)
     np.testing.assert_array_equal(listener.accel("left")[:n], rec.accel_ms2("left"))
     np.testing.assert_array_equal(listener.accel("left")[n:2 * n], rec.accel_ms2("left"))
 

@@ -126,8 +126,12 @@ def test_transmissibility_matches_the_sdof_closed_form():
         _, pxx = scipy.signal.welch(portal, fs=FS, nperseg=2048)
         band = (freq >= 2) & (freq <= 30)
         measured = np.abs(pxy[band] / pxx[band])
-        analytic = np.abs(truth.leaves[leaf].transmissibility(freq[band]))
+        p = truth.leaves[leaf]
+        w = 2 * np.pi * freq[band]  # a_leaf / a_b = (k + i w c) / (k - m w^2 + i w c)
+        analytic = np.abs((p.k_n_per_m + 1j * w * p.c_ns_per_m)
+                          / (p.k_n_per_m - p.m_kg * w**2 + 1j * w * p.c_ns_per_m))
         assert np.max(np.abs(measured / analytic - 1)) < 0.03
+        np.testing.assert_allclose(np.abs(p.transmissibility(freq[band])), analytic, rtol=1e-12)
 
 
 def test_free_decay_matches_the_closed_form():
@@ -218,6 +222,7 @@ def test_cubic_stiffness_raises_the_frequency_with_amplitude():
     """Undamped Duffing free vibration: period from energy, T = 4 int_0^A dz / z'(z)."""
     k3 = 2e12
     leaf = undamped()
+    measured_hz = []
     for amp in (1e-4, 4e-4):
         out = respond(
             zero_base(3.0),
@@ -229,12 +234,9 @@ def test_cubic_stiffness_raises_the_frequency_with_amplitude():
         period = _duffing_period(leaf.m_kg, leaf.k_n_per_m, k3, amp)
         measured = _mean_period(out.z_m["left"])
         assert measured == pytest.approx(period, rel=2e-3)
-        assert 1 / period > leaf.f0_hz  # hardening: above the linear f0
-    # and larger amplitude -> higher frequency, as the harmonic balance estimate says
-    w_hb = [
-        leaf.omega0_rad_s * math.sqrt(1 + 0.75 * k3 * a**2 / leaf.k_n_per_m) for a in (1e-4, 4e-4)
-    ]
-    assert w_hb[1] > w_hb[0]
+        measured_hz.append(1 / measured)
+    # hardening: above the linear f0, and higher at the larger amplitude
+    assert leaf.f0_hz < measured_hz[0] < measured_hz[1]
 
 
 def _duffing_period(m: float, k: float, k3: float, amp: float) -> float:
@@ -290,8 +292,6 @@ def test_impacts_bound_the_displacement_by_energy():
     k, m = leaf.k_n_per_m, leaf.m_kg
     a, b, c = k + k_stop, -2 * k_stop * gap, k_stop * gap**2 - m * v0**2
     zmax = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
-    free = v0 / leaf.omega0_rad_s  # without stops
-    assert zmax < free
     measured = np.abs(out.z_m["left"]).max()
     assert measured <= zmax * (1 + 1e-6)
     assert measured == pytest.approx(zmax, rel=0.03)  # samples catch the peak within ~3 %
