@@ -2,8 +2,9 @@
 
 Subscribes /busdoor/<sensor>/imu (portal and the door leaves), keeps the last window_s of
 samples that arrived for every sensor (matched by header stamp), and every update_period_s runs
-the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker thread, so the
-subscriptions never stall. Publishes
+the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker process (its
+RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
+thread, so the subscriptions never stall. Publishes
 
   /busdoor/gap/value      std_msgs/Float64          held-out gap of the baseline (0 = perfect)
   /busdoor/gap/after      std_msgs/Float64          ... with the best-ranked effect added
@@ -17,9 +18,11 @@ subscriptions never stall. Publishes
 
 from __future__ import annotations
 
+import multiprocessing
 import threading
 import time
 from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -75,6 +78,7 @@ class GapNode(Node):
         self._buffers: dict[str, deque] = {s: deque() for s in self.sensors}
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
+        self._pool: ProcessPoolExecutor | None = None  # started with the first diagnosis
         self._pending = None  # (Diagnosis | None, error | None) handed from the worker
         self._last_run = -np.inf
         self._last_msg = -np.inf  # monotonic time of the latest Imu
@@ -163,13 +167,20 @@ class GapNode(Node):
 
     def _run(self, rec: Recording, settings: Settings) -> None:
         try:
-            result = (diagnose(rec, settings=settings), None)
+            if self._pool is None:  # spawn, not fork: this process runs DDS threads
+                self._pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"))
+            result = (self._pool.submit(diagnose, rec, settings=settings).result(), None)
         except BusdoorError as exc:
             result = (None, str(exc))
         except Exception as exc:  # noqa: BLE001 - a node reports, never dies on bad data
             result = (None, f"{type(exc).__name__}: {exc}")
         with self._lock:
             self._pending = result
+
+    def destroy_node(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        super().destroy_node()
 
     def settled(self) -> bool:
         """True once a diagnosis of data that stopped arriving has been published (the demo)."""
