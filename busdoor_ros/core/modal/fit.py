@@ -147,18 +147,7 @@ def fit_transmissibility(
     cost = float(np.vdot(r, r).real)
     ratio = cost / dof / 0.5  # each real part of a unit complex normal has variance 1/2
     cov = _covariance(jac) * (cost / dof)
-    return FitResult(
-        "transmissibility-eiv-ml",
-        float(theta[0]),
-        float(theta[1]),
-        float(np.sqrt(cov[0, 0])),
-        float(np.sqrt(cov[1, 1])),
-        (float(f[0]), float(f[-1])),
-        int(f.size),
-        it,
-        ok,
-        ratio,
-    )
+    return _result("transmissibility-eiv-ml", theta, cov, f, it, ok, ratio)
 
 
 def fit_whittle(
@@ -209,17 +198,22 @@ def fit_whittle(
     jac = ds / s[:, None]
     cov = _covariance(jac)
     ratio = float(np.mean(per / s))
+    return _result("whittle-ml", theta, cov, f, it, ok, ratio)
+
+
+def _result(method, theta, cov, f, iterations, converged, ratio) -> FitResult:
+    """f0 and zeta are the first two parameters; their standard errors from `cov`."""
     return FitResult(
-        "whittle-ml",
+        method,
         float(theta[0]),
         float(theta[1]),
         float(np.sqrt(cov[0, 0])),
         float(np.sqrt(cov[1, 1])),
         (float(f[0]), float(f[-1])),
         int(f.size),
-        it,
-        ok,
-        ratio,
+        iterations,
+        converged,
+        float(ratio),
     )
 
 
