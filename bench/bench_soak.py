@@ -2,9 +2,10 @@
 
 The simulator makes the drive (seeded, truth known); replay_node plays it flat out (rate
 factor 0: as fast as the graph takes it) into analyzer, model, gap and recorder on one
-MultiThreadedExecutor, exactly as `graph` runs them. Reported: replay published vs recorder
-written vs analyzer received (no message may be lost), RSS at start / middle / end (flat
-memory), the effective rate factor, and the analyzer's last f0 against the simulator's truth.
+executor (--executor, default the graph's), exactly as `graph` runs them. Reported: replay
+published vs recorder written vs analyzer received (no message may be lost), RSS at start /
+middle / end (flat memory), the effective rate factor, and the analyzer's last f0 against the
+simulator's truth.
 
     .venv/bin/python bench/bench_soak.py [--sim-s 3600] [--seed 1] [--threads 4]
 """
@@ -26,6 +27,7 @@ from rclpy.context import Context  # noqa: E402
 from busdoor_ros.core.recording import write_csv  # noqa: E402
 from busdoor_ros.core.sim.scenario import Scenario, simulate  # noqa: E402
 from busdoor_ros.graph import DEFAULTS, Graph  # noqa: E402
+from busdoor_ros.nodes.common import EXECUTORS  # noqa: E402
 
 
 def rss_mb() -> float:
@@ -54,6 +56,7 @@ def main() -> int:
     parser.add_argument("--sim-s", type=float, default=3600.0, help="simulated drive length")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--threads", type=int, default=4)
+    parser.add_argument("--executor", default=DEFAULTS["executor"], choices=EXECUTORS)
     parser.add_argument("--nodes", default=",".join(DEFAULTS["nodes"]))
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     args = parser.parse_args()
@@ -72,7 +75,7 @@ def main() -> int:
     context = Context()
     rclpy.init(args=["soak", "--ros-args", "--params-file", str(params)], context=context,
                domain_id=args.domain)  # fmt: skip
-    plan = {**DEFAULTS, "source": "replay", "threads": args.threads,
+    plan = {**DEFAULTS, "source": "replay", "threads": args.threads, "executor": args.executor,
             "nodes": [n for n in args.nodes.split(",") if n]}  # fmt: skip
     graph = Graph(plan, context)
     replay, analyzer, recorder = (graph.node(n) for n in ("replay_node", "analyzer_node",

@@ -1,4 +1,4 @@
-"""`graph`: the whole suite in one process, one MultiThreadedExecutor, one YAML file.
+"""`graph`: the whole suite in one process, one executor, one YAML file.
 
 The YAML is a plain ROS 2 parameter file (each node reads its own `<node>: ros__parameters:`
 section, so the same file serves `ros2 run ... --ros-args --params-file`), plus a section
@@ -9,7 +9,8 @@ section, so the same file serves `ros2 run ... --ros-args --params-file`), plus 
         source: driver               # driver | replay
         drivers: [driver_left]       # driver node names, one per serial port, own sections
         nodes: [analyzer_node, model_node, gap_node, recorder_node]
-        threads: 4                   # executor threads (0 = one per CPU)
+        executor: events             # events | single_threaded | multi_threaded
+        threads: 4                   # multi_threaded only: threads (0 = one per CPU)
         exit_when_done: false        # replay source: shut down once the replay has finished
 
 A node listed but not installed in this build is skipped with a warning. SIGINT and SIGTERM
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 import time
 from pathlib import Path
@@ -43,6 +43,7 @@ DEFAULTS = {
     "source": "replay",
     "drivers": ["driver_node"],
     "nodes": ["analyzer_node", "model_node", "gap_node", "recorder_node"],
+    "executor": "events",
     "threads": 4,
     "exit_when_done": False,
 }
@@ -82,6 +83,10 @@ def load_plan(config: Path, source: str | None = None) -> dict:
         plan["source"] = source
     if plan["source"] not in ("replay", "driver"):
         raise ParameterError(f"{config}: {GRAPH_SECTION}.source must be replay or driver")
+    from busdoor_ros.nodes.common import EXECUTORS
+
+    if plan["executor"] not in EXECUTORS:
+        raise ParameterError(f"{config}: {GRAPH_SECTION}.executor must be one of {EXECUTORS}")
     for kind in plan["nodes"]:
         if kind not in NODE_CLASSES or kind in ("replay_node", "driver_node"):
             raise ParameterError(f"{config}: {GRAPH_SECTION}.nodes: {kind!r} is not a node kind")
@@ -100,14 +105,13 @@ def _node_class(kind: str):
 
 
 class Graph:
-    """The nodes of a plan on one context and one MultiThreadedExecutor."""
+    """The nodes of a plan on one context and one executor (nodes.common.make_executor)."""
 
     def __init__(self, plan: dict, context, logger=None) -> None:
-        from rclpy.executors import MultiThreadedExecutor
+        from busdoor_ros.nodes.common import make_executor
 
         self.plan, self.context = plan, context
-        threads = plan["threads"] or os.cpu_count()
-        self.executor = MultiThreadedExecutor(num_threads=threads, context=context)
+        self.executor = make_executor(plan["executor"], context, plan["threads"])
         self.nodes: list = []
         self.skipped: list[str] = []
         self.source = None

@@ -8,7 +8,9 @@ busdoor_graph:            # what runs (read by the graph runner only)
     source: replay        # replay (bundled sample or a recording) | driver (serial accelerometer)
     drivers: [driver_node]  # driver node names, one per serial port, each with a section below
     nodes: [analyzer_node, model_node, gap_node, recorder_node]
-    threads: 4            # MultiThreadedExecutor threads; 0 = one per CPU
+    executor: events      # events (7 x real time flat out on 2 cores) | single_threaded (1.8 x)
+                          # | multi_threaded (0.44 x, can stall): bench/bench_soak.py --executor
+    threads: 4            # multi_threaded only: threads, 0 = one per CPU
     exit_when_done: false # replay: shut down (recorder flushed) once the replay has finished
 
 replay_node:

@@ -25,7 +25,7 @@ _SPIN_SLICE_S = 0.05  # longest single wait, so predicates are re-checked often
 
 
 class RosGraph:
-    """Nodes sharing one Context and one SingleThreadedExecutor."""
+    """Nodes sharing one Context and one executor, the one the nodes ship with."""
 
     def __init__(self, context, executor) -> None:
         self.context = context
@@ -67,7 +67,8 @@ def ros_graph():
     """A fresh graph per test; domain from ROS_DOMAIN_ID (rclpy's default 0 when unset)."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+
+    from busdoor_ros.nodes.common import make_executor
 
     context = Context()
     domain = os.environ.get("ROS_DOMAIN_ID")
@@ -75,7 +76,7 @@ def ros_graph():
         rclpy.init(context=context, domain_id=int(domain))
     else:
         rclpy.init(context=context)
-    graph = RosGraph(context, SingleThreadedExecutor(context=context))
+    graph = RosGraph(context, make_executor(context=context))
     try:
         yield graph
     finally:

@@ -178,11 +178,12 @@ def run_demo(args) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # stay on this machine
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+
+    from busdoor_ros.nodes.common import make_executor
 
     context = Context()
     rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     recording = args.recording or str(bundled_sample("bag"))
     setup = DemoSetup(context, recording, args)
     nodes = []
@@ -209,8 +210,10 @@ def run_demo(args) -> int:
         while not all(n.settled() for n in waiting) and time.monotonic() < settle_until:
             executor.spin_once(timeout_sec=0.05)
         total = sum(replay.counts.values())
-        print(f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
-              f"({total / elapsed_s:.0f} msg/s)")
+        print(
+            f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
+            f"({total / elapsed_s:.0f} msg/s)"
+        )
         for reporter in reporters:
             print(reporter.report())
     finally:

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import faulthandler
 import struct
+import sys
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
@@ -82,6 +89,35 @@ def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
     return ns_from_time(msg.header.stamp), a.x, a.y, a.z
 
 
+# Executors, fastest first. rclpy's events executor (C++, one thread) runs the whole graph at
+# 7 x real time flat out on 2 cores, the single-threaded one at 1.8 x, the multi-threaded one
+# at 0.44 x, and that one sometimes stalls (its wait loop spins on entities whose callback group
+# is busy): bench/bench_soak.py --executor. Heavy work (gap diagnosis) runs in a worker process
+# and the driver reads its port in its own thread, so nothing needs executor threads.
+EXECUTORS = ("events", "single_threaded", "multi_threaded")
+
+
+def make_executor(kind: str = "events", context=None, threads: int = 0):
+    """An rclpy executor by name; `threads` (0 = one per CPU) for the multi-threaded one."""
+    if kind == "events":
+        return _events_executor(context or rclpy.get_default_context())
+    if kind == "single_threaded":
+        return SingleThreadedExecutor(context=context)
+    if kind == "multi_threaded":
+        return MultiThreadedExecutor(num_threads=threads or None, context=context)
+    raise ValueError(f"executor {kind!r} is not one of {EXECUTORS}")
+
+
+def _events_executor(context):
+    """rclpy.experimental.EventsExecutor(), whose faulthandler.enable() on sys.stderr fails
+    where that has no file descriptor (captured output, pytest): here on the process's own."""
+    if sys.__stderr__ is not None:
+        faulthandler.enable(file=sys.__stderr__)  # a crash in C++ still shows a Python trace
+    executor = rclpy_implementation.EventsExecutor(context)
+    context.on_shutdown(executor.wake)
+    return executor
+
+
 def run(node_class, args=None) -> None:
     """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly.
 
@@ -89,12 +125,15 @@ def run(node_class, args=None) -> None:
     """
     rclpy.init(args=args)
     node = node_class()
+    executor = make_executor()
     try:
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         error = getattr(node, "error", None)
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     if error:
