@@ -78,25 +78,47 @@ def main() -> int:
     plan = {**DEFAULTS, "source": "replay", "threads": args.threads, "executor": args.executor,
             "nodes": [n for n in args.nodes.split(",") if n]}  # fmt: skip
     graph = Graph(plan, context)
-    replay, analyzer, recorder = (graph.node(n) for n in ("replay_node", "analyzer_node",
-                                                          "recorder_node"))  # fmt: skip
+    replay, analyzer, recorder, model, gap = (
+        graph.node(n) for n in ("replay_node", "analyzer_node", "recorder_node", "model_node",
+                                "gap_node"))  # fmt: skip
     print(f"# nodes: {', '.join(n.get_name() for n in graph.nodes)}; skipped: {graph.skipped}")
-    received = {"analyzer": 0}
+    analyzed = [0]
     if analyzer is not None:
         on_imu = analyzer._on_imu
 
         def counting(sensor, msg):
-            received["analyzer"] += 1
+            analyzed[0] += 1
             on_imu(sensor, msg)
 
         analyzer._on_imu = counting  # the subscription's lambda looks the method up per call
     n_total = sim.recording.n_samples * len(sim.recording.sensors)
+    portal_topic = "/busdoor/portal/imu"
 
     def published() -> int:
         return sum(replay.counts.values())
 
-    print(f"{'wall s':>7} {'sim s':>7} {'x real':>6} {'published':>9} {'recorded':>9} "
-          f"{'analyzed':>9} {'RSS MB':>7} {'f0 left':>8} {'f0 right':>8}")  # fmt: skip
+    # every subscriber: (messages it took, messages published on the topics it takes)
+    takers = {
+        "recorder": lambda: (recorder.recorder.stats.messages, published()),
+        "analyzer": lambda: (analyzed[0], published()),
+        "model": lambda: (model.published, replay.counts[portal_topic]),
+        "gap": lambda: (sum(gap.received.values()), published()),
+    }
+    present = {"recorder": recorder, "analyzer": analyzer, "model": model, "gap": gap}
+    takers = {name: f for name, f in takers.items() if present[name] is not None}
+
+    def row() -> None:
+        wall = time.monotonic() - start_wall
+        sim_done = args.sim_s * published() / n_total
+        f0 = {door: _last_f0(analyzer, door) for door in ("left", "right")}
+        taken = " ".join(f"{takers[n]()[0]:9d}" for n in takers)
+        print(f"{wall:7.0f} {sim_done:7.0f} {sim_done / max(wall, 1e-9):6.2f} {published():9d} "
+              f"{taken} {rss_mb():7.0f} {f0['left']:8.3f} {f0['right']:8.3f} "
+              f"{gap.runs if gap else 0:5d}", flush=True)  # fmt: skip
+
+    print(f"{'wall s':>7} {'sim s':>7} {'x real':>6} {'published':>9} "
+          + " ".join(f"{n:>9}" for n in takers)
+          + f" {'RSS MB':>7} {'f0 left':>8} {'f0 right':>8} {'gap #':>5}")  # fmt: skip
     start_wall, rss = time.monotonic(), {"start": rss_mb()}
     marks = [0.0, 0.25, 0.5, 0.75]
     try:
@@ -107,37 +129,32 @@ def main() -> int:
                 marks.pop(0)
                 if share >= 0.5 and "middle" not in rss:
                     rss["middle"] = rss_mb()
-                _row(start_wall, published(), n_total, args.sim_s, recorder, received, analyzer)
+                row()
         drain_until = time.monotonic() + 20
-        while time.monotonic() < drain_until and (
-            (recorder and recorder.recorder.stats.messages < published())
-            or (analyzer and received["analyzer"] < published())
-        ):
+        while time.monotonic() < drain_until and any(f()[0] < f()[1] for f in takers.values()):
             graph.executor.spin_once(timeout_sec=0.05)
         rss["end"] = rss_mb()
-        _row(start_wall, published(), n_total, args.sim_s, recorder, received, analyzer)
+        row()
+        lost = {name: f()[1] - f()[0] for name, f in takers.items()}
     finally:
         graph.close()  # closes the recorder's split
         context.try_shutdown()
     wall = time.monotonic() - start_wall
-    print(f"# published {published()} of {n_total}; recorded "
-          f"{recorder.recorder.stats.messages if recorder else '-'} in "
-          f"{recorder.recorder.stats.splits_closed if recorder else '-'} splits; analyzer took "
-          f"{received['analyzer']}; lost to recorder "
-          f"{published() - recorder.recorder.stats.messages if recorder else '-'}, to analyzer "
-          f"{published() - received['analyzer']}")  # fmt: skip
+    print(f"# executor {args.executor}; published {published()} of {n_total}; lost per "
+          f"subscriber {lost}; recorder splits "
+          f"{recorder.recorder.stats.splits_closed if recorder else '-'}; gap diagnoses "
+          f"{gap.runs if gap else '-'}, last effect {gap.last.effect if gap and gap.last else '-'}")
     print(
         f"# RSS MB start {rss['start']:.0f}, middle {rss.get('middle', float('nan')):.0f}, "
         f"end {rss['end']:.0f}; wall {wall:.0f} s = {args.sim_s / wall:.2f} x real time"
     )
-    if analyzer is not None and analyzer.history:
-        for door, f0_true in sim.truth.f0_hz.items():
-            last = [r for r in analyzer.history if _f0(r, door) is not None]
-            if last:
-                print(
-                    f"# {door}: f0 at the end {_f0(last[-1], door):.3f} Hz, truth "
-                    f"{f0_true:.3f} Hz, error {100 * (_f0(last[-1], door) / f0_true - 1):+.2f} %"
-                )
+    for door, f0_true in sim.truth.f0_hz.items():
+        est = _last_estimate(analyzer, door)
+        if est is not None:
+            zeta_true = sim.truth.zeta[door]
+            print(f"# {door}: at the end f0 {est.f0_hz:.3f} Hz (truth {f0_true:.3f}, "
+                  f"{100 * (est.f0_hz / f0_true - 1):+.2f} %), zeta {est.zeta:.4f} (truth "
+                  f"{zeta_true:.4f}, {100 * (est.zeta / zeta_true - 1):+.1f} %)")  # fmt: skip
     return 0
 
 
@@ -147,19 +164,17 @@ def _f0(result, door):
     return None if est is None or est.f0_hz is None else float(est.f0_hz)
 
 
-def _row(start_wall, published, n_total, sim_s, recorder, received, analyzer) -> None:
-    wall = time.monotonic() - start_wall
-    sim_done = sim_s * published / n_total
-    f0 = {}
-    if analyzer is not None and analyzer.history:
-        for door in ("left", "right"):
-            values = [_f0(r, door) for r in analyzer.history]
-            values = [v for v in values if v is not None]
-            f0[door] = values[-1] if values else float("nan")
-    print(f"{wall:7.0f} {sim_done:7.0f} {sim_done / max(wall, 1e-9):6.2f} {published:9d} "
-          f"{recorder.recorder.stats.messages if recorder else 0:9d} {received['analyzer']:9d} "
-          f"{rss_mb():7.0f} {f0.get('left', float('nan')):8.3f} "
-          f"{f0.get('right', float('nan')):8.3f}", flush=True)  # fmt: skip
+def _last_estimate(analyzer, door):
+    """The latest DoorEstimate of `door` with an f0, or None."""
+    for result in reversed(analyzer.history if analyzer is not None else ()):
+        if _f0(result, door) is not None:
+            return result.estimates[door]
+    return None
+
+
+def _last_f0(analyzer, door) -> float:
+    est = _last_estimate(analyzer, door)
+    return float("nan") if est is None else float(est.f0_hz)
 
 
 if __name__ == "__main__":

@@ -76,6 +76,7 @@ class GapNode(Node):
         self._check(self._params())
         self.sensors = tuple(self.get_parameter("sensors").value)
         self._buffers: dict[str, deque] = {s: deque() for s in self.sensors}
+        self.received = dict.fromkeys(self.sensors, 0)  # Imu messages taken, per sensor
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._pool: ProcessPoolExecutor | None = None  # started with the first diagnosis
@@ -119,6 +120,7 @@ class GapNode(Node):
     # -- data
     def _on_imu(self, sensor: str, msg: Imu) -> None:
         self._last_msg = time.monotonic()
+        self.received[sensor] += 1
         buf = self._buffers[sensor]
         buf.append((common.ns_from_time(msg.header.stamp), common.imu_accel(msg)))
         keep_ns = int(self.get_parameter("window_s").value * 1.2e9)
@@ -230,6 +232,7 @@ class GapNode(Node):
                 values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))
             for w in diag.where:
                 values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
+            values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]
             status.values = [KeyValue(key=k, value=v) for k, v in values]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
