@@ -114,7 +114,7 @@ def callback_capacity() -> tuple[float, int]:
     for sensor, msg in msgs:
         node._on_imu(sensor, msg)
     cpu = time.process_time() - t
-    n_estimates = len(node.history)
+    n_estimates = node.updates
     node.destroy_node()
     context.try_shutdown()
     return len(msgs) / cpu, n_estimates

@@ -25,13 +25,19 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from busdoor_ros.nodes.analyzer_node import AnalyzerNode  # noqa: E402
-from busdoor_ros.nodes.common import ANALYSIS_QOS, SENSOR_QOS, imu_topic, make_imu  # noqa: E402
+from busdoor_ros.nodes.common import (  # noqa: E402
+    ANALYSIS_QOS,
+    EXECUTORS,
+    SENSOR_QOS,
+    imu_topic,
+    make_executor,
+    make_imu,
+)
 from busdoor_ros.nodes.driver_node import DriverNode  # noqa: E402
 
 SENSOR_NAMES = ["portal", "left", "right", "portal2", "left2", "right2", "s7", "s8", "s9"]
@@ -76,14 +82,15 @@ def _paced(rate_hz: float, seconds: float, emit, stop: threading.Event) -> None:
 
 
 def run_driver_level(
-    n_sensors: int, rate_hz: float, seconds: float, domain: int, one_port: bool = False
-) -> dict:
+    n_sensors: int, rate_hz: float, seconds: float, domain: int, executor_kind: str,
+    one_port: bool = False,
+) -> dict:  # fmt: skip
     """one_port: one logger printing all sensors on a line (one pty, one driver)."""
     sensors = SENSOR_NAMES[:n_sensors]
     groups = [sensors] if one_port else [[s] for s in sensors]
     context = Context()
     rclpy.init(context=context, domain_id=domain)
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor = make_executor(executor_kind, context, threads=4)
     tmp = tempfile.mkdtemp(prefix="bench_load_")
     ptys, nodes = [], []
     for group in groups:
@@ -142,7 +149,7 @@ def run_driver_level(
         "received": analyzer.received,
         "faults": sum(n.counts[k] for n in nodes for k in ("torn", "garbled", "field_count")),
         "cpu_pct": 100 * (cpu1 - cpu0) / (wall1 - wall0),
-        "estimates": len(analyzer.history),
+        "estimates": analyzer.updates,
     }
     executor.shutdown()
     for node in [*nodes, analyzer]:
@@ -154,11 +161,13 @@ def run_driver_level(
     return result
 
 
-def run_bare_level(n_sensors: int, rate_hz: float, seconds: float, domain: int) -> dict:
+def run_bare_level(
+    n_sensors: int, rate_hz: float, seconds: float, domain: int, executor_kind: str
+) -> dict:
     sensors = SENSOR_NAMES[:n_sensors]
     context = Context()
     rclpy.init(context=context, domain_id=domain)
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor = make_executor(executor_kind, context, threads=4)
     talker = Node("talker", context=context)
     pubs = [talker.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in sensors]
     counter = Counter(sensors, context=context)
@@ -197,12 +206,14 @@ def main() -> int:
     parser.add_argument("--rates", default="250,500,1000,2000")
     parser.add_argument("--seconds", type=float, default=6.0)
     parser.add_argument("--one-port", action="store_true", help="all sensors on one line")
+    parser.add_argument("--executor", default="events", choices=EXECUTORS, help="both sides'")
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     args = parser.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     n = args.sensors
     layout = "all on one port" if args.one_port else "one port each"
-    print(f"# {n} sensors ({layout}), {args.seconds:g} s per level, {os.cpu_count()} CPUs, "
+    print(f"# {n} sensors ({layout}), {args.executor} executor, {args.seconds:g} s per level, "
+          f"{os.cpu_count()} CPUs, "
           f"load {os.getloadavg()[0]:.1f}, Python {sys.version.split()[0]}")  # fmt: skip
     header = (
         f"{'Hz/sensor':>9} {'msg/s':>7} | {'written':>8} {'overrun':>7} {'published':>9} "
@@ -212,8 +223,8 @@ def main() -> int:
     print(header)
     print("-" * len(header))
     for rate in rates:
-        d = run_driver_level(n, rate, args.seconds, args.domain, args.one_port)
-        b = run_bare_level(n, rate, args.seconds, args.domain)
+        d = run_driver_level(n, rate, args.seconds, args.domain, args.executor, args.one_port)
+        b = run_bare_level(n, rate, args.seconds, args.domain, args.executor)
         kept = 100 * d["received"] / d["planned"]
         bare_kept = 100 * b["received"] / max(b["published"], 1)
         print(

@@ -13,6 +13,7 @@ simulator's truth.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import tempfile
@@ -24,6 +25,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 
+from busdoor_ros.core.bags import read_recording  # noqa: E402
 from busdoor_ros.core.recording import write_csv  # noqa: E402
 from busdoor_ros.core.sim.scenario import Scenario, simulate  # noqa: E402
 from busdoor_ros.graph import DEFAULTS, Graph  # noqa: E402
@@ -67,6 +69,10 @@ def main() -> int:
     csv = tmp / "drive.csv"
     write_csv(sim.recording, csv)
     truth = {k: round(v, 3) for k, v in sim.truth.f0_hz.items()}
+    f0_true, zeta_true = sim.truth.f0_hz, sim.truth.zeta
+    n_total = sim.recording.n_samples * len(sim.recording.sensors)
+    del sim  # the graph's memory is measured, not the simulator's arrays
+    gc.collect()
     print(f"# simulated {args.sim_s:g} s (seed {args.seed}) in {time.monotonic() - t0:.0f} s; "
           f"truth f0 {truth}; {os.cpu_count()} CPUs; load {os.getloadavg()[0]:.1f}")  # fmt: skip
     params = tmp / "soak.yaml"
@@ -91,7 +97,6 @@ def main() -> int:
             on_imu(sensor, msg)
 
         analyzer._on_imu = counting  # the subscription's lambda looks the method up per call
-    n_total = sim.recording.n_samples * len(sim.recording.sensors)
     portal_topic = "/busdoor/portal/imu"
 
     def published() -> int:
@@ -148,13 +153,18 @@ def main() -> int:
         f"# RSS MB start {rss['start']:.0f}, middle {rss.get('middle', float('nan')):.0f}, "
         f"end {rss['end']:.0f}; wall {wall:.0f} s = {args.sim_s / wall:.2f} x real time"
     )
-    for door, f0_true in sim.truth.f0_hz.items():
+    # every closed split opens and holds its share: their samples add up to the drive's
+    splits = sorted((tmp / "bags").glob("busdoor_*"))
+    rows = [read_recording(split).n_samples for split in splits]
+    print(f"# {len(splits)} closed splits read back: {sum(rows)} rows x 3 sensors "
+          f"(drive {n_total // 3}); rows per split {rows}")  # fmt: skip
+    for door, f0 in f0_true.items():
         est = _last_estimate(analyzer, door)
         if est is not None:
-            zeta_true = sim.truth.zeta[door]
-            print(f"# {door}: at the end f0 {est.f0_hz:.3f} Hz (truth {f0_true:.3f}, "
-                  f"{100 * (est.f0_hz / f0_true - 1):+.2f} %), zeta {est.zeta:.4f} (truth "
-                  f"{zeta_true:.4f}, {100 * (est.zeta / zeta_true - 1):+.1f} %)")  # fmt: skip
+            zeta = zeta_true[door]
+            print(f"# {door}: at the end f0 {est.f0_hz:.3f} Hz (truth {f0:.3f}, "
+                  f"{100 * (est.f0_hz / f0 - 1):+.2f} %), zeta {est.zeta:.4f} (truth "
+                  f"{zeta:.4f}, {100 * (est.zeta / zeta - 1):+.1f} %)")  # fmt: skip
     return 0
 
 

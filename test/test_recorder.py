@@ -195,8 +195,11 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
     np.testing.assert_array_equal(np.array(listener.stamps) / 1e9, recs[1].time_s)
 
 
-@pytest.mark.parametrize("sig", ["SIGTERM"])  # SIGINT takes the same path (rclpy's handler)
-def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig):
+# SIGINT takes the same path as SIGTERM (rclpy's handler); every executor the graph offers
+@pytest.mark.parametrize(("sig", "executor"), [("SIGTERM", "events"),
+                                               ("SIGTERM", "single_threaded"),
+                                               ("SIGINT", "multi_threaded")])  # fmt: skip
+def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig, executor):
     """`graph` as systemd runs it: stopped by a signal, the open split is closed, nothing lost."""
     import signal
     import subprocess
@@ -210,9 +213,9 @@ def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig):
     config = tmp_path / "graph.yaml"
     config.write_text(f"""
 busdoor_graph:
-  ros__parameters: {{source: replay, nodes: [recorder_node], threads: 2}}
+  ros__parameters: {{source: replay, nodes: [recorder_node], executor: {executor}, threads: 2}}
 replay_node:
-  ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 0.0}}
+  ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 4.0}}
 recorder_node:
   ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true}}
 """)

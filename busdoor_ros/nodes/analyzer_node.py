@@ -95,6 +95,9 @@ PARAMETERS = {
 }
 
 
+HISTORY_LEN = 120  # results kept in memory: 2 min at the default hop
+
+
 class AnalyzerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("analyzer_node", **kwargs)
@@ -103,7 +106,11 @@ class AnalyzerNode(Node):
             self.declare_parameter(name, default, _descriptor(default, text, read_only, rng))
         self.cfg = self._config()
         self.analyzer = Analyzer(self.cfg)
-        self.history: collections.deque[WindowResult] = collections.deque(maxlen=10000)
+        # the latest results for in-process readers (demo, tests); each holds its spectra
+        # (~20 kB), so a service running for weeks keeps only the last HISTORY_LEN (10,000
+        # would grow by 200 MB over the first 3 hours at hop 1 s)
+        self.history: collections.deque[WindowResult] = collections.deque(maxlen=HISTORY_LEN)
+        self.updates = 0  # results since the start
         self.bad_messages = 0
         self._pending = {s: [] for s in self.cfg.sensors}
         self._last_rx_s = {s: None for s in self.cfg.sensors}
@@ -206,6 +213,7 @@ class AnalyzerNode(Node):
                 self.analyzer.push(sensor, stamps, rows[:, 1:])
         for result in self.analyzer.poll():
             self.history.append(result)
+            self.updates += 1
             self._publish(result)
 
     # ---------------------------------------------------------------- demo
@@ -220,7 +228,7 @@ class AnalyzerNode(Node):
         if not self.history:
             return "analyzer: no estimate yet"
         last = self.history[-1]
-        head = f"analyzer: window ending at t = {last.t_end_s:g} s ({len(self.history)} updates)"
+        head = f"analyzer: window ending at t = {last.t_end_s:g} s ({self.updates} updates)"
         return head + "\n" + summary_table(last)
 
     # ---------------------------------------------------------------- output
