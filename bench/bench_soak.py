@@ -117,14 +117,17 @@ def main() -> int:
         sim_done = args.sim_s * published() / n_total
         f0 = {door: _last_f0(analyzer, door) for door in ("left", "right")}
         taken = " ".join(f"{takers[n]()[0]:9d}" for n in takers)
-        print(f"{wall:7.0f} {sim_done:7.0f} {sim_done / max(wall, 1e-9):6.2f} {published():9d} "
-              f"{taken} {rss_mb():7.0f} {f0['left']:8.3f} {f0['right']:8.3f} "
-              f"{gap.runs if gap else 0:5d}", flush=True)  # fmt: skip
+        cpu = time.process_time() - start_cpu  # this process, every thread (not gap's worker)
+        print(f"{wall:7.0f} {cpu:6.0f} {_steal_pct():6.1f} {sim_done:7.0f} "
+              f"{sim_done / max(wall, 1e-9):6.2f} {published():9d} {taken} {rss_mb():7.0f} "
+              f"{f0['left']:8.3f} {f0['right']:8.3f} {gap.runs if gap else 0:5d}",
+              flush=True)  # fmt: skip
 
-    print(f"{'wall s':>7} {'sim s':>7} {'x real':>6} {'published':>9} "
+    print(f"{'wall s':>7} {'CPU s':>6} {'steal%':>6} {'sim s':>7} {'x real':>6} {'published':>9} "
           + " ".join(f"{n:>9}" for n in takers)
           + f" {'RSS MB':>7} {'f0 left':>8} {'f0 right':>8} {'gap #':>5}")  # fmt: skip
-    start_wall, rss = time.monotonic(), {"start": rss_mb()}
+    start_wall, start_cpu, rss = time.monotonic(), time.process_time(), {"start": rss_mb()}
+    _steal_pct()
     marks = [0.0, 0.25, 0.5, 0.75]
     try:
         while not replay.done:
@@ -172,6 +175,18 @@ def _f0(result, door):
     """The analyzer's f0 estimate of `door` in a WindowResult, or None."""
     est = result.estimates.get(door)
     return None if est is None or est.f0_hz is None else float(est.f0_hz)
+
+
+_STEAL = [0, 0]
+
+
+def _steal_pct() -> float:
+    """CPU time the hypervisor took from this VM since the last call, % (from /proc/stat)."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    total, steal = sum(fields), fields[7]
+    share = 100 * (steal - _STEAL[1]) / max(total - _STEAL[0], 1)
+    _STEAL[:] = total, steal
+    return share
 
 
 def _last_estimate(analyzer, door):

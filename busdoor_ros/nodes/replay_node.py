@@ -4,9 +4,10 @@ One message per sample and sensor, m/s^2, at real time x rate_factor or (rate_fa
 as subscribers take it. Nothing is lost at an in-process subscriber with the default QoS
 (reliable, depth 10): DDS acknowledges a sample once it is in the reader's history, not once it
 is taken, so acks give no back-pressure against a keep-last reader. Instead the node publishes
-at most one row per executor turn, flat out or paced (a late timer catches up one row per turn),
-so a subscriber on the same executor, which takes one message per turn, never has more than two
-queued. Subscribers elsewhere need enough depth for their own latency, or a paced replay.
+at most one row per timer callback, flat out or paced (a late timer catches up one row per
+callback), and a subscriber on the same executor keeps pace (bench/bench_soak.py: an hour
+flat out, nothing lost at any subscriber). Subscribers elsewhere need enough depth for their
+own latency, or a paced replay.
 """
 
 from __future__ import annotations
