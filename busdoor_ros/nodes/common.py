@@ -128,7 +128,10 @@ def run(node_class, args=None) -> None:
     executor = make_executor()
     try:
         executor.add_node(node)
-        executor.spin()
+        # spin_once in a loop, not spin(): the events executor's spin() ignores SIGINT/SIGTERM
+        # and busy-waits at 100 % CPU (rclpy 7.1.6), its spin_once(timeout) does neither
+        while node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
