@@ -123,7 +123,6 @@ def callback_capacity() -> tuple[float, int]:
 def throughput(kind: str, rate: float):
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Imu
 
     from busdoor_ros.nodes import common
@@ -131,7 +130,7 @@ def throughput(kind: str, rate: float):
 
     context = Context()
     rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = common.make_executor(context=context)
     if kind == "analyzer":
         node = AnalyzerNode(context=context)
 

@@ -10,7 +10,7 @@ the same recursion. Part 2 publishes Imu at a given rate from a separate process
 deep history, so nothing is dropped on the wire) and checks whether the subscriber side keeps
 up: every message answered and the backlog at the end below 0.25 s. The subject is either
 model_node (base-excited, publishing its prediction) or a bare rclpy subscriber that only
-counts, both on one SingleThreadedExecutor in this process.
+counts, both on the nodes' executor (nodes.common.make_executor) in this process.
 """
 
 from __future__ import annotations
@@ -120,11 +120,10 @@ _PUBLISHER = textwrap.dedent("""
 def bench_headroom(rates: list[float], seconds: float) -> None:
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import Imu
 
-    from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic
+    from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, make_executor
     from busdoor_ros.nodes.model_node import ModelNode
 
     class Bare(rclpy.node.Node):
@@ -140,7 +139,7 @@ def bench_headroom(rates: list[float], seconds: float) -> None:
         n = int(rate * seconds)
         ctx = Context()
         rclpy.init(context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
+        ex = make_executor(context=ctx)
         if subject == "model_node":
             node = ModelNode(
                 context=ctx,

@@ -1,10 +1,10 @@
 """Replay throughput: replay_node flat out vs a bare rclpy publish/subscribe loop, same run.
 
 Both deliver the same Imu messages (the bundled sample's first SECONDS, 3 sensors) to one
-in-process subscriber per topic with the default QoS (reliable, depth 10) on one
-SingleThreadedExecutor, and both lose nothing: the bare loop publishes one row and spins until
-it has arrived, the replay node publishes one row per executor turn. Runs alternate so machine
-load hits both alike; the table gives the median of REPEATS.
+in-process subscriber per topic with the default QoS (reliable, depth 10) on the executor the
+nodes ship with (nodes.common.make_executor), and both lose nothing: the bare loop publishes
+one row and spins until it has arrived, the replay node publishes one row per timer callback.
+Runs alternate so machine load hits both alike; the table gives the median of REPEATS.
 
     ROS_DOMAIN_ID=21 .venv/bin/python bench/bench_replay.py [seconds] [repeats]
 """
@@ -20,14 +20,19 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from busdoor_ros.core.bags import bundled_sample  # noqa: E402
 from busdoor_ros.core.recording import read_csv, stamps_ns  # noqa: E402
-from busdoor_ros.nodes.common import REPLAY_QOS, frame_id, imu_topic, make_imu  # noqa: E402
+from busdoor_ros.nodes.common import (  # noqa: E402
+    REPLAY_QOS,
+    frame_id,
+    imu_topic,
+    make_executor,
+    make_imu,
+)
 from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
 
 
@@ -45,7 +50,7 @@ class Counter(Node):
 def graph():
     context = Context()
     rclpy.init(context=context)
-    return context, SingleThreadedExecutor(context=context)
+    return context, make_executor(context=context)
 
 
 def close(context, executor, nodes) -> None:
