@@ -210,10 +210,8 @@ def run_demo(args) -> int:
         while not all(n.settled() for n in waiting) and time.monotonic() < settle_until:
             executor.spin_once(timeout_sec=0.05)
         total = sum(replay.counts.values())
-        print(
-            f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
-            f"({total / elapsed_s:.0f} msg/s)"
-        )
+        print(f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
+              f"({total / elapsed_s:.0f} msg/s)")
         for reporter in reporters:
             print(reporter.report())
     finally:
