@@ -91,9 +91,9 @@ def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
 
 # Executors, fastest first. rclpy's events executor (C++, one thread) runs the whole graph at
 # 7 x real time flat out on 2 cores, the single-threaded one at 1.8 x, the multi-threaded one
-# at 0.44 x, and that one sometimes stalls (its wait loop spins on entities whose callback group
-# is busy): bench/bench_soak.py --executor. Heavy work (gap diagnosis) runs in a worker process
-# and the driver reads its port in its own thread, so nothing needs executor threads.
+# at 0.44 x at best and it stalls at times (its main thread rebuilds the wait set holding the
+# GIL while the workers idle): bench/bench_soak.py --executor. Heavy work (gap diagnosis) runs
+# in a worker process and the driver reads its port in its own thread: no executor threads needed.
 EXECUTORS = ("events", "single_threaded", "multi_threaded")
 
 
