@@ -70,15 +70,25 @@ def _spin(executor, seconds: float, until=lambda: False) -> None:
         executor.spin_once(timeout_sec=0.01)
 
 
-def _paced(rate_hz: float, seconds: float, emit, stop: threading.Event) -> None:
+def _paced(rate_hz: float, seconds: float, emit) -> None:
     """Call emit(k) for every k due, in 2 ms batches, for `seconds`."""
     start, k, n = time.monotonic(), 0, int(rate_hz * seconds)
-    while k < n and not stop.is_set():
+    while k < n:
         due = min(n, int((time.monotonic() - start) * rate_hz) + 1)
         while k < due:
             emit(k)
             k += 1
         time.sleep(0.002)
+
+
+def _spin_while_writing(executor, rate_hz: float, seconds: float, emit) -> float:
+    """Spin while a thread calls emit(k) at rate_hz for `seconds`; this process's CPU %."""
+    writer = threading.Thread(target=_paced, args=(rate_hz, seconds, emit), daemon=True)
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    writer.start()
+    while writer.is_alive():
+        executor.spin_once(timeout_sec=0.01)
+    return 100 * (time.process_time() - cpu0) / (time.monotonic() - wall0)
 
 
 def run_driver_level(
@@ -132,13 +142,7 @@ def run_driver_level(
             except BlockingIOError:
                 overrun[0] += per_line
 
-    stop = threading.Event()
-    writer = threading.Thread(target=_paced, args=(rate_hz, seconds, emit, stop), daemon=True)
-    cpu0, wall0 = time.process_time(), time.monotonic()
-    writer.start()
-    while writer.is_alive():
-        executor.spin_once(timeout_sec=0.01)
-    cpu1, wall1 = time.process_time(), time.monotonic()
+    cpu_pct = _spin_while_writing(executor, rate_hz, seconds, emit)
     published = lambda: sum(n.counts["samples"] * len(n.sensors) for n in nodes)  # noqa: E731
     _spin(executor, 3.0, lambda: analyzer.received >= published() >= written[0] - 2 * n_sensors)
     result = {
@@ -148,7 +152,7 @@ def run_driver_level(
         "published": published(),
         "received": analyzer.received,
         "faults": sum(n.counts[k] for n in nodes for k in ("torn", "garbled", "field_count")),
-        "cpu_pct": 100 * (cpu1 - cpu0) / (wall1 - wall0),
+        "cpu_pct": cpu_pct,
         "estimates": analyzer.updates,
     }
     executor.shutdown()
@@ -183,16 +187,10 @@ def run_bare_level(
             pub.publish(msg)
             sent[0] += 1
 
-    stop = threading.Event()
-    writer = threading.Thread(target=_paced, args=(rate_hz, seconds, emit, stop), daemon=True)
-    cpu0, wall0 = time.process_time(), time.monotonic()
-    writer.start()
-    while writer.is_alive():
-        executor.spin_once(timeout_sec=0.01)
-    cpu1, wall1 = time.process_time(), time.monotonic()
+    cpu_pct = _spin_while_writing(executor, rate_hz, seconds, emit)
     _spin(executor, 3.0, lambda: counter.received >= sent[0])
     result = {"published": sent[0], "received": counter.received,
-              "cpu_pct": 100 * (cpu1 - cpu0) / (wall1 - wall0)}  # fmt: skip
+              "cpu_pct": cpu_pct}  # fmt: skip
     executor.shutdown()
     talker.destroy_node()
     counter.destroy_node()
