@@ -38,13 +38,18 @@ from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.modal.baselines import thesis_app_a, welch_half_power
 from busdoor_ros.core.recording import Recording
 from busdoor_ros.core.sim import LeafParams, Scenario, simulate
+from busdoor_ros.core.sim.sensor import delay
 
 LEAVES = ("left", "right")
 FS = 256.0
 BAND = (5.0, 20.0)
 
 
-def make_window(seed: int):
+PRE_S = 2.0  # simulated before the window, so a delayed sensor's start-up is outside it
+
+
+def make_window(seed: int, delay_s: float = 0.0):
+    """A 60 s window and its truth; delay_s: both door sensors lag the portal by this (s)."""
     rng = np.random.default_rng(seed)
     truth = {leaf: (rng.uniform(8, 14), rng.uniform(0.02, 0.10)) for leaf in LEAVES}
     leaves = {leaf: LeafParams.from_modal(f, z) for leaf, (f, z) in truth.items()}
@@ -53,7 +58,7 @@ def make_window(seed: int):
         f_line = truth["left"][0] * (1 + rng.uniform(-0.04, 0.04))
         tonal = ((f_line, rng.uniform(0.05, 0.3)),)
     scenario = Scenario(
-        duration_s=60.0,
+        duration_s=60.0 + (PRE_S if delay_s else 0.0),
         road_class=str(rng.choice(["C", "D"])),
         speed_kmh=float(rng.uniform(30, 60)),
         leaves=leaves,
@@ -63,6 +68,11 @@ def make_window(seed: int):
     )
     sim = simulate(scenario, seed=seed)
     rec = sim.recording
+    if delay_s:
+        for leaf in LEAVES:
+            rec.accel[leaf][:, 1] = delay(rec.accel[leaf][:, 1], delay_s, FS)
+        rec = rec.select(PRE_S)
+        rec.time_s = rec.time_s - rec.time_s[0]
     doors_rms = np.mean([rec.accel[leaf][:, 1].std() for leaf in LEAVES])
     noisy = {}
     for sensor, values in rec.accel.items():

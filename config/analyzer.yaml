@@ -17,7 +17,7 @@ analyzer_node:
     search_band_hz: [5.0, 20.0]       # where the eigenfrequency may be [Hz]
     excitation_band_hz: [0.5, 5.0]    # where the road / body excitation peak is [Hz]
     input_model: continuous           # portal between samples: continuous | foh
-    clip_level_ms2: 19.6133           # |a| at or above this counts as clipped (+-2 g sensor)
+    clip_level_ms2: 0.0               # sensor full scale in m/s^2 (0 = unknown: flat tops only)
     max_gap_fraction: 0.02            # more missing in a window: ERROR, no estimate
     baseline_f0_hz: 10.44             # healthy f0 (thesis ch. 5.1); 0 = no drift check
     f0_warn_band_rel: 0.05            # WARN when |f0 - baseline| > 5 % of baseline

@@ -26,6 +26,7 @@ from busdoor_ros.core.modal.baselines import thesis_app_a, welch_half_power
 from busdoor_ros.core.modal.sdof import peak_gain, transmissibility_terms
 from busdoor_ros.core.recording import G_MS2, Recording, stamps_ns
 from busdoor_ros.core.sim import LeafParams, Scenario, simulate
+from busdoor_ros.core.sim.sensor import delay
 
 FS = 256.0
 
@@ -232,13 +233,58 @@ def test_dead_saturated_and_gappy_sensors_are_faults(short):
     dead = _left(_with(short, "left", np.full(short.n_samples, 0.01)))
     assert dead.quality == "fault" and "dead" in dead.reason and not dead.has_estimate
     y = short.accel["left"][:, 1].copy()
-    clipped = _left(_with(short, "left", np.clip(y, -0.05, 0.05)), clip_level_ms2=0.05 * G_MS2)
-    assert clipped.quality == "fault" and "saturated" in clipped.reason
+    clipped = _left(_with(short, "left", np.clip(y, -0.05, 0.05)))  # flat tops, no level given
+    assert (
+        clipped.quality == "fault"
+        and "saturated" in clipped.reason
+        and "flat tops" in clipped.reason
+    )
+    rail = _left(_with(short, "left", y), clip_level_ms2=0.9 * np.abs(y).max() * G_MS2)
+    assert rail.quality == "fault" and "full scale" in rail.reason
     keep = np.ones(short.n_samples, dtype=bool)
     keep[1000 : 1000 + int(0.05 * short.n_samples)] = False  # 5 % of the window missing
     gappy = Recording(short.time_s[keep], {s: v[keep] for s, v in short.accel.items()}, "g")
     est = _left(gappy)
     assert est.quality == "fault" and "gaps" in est.reason
+
+
+def test_large_free_peaks_are_not_saturation(short):
+    gain = 3.0 / np.abs(short.accel["left"][:, 1]).max()  # door peaks of 3 g, never flat
+    loud = Recording(short.time_s, {s: v * gain for s, v in short.accel.items()}, "g", "loud")
+    est = _left(loud)
+    plain = _left(short)
+    assert est.quality == plain.quality == "good"
+    assert est.f0_hz == pytest.approx(plain.f0_hz, rel=1e-3)
+
+
+def _delayed(delay_s: float, seed: int = 5):
+    """A 40 s recording whose door sensors lag the portal by delay_s (pre-roll cut)."""
+    sim = simulate(Scenario(duration_s=42.0), seed=seed)
+    rec = sim.recording
+    for leaf in ("left", "right"):
+        rec.accel[leaf][:, 1] = delay(rec.accel[leaf][:, 1], delay_s, rec.fs_hz)
+    return rec.select(2.0), sim.truth
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.0098, -0.004])
+def test_sensor_delay_is_estimated_and_damping_stays_unbiased(delay_s):
+    rec, truth = _delayed(delay_s)
+    for leaf, est in analyze_whole(rec, AnalyzerConfig(input_model="foh")).estimates.items():
+        assert est.quality == "good", est.reason
+        assert est.delay_s == pytest.approx(delay_s, abs=5e-4)
+        lo, hi = est.delay_s_ci95
+        assert lo < delay_s < hi
+        assert est.zeta == pytest.approx(truth.zeta[leaf], rel=0.1)
+        assert est.f0_hz == pytest.approx(truth.f0_hz[leaf], rel=3e-3)
+
+
+def test_unmodelled_delay_makes_the_fit_suspect_not_good():
+    rec, truth = _delayed(0.0098)
+    cfg = AnalyzerConfig(input_model="foh", fit_delay=False)  # the estimator before delays
+    for leaf, est in analyze_whole(rec, cfg).estimates.items():
+        assert est.zeta < 0.8 * truth.zeta[leaf]  # the phase ramp read as damping
+        assert est.quality == "suspect" and "misfit" in est.reason
+        assert est.gof_stat > cfg.gof_min_stat and est.gof_p < cfg.gof_alpha
 
 
 def test_held_door_has_no_resonance(short):
@@ -250,7 +296,7 @@ def test_held_door_has_no_resonance(short):
 
 
 def test_counters_and_nan_handling(short):
-    cfg = AnalyzerConfig(window_s=20.0, min_window_s=10.0)
+    cfg = AnalyzerConfig(window_s=20.0, min_window_s=10.0, clip_level_ms2=2 * G_MS2)
     an = Analyzer(cfg)
     ns = stamps_ns(short.time_s)
     y = short.accel_ms2("left").copy()

@@ -72,7 +72,12 @@ PARAMETERS = {
     "search_band_hz": ([5.0, 20.0], "band searched for the eigenfrequency [Hz]", True, None),
     "excitation_band_hz": ([0.5, 5.0], "band of the excitation peak [Hz]", True, None),
     "input_model": ("continuous", "portal between samples: continuous | foh", True, None),
-    "clip_level_ms2": (2.0 * 9.80665, "|a| counted as clipped [m/s^2]", True, (0.0, 10000.0)),
+    "clip_level_ms2": (
+        0.0,
+        "sensor full scale, |a| there is clipped; 0 = unknown, flat tops only [m/s^2]",
+        True,
+        (0.0, 10000.0),
+    ),
     "max_gap_fraction": (
         0.02,
         "missing share of a window that makes it unusable",

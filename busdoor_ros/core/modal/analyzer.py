@@ -37,7 +37,7 @@ class StreamCounters:
     out_of_order: int = 0  # stamps older than the newest seen (dropped)
     duplicates: int = 0  # stamps equal to the newest seen (dropped)
     nan: int = 0  # non-finite values (treated as missing)
-    clipped: int = 0  # |a| at or above the clip level
+    clipped: int = 0  # |a| at or above the configured full scale
 
 
 @dataclass
@@ -164,7 +164,8 @@ class Analyzer:
             values_e, valid_e = values[rep], real & finite[rep]
         else:
             stamps_e, values_e, valid_e = stamps, values, finite
-        clipped = valid_e & (np.abs(values_e) >= self.cfg.clip_level_ms2)
+        full_scale = self.cfg.clip_level_ms2
+        clipped = valid_e & (np.abs(values_e) >= full_scale) if full_scale > 0 else valid_e & False
         c.clipped += int(np.count_nonzero(clipped))
         if prev is None:
             for flt in ch.filters:  # start without a transient from the sensor's offset

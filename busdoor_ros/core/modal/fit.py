@@ -1,14 +1,17 @@
 """Maximum-likelihood SDOF fits whose damping is not limited by the frequency resolution.
 
-Reference-based (portal and door): the rectangular-window DFTs satisfy Y_k = H_k X_k + T_k + E_k
-exactly for a linear leaf, where T_k = (a + b i w) / D(w) is the leakage (transient) term
+Reference-based (portal and door): the rectangular-window DFTs satisfy
+Y_k = exp(-i w tau) (H_k X_k + T_k) + E_k for a linear leaf whose sensor lags the portal's by
+tau (clocks, filters, transport), where T_k = (a + b i w) / D(w) is the leakage (transient) term
 of the window edges and E_k the noise. With white sensor noise of DFT variances s_y (door) and
 s_x (portal), the errors-in-variables maximum-likelihood cost is
 
-    V = sum_k |Y_k - H_k X_k - T_k|^2 / (s_y + |H_k|^2 s_x)
+    V = sum_k |exp(i w tau) Y_k - H_k X_k - T_k|^2 / (s_y + |H_k|^2 s_x)
 
 (Pintelon & Schoukens, System Identification, ch. 7), minimised by Levenberg-Marquardt over
-(f0, zeta, a, b). Its Gauss-Newton Hessian, scaled by the residual variance, gives the covariance.
+(f0, zeta, tau, a, b). A delay is a phase ramp that a fit without tau reads as damping, so tau
+is fitted jointly; its start is the phase slope of the Welch transmissibility against the
+initial SDOF. The Gauss-Newton Hessian, scaled by the residual variance, gives the covariance.
 
 Output-only (door alone): Whittle likelihood of the periodogram I_k with the spectrum
 S_k = |H_k|^2 B(f_k) + s_y, where B = exp(b0 + b1 ln(f / f_c)) is the excitation's colour as a
@@ -40,6 +43,16 @@ class FitResult:
     iterations: int
     converged: bool
     residual_ratio: float  # residual variance / its expectation under the noise model (~1)
+    gof_stat: float  # goodness of fit: misfit statistic (F or chi^2 / dof; ~1 under the model)
+    gof_p: float  # its p value: small = the model does not describe the window
+    delay_s: float | None = None  # door minus portal (reference fit only)
+    delay_se_s: float | None = None
+
+    @property
+    def delay_s_ci95(self) -> tuple[float, float] | None:
+        if self.delay_s is None:
+            return None
+        return (self.delay_s - Z95 * self.delay_se_s, self.delay_s + Z95 * self.delay_se_s)
 
     @property
     def f0_hz_ci95(self) -> tuple[float, float]:
@@ -98,31 +111,44 @@ def fit_transmissibility(
     noise_y: float,
     band_hz: tuple[float, float],
     input_gain: np.ndarray | None = None,
+    delay_init_s: float = 0.0,
+    fit_delay: bool = True,
 ) -> FitResult:
-    """EIV-ML fit of the base-excited SDOF transmissibility (see module doc).
+    """EIV-ML fit of the base-excited SDOF transmissibility with a sensor delay (module doc).
 
     x_k, y_k: DFTs of portal and door (same window, same length); noise_x, noise_y: E|noise_k|^2
     of each DFT (white noise levels); band_hz: bins used; input_gain: a known real factor per
     bin applied to the portal before H (e.g. the first-order-hold spectrum sinc^2(pi f / fs) when
-    the data come from a simulator that holds its input linearly between samples).
+    the data come from a simulator that holds its input linearly between samples);
+    delay_init_s: start of the door-minus-portal delay; fit_delay=False holds it there (the
+    estimator before delays were modelled, kept for comparison).
     """
     sel = (freq_hz >= band_hz[0]) & (freq_hz <= band_hz[1])
     f, x, y = freq_hz[sel], x_k[sel], y_k[sel]
     w_ref = TWO_PI * f0_init_hz
-    iw = 1j * TWO_PI * f
+    w = TWO_PI * f
+    iw = 1j * w
     sx, sy = max(noise_x, 0.0), max(noise_y, 1e-300)
     if input_gain is not None:
         gain = np.asarray(input_gain, dtype=float)[sel]
         x, sx = x * gain, sx * gain * gain
+    # tau is fitted in ms so that the Hessian is well scaled beside f0 (Hz) and zeta.
+    ms = 1e-3
 
-    jac = np.empty((f.size, 4), dtype=complex)
+    jac = np.empty((f.size, 5), dtype=complex)
+
+    free = [0, 1, 2, 3, 4] if fit_delay else [0, 1, 3, 4]
+    tau_fixed_ms = delay_init_s / ms
 
     def residual_jac(theta):
-        f0, zeta, ta, tb = theta
+        if not fit_delay:
+            theta = np.insert(theta, 2, tau_fixed_ms)
+        f0, zeta, tau_ms, ta, tb = theta
         h, inv_d, dh_f0, dh_z, dd_f0, dd_z = transmissibility_terms(f, f0, zeta)
         c1, c2 = (w_ref * w_ref) * inv_d, (w_ref * iw) * inv_d
         trans = ta * c1 + tb * c2
-        e = y - h * x - trans
+        y_adv = y * np.exp(iw * (tau_ms * ms))
+        e = y_adv - h * x - trans
         inv_var = 1.0 / (sy + (h.real**2 + h.imag**2) * sx)
         inv_sig = np.sqrt(inv_var)
         # d(e / sig) = de / sig - e dsig / sig^2, dsig = sx Re(conj(h) dh) / sig
@@ -130,14 +156,17 @@ def fit_transmissibility(
         for col, dh, dd in ((0, dh_f0, dd_f0), (1, dh_z, dd_z)):
             dsig_sig = h.real * dh.real + h.imag * dh.imag
             jac[:, col] = (trans * dd - x * dh) * inv_sig - e_w * dsig_sig
-        jac[:, 2] = -c1 * inv_sig
-        jac[:, 3] = -c2 * inv_sig
-        return e * inv_sig, jac.copy()
+        jac[:, 2] = (iw * ms) * y_adv * inv_sig
+        jac[:, 3] = -c1 * inv_sig
+        jac[:, 4] = -c2 * inv_sig
+        return e * inv_sig, jac[:, free].copy()
 
-    # Linear transient coefficients for the initial (f0, zeta), then the full fit.
-    theta0 = np.array([f0_init_hz, zeta_init, 0.0, 0.0])
+    # Linear transient coefficients for the initial (f0, zeta, tau), then the full fit.
+    theta0 = np.array([f0_init_hz, zeta_init, delay_init_s / ms, 0.0, 0.0])[free]
     r0, j0 = residual_jac(theta0)
-    theta0[2:] = np.linalg.solve(_gram(j0[:, 2:]), -np.einsum("ki,k->i", j0[:, 2:].conj(), r0).real)
+    theta0[-2:] = np.linalg.solve(
+        _gram(j0[:, -2:]), -np.einsum("ki,k->i", j0[:, -2:].conj(), r0).real
+    )
 
     def valid(theta):
         return band_hz[0] < theta[0] < band_hz[1] and 1e-4 < theta[1] < 0.9
@@ -147,7 +176,60 @@ def fit_transmissibility(
     cost = float(np.vdot(r, r).real)
     ratio = cost / dof / 0.5  # each real part of a unit complex normal has variance 1/2
     cov = _covariance(jac) * (cost / dof)
-    return _result("transmissibility-eiv-ml", theta, cov, f, it, ok, ratio)
+    h = transmissibility_terms(f, theta[0], theta[1])[0]
+    regressor = h * x / np.sqrt(sy + (h.real**2 + h.imag**2) * sx)
+    stat, p_value = _misfit_test(f, r, regressor, theta, theta.size)
+    if fit_delay:
+        delay = (float(theta[2] * ms), float(np.sqrt(cov[2, 2]) * ms))
+    else:
+        delay = (float(delay_init_s), 0.0)
+    return _result("transmissibility-eiv-ml", theta, cov, f, it, ok, ratio, stat, p_value, delay)
+
+
+def _blocks(f: np.ndarray, f0_hz: float, zeta: float) -> np.ndarray:
+    """Block index of each bin: blocks as wide as the half-power half-width f0 zeta (>= 8
+    bins), the scale on which a wrong model's misfit hangs together."""
+    df = float(f[1] - f[0]) if f.size > 1 else 1.0
+    width = max(8, int(round(f0_hz * zeta / df)))
+    return np.arange(f.size) // width
+
+
+def _misfit_test(f, r, u, theta, n_params) -> tuple[float, float]:
+    """Does the residual still go with the input? (F statistic, p value).
+
+    Under the model the standardised residuals r_k are independent complex normal, whatever
+    their level. A wrong transmissibility leaves r_k = (dH_k / H_k) u_k + noise with dH smooth
+    in frequency: a local regression of r on u = H X / sigma explains a share of the residual.
+    F = (explained / 2B) / (rest / (2n - 2B - p)) ~ F(2B, 2n - 2B - p) is self-normalised, so a
+    misestimated noise level cannot fail it (Pintelon & Schoukens' residual tests, in blocks).
+    """
+    import scipy.stats
+
+    block = _blocks(f, theta[0], theta[1])
+    n_blocks = int(block[-1]) + 1
+    ru = r * u.conj()
+    cross = np.bincount(block, ru.real, n_blocks) + 1j * np.bincount(block, ru.imag, n_blocks)
+    power_u = np.bincount(block, u.real**2 + u.imag**2, n_blocks)
+    explained = float(np.sum((cross.real**2 + cross.imag**2) / np.maximum(power_u, 1e-300)))
+    total = float(np.vdot(r, r).real)
+    dof_rest = 2 * r.size - 2 * n_blocks - n_params
+    if dof_rest <= 0 or total <= explained:
+        return float("nan"), float("nan")
+    stat = (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
+    return float(stat), float(scipy.stats.f.sf(stat, 2 * n_blocks, dof_rest))
+
+
+def _whittle_test(f, ratio, f0_hz, zeta) -> tuple[float, float]:
+    """Periodogram over fitted spectrum, I_k / S_k, is Exp(1) under the model: block means
+    m (mean - 1)^2 summed over blocks ~ chi^2(B). (statistic / B, p value)."""
+    import scipy.stats
+
+    block = _blocks(f, f0_hz, zeta)
+    n_blocks = int(block[-1]) + 1
+    counts = np.bincount(block, minlength=n_blocks)
+    means = np.bincount(block, ratio, n_blocks) / np.maximum(counts, 1)
+    stat = float(np.sum(counts * (means - 1.0) ** 2))
+    return stat / n_blocks, float(scipy.stats.chi2.sf(stat, n_blocks))
 
 
 def fit_whittle(
@@ -198,10 +280,13 @@ def fit_whittle(
     jac = ds / s[:, None]
     cov = _covariance(jac)
     ratio = float(np.mean(per / s))
-    return _result("whittle-ml", theta, cov, f, it, ok, ratio)
+    stat, p_value = _whittle_test(f, per / s, theta[0], theta[1])
+    return _result("whittle-ml", theta, cov, f, it, ok, ratio, stat, p_value)
 
 
-def _result(method, theta, cov, f, iterations, converged, ratio) -> FitResult:
+def _result(
+    method, theta, cov, f, iterations, converged, ratio, gof_stat, gof_p, delay=(None, None)
+) -> FitResult:
     """f0 and zeta are the first two parameters; their standard errors from `cov`."""
     return FitResult(
         method,
@@ -214,6 +299,9 @@ def _result(method, theta, cov, f, iterations, converged, ratio) -> FitResult:
         iterations,
         converged,
         float(ratio),
+        gof_stat,
+        gof_p,
+        *delay,
     )
 
 

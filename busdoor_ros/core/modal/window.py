@@ -13,10 +13,11 @@ import numpy as np
 from busdoor_ros.core.dsp import Spectrum, half_power_band, parabolic_peak, smoothed_spectrum
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
-from busdoor_ros.core.recording import G_MS2
+from busdoor_ros.core.modal.sdof import TWO_PI, transmissibility
 
-# Quality flags, from best to worst.
-GOOD, UNCERTAIN, NO_SIGNAL, FAULT = "good", "uncertain", "no-signal", "fault"
+# Quality flags, from best to worst. 'suspect': the fitted model fails its goodness-of-fit test
+# on the window, so the estimate and its interval may be biased.
+GOOD, UNCERTAIN, SUSPECT, NO_SIGNAL, FAULT = "good", "uncertain", "suspect", "no-signal", "fault"
 
 
 @dataclass(frozen=True)
@@ -48,13 +49,23 @@ class AnalyzerConfig:
     #                                        peak and the published spectrum
     spectrum_max_hz: float = 30.0
     max_gap_fraction: float = 0.02
-    clip_level_ms2: float = 2.0 * G_MS2  # |a| at or above this counts as clipped (+-2 g sensor)
+    # Saturation is what it looks like: flat tops (the window's extreme value reached in at
+    # least FLAT_TOP_RUNS separate runs) or |a| at the sensor's full scale when it is known.
+    clip_level_ms2: float = 0.0  # the sensor's full scale, m/s^2 (0 = unknown: flat tops only)
     max_clip_fraction: float = 0.001
     max_stuck_fraction: float = 0.5  # share of zero sample-to-sample steps of a dead sensor
     min_snr: float = 3.0  # search-band power / noise floor below this: no excitation
     max_zeta: float = 0.3  # fitted damping above this: no resonance (door held?)
     max_rel_se_f0: float = 0.01  # wider than this: quality 'uncertain'
     max_rel_se_zeta: float = 0.3
+    # Goodness of fit: 'suspect' when the p value is below gof_alpha AND the statistic (misfit
+    # power per block over noise, ~1 under the model) exceeds gof_min_stat. The floor is needed
+    # because portal noise shared by residual and regressor inflates it to 1-3 on windows the
+    # model describes (simulated benchmark), while a 3 ms delay left out gives about 35.
+    gof_alpha: float = 1e-3
+    gof_min_stat: float = 4.0
+    max_delay_s: float = 0.05  # |door - portal delay| a fit may find (beyond: suspect)
+    fit_delay: bool = True  # False: delay held at 0, the estimator before delays were modelled
 
     def __post_init__(self) -> None:
         def check(ok: bool, name: str, why: str) -> None:
@@ -80,8 +91,11 @@ class AnalyzerConfig:
         check(0 < self.fit_band_rel < 1, "fit_band_rel", "must be in (0, 1)")
         check(self.decimate >= 1, "decimate", "must be >= 1")
         check(0 <= self.max_gap_fraction < 1, "max_gap_fraction", "must be in [0, 1)")
-        check(self.clip_level_ms2 > 0, "clip_level_ms2", "must be > 0")
+        check(self.clip_level_ms2 >= 0, "clip_level_ms2", "must be >= 0 (0 = unknown)")
         check(self.input_model in ("continuous", "foh"), "input_model", "continuous or foh")
+        check(0 < self.gof_alpha < 1, "gof_alpha", "must be in (0, 1)")
+        check(self.gof_min_stat >= 1, "gof_min_stat", "must be >= 1 (its value under the model)")
+        check(self.max_delay_s > 0, "max_delay_s", "must be > 0")
 
     @property
     def doors(self) -> tuple[str, ...]:
@@ -95,7 +109,7 @@ class ChannelWindow:
     filtered: np.ndarray  # high-passed (and band-passed / decimated) axis acceleration
     raw: np.ndarray  # as received; gap and NaN slots hold a neighbour's value
     valid: np.ndarray  # bool: a real, finite sample
-    clipped: np.ndarray  # bool: |raw| >= clip level
+    clipped: np.ndarray  # bool: |raw| at the configured full scale
 
 
 @dataclass
@@ -119,6 +133,10 @@ class DoorEstimate:
     zeta_ci95: tuple[float, float] | None = None
     excitation_hz: float | None = None
     excitation_hz_ci95: tuple[float, float] | None = None
+    delay_s: float | None = None  # door minus portal sensor delay (s; > 0: the door lags)
+    delay_s_ci95: tuple[float, float] | None = None
+    gof_stat: float | None = None  # goodness-of-fit statistic of the fit (~1 when it fits)
+    gof_p: float | None = None  # its p value; below gof_alpha the quality is 'suspect'
     rms_ms2: float | None = None
     peak_ms2: float | None = None
     snr: float | None = None
@@ -132,7 +150,7 @@ class DoorEstimate:
 
     def as_dict(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "spectrum"}
-        for key in ("f0_hz_ci95", "zeta_ci95", "excitation_hz_ci95"):
+        for key in ("f0_hz_ci95", "zeta_ci95", "excitation_hz_ci95", "delay_s_ci95"):
             if out[key] is not None:
                 out[key] = [float(out[key][0]), float(out[key][1])]
         return out
@@ -146,14 +164,37 @@ def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tupl
     gaps = 1.0 - np.count_nonzero(win.valid) / n
     if gaps > cfg.max_gap_fraction:
         return FAULT, f"too many gaps: {100 * gaps:.1f} % of the window missing or NaN"
-    clipped = np.count_nonzero(win.clipped) / n
-    if clipped > cfg.max_clip_fraction:
-        return FAULT, f"saturated: {100 * clipped:.2f} % of samples at the clip level"
     raw = win.raw if gaps == 0 else win.raw[win.valid]
+    pinned, where = flat_tops(raw)
+    full_scale = np.count_nonzero(win.clipped)
+    if full_scale > pinned:
+        pinned, where = full_scale, f"at the full scale {cfg.clip_level_ms2:g} m/s^2"
+    if pinned > cfg.max_clip_fraction * n:
+        return FAULT, f"saturated: {100 * pinned / n:.2f} % of samples pinned {where}"
     stuck = np.count_nonzero(raw[1:] == raw[:-1]) / (raw.size - 1) if raw.size > 1 else 1.0
     if stuck > cfg.max_stuck_fraction:
         return FAULT, f"sensor dead: value stuck in {100 * stuck:.0f} % of steps"
     return GOOD, ""
+
+
+FLAT_TOP_RUNS = 3  # separate runs at the very same extreme value: a ceiling, not a peak
+
+
+def flat_tops(raw: np.ndarray) -> tuple[int, str]:
+    """(samples pinned at a ceiling, where) of a window: the top or bottom value counts as a
+    ceiling when at least FLAT_TOP_RUNS separate runs of samples sit exactly on it. A large but
+    free peak is reached once; a saturated sensor returns to its rail again and again."""
+    pinned, where = 0, ""
+    if raw.size < 2:
+        return pinned, where
+    for value, side in ((raw.max(), "+"), (raw.min(), "-")):
+        at = raw == value
+        runs = int(np.count_nonzero(at[1:] & ~at[:-1])) + int(at[0])
+        if runs >= FLAT_TOP_RUNS:
+            pinned += int(np.count_nonzero(at))
+            rail = f"at {side}{abs(float(value)):.4g} m/s^2 ({runs} flat tops)"
+            where = f"{where} and {rail}" if where else rail
+    return pinned, where
 
 
 @dataclass
@@ -256,8 +297,21 @@ def estimate_door(
     try:
         if use_ref:
             gain = np.sinc(freq_hz / fs_hz) ** 2 if cfg.input_model == "foh" else None
+            tau0 = 0.0
+            if cfg.fit_delay:
+                tau0 = _delay_init_s(spec, f_init, zeta_init, fit_band, cfg.max_delay_s)
             fit = fit_transmissibility(
-                freq_hz, ref.dft, door.dft, f_init, zeta_init, ref.noise, noise_y, fit_band, gain
+                freq_hz,
+                ref.dft,
+                door.dft,
+                f_init,
+                zeta_init,
+                ref.noise,
+                noise_y,
+                fit_band,
+                gain,
+                tau0,
+                cfg.fit_delay,
             )
         else:
             fit = fit_whittle(freq_hz, per_y, f_init, zeta_init, noise_y, fit_band)
@@ -281,8 +335,26 @@ def estimate_door(
         f0_hz_ci95=fit.f0_hz_ci95,
         zeta=fit.zeta,
         zeta_ci95=fit.zeta_ci95,
+        delay_s=fit.delay_s,
+        delay_s_ci95=fit.delay_s_ci95,
+        gof_stat=fit.gof_stat,
+        gof_p=fit.gof_p,
         **base,
     )
+
+
+def _delay_init_s(spec: Spectrum, f0_hz, zeta, band, max_delay_s) -> float:
+    """Start for the joint delay: slope through the origin of the phase of the smoothed
+    transmissibility over the initial SDOF, weighted by coherence, in the fit band."""
+    sel = (spec.freq_hz >= band[0]) & (spec.freq_hz <= band[1])
+    if np.count_nonzero(sel) < 3:
+        return 0.0
+    f = spec.freq_hz[sel]
+    phase = np.unwrap(np.angle(spec.transmissibility[sel] / transmissibility(f, f0_hz, zeta)))
+    weight = spec.coherence[sel]
+    w = TWO_PI * f
+    tau = -float(np.sum(weight * w * phase) / max(np.sum(weight * w * w), 1e-300))
+    return float(np.clip(tau, -max_delay_s, max_delay_s))
 
 
 def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
@@ -296,6 +368,16 @@ def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
     edge = 0.02 * (fit.band_hz[1] - fit.band_hz[0])
     if min(fit.f0_hz - fit.band_hz[0], fit.band_hz[1] - fit.f0_hz) < edge:
         problems.append("f0 at the edge of the fit band")
+    misfit = []
+    if np.isfinite(fit.gof_p) and fit.gof_p < cfg.gof_alpha and fit.gof_stat > cfg.gof_min_stat:
+        misfit.append(
+            f"model misfit: goodness-of-fit statistic {fit.gof_stat:.1f} > {cfg.gof_min_stat:g}, "
+            f"p = {fit.gof_p:.2g}"
+        )
+    if fit.delay_s is not None and abs(fit.delay_s) > cfg.max_delay_s:
+        misfit.append(f"implausible sensor delay {1e3 * fit.delay_s:.1f} ms")
+    if misfit:
+        return SUSPECT, "; ".join(misfit + problems)
     return (UNCERTAIN, "; ".join(problems)) if problems else (GOOD, "")
 
 
