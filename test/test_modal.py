@@ -292,7 +292,7 @@ def test_held_door_has_no_resonance(short):
     noise = np.random.default_rng(1).standard_normal(short.n_samples) * 0.002
     est = _left(_with(short, "left", portal_y + noise))  # leaf moves with the portal
     assert not est.has_estimate and "no resonance" in est.reason
-    assert diagnostic_level(est, 10.44, 0.05) == "WARN"
+    assert diagnostic_level(est, 10.44, 0.05)[0] == "WARN"
 
 
 def test_counters_and_nan_handling(short):
@@ -317,6 +317,9 @@ def test_counters_and_nan_handling(short):
 def test_diagnostic_levels(sim60):
     est = analyze_whole(sim60.recording, AnalyzerConfig()).estimates["left"]
     f0 = est.f0_hz
-    assert diagnostic_level(est, f0, 0.05) == "OK"
-    assert diagnostic_level(est, f0 * 1.2, 0.05) == "WARN"  # drifted from the baseline
-    assert diagnostic_level(replace(est, quality="fault"), f0, 0.05) == "ERROR"
+    assert diagnostic_level(est, f0, 0.05)[0] == "OK"
+    assert diagnostic_level(est, f0 * 1.2, 0.05)[0] == "WARN"  # drifted from the baseline
+    assert diagnostic_level(replace(est, quality="fault"), f0, 0.05)[0] == "ERROR"
+    level, text = diagnostic_level(replace(est, delay_s=0.0031), f0, 0.05, delay_warn_s=0.002)
+    assert level == "WARN" and "left sensor lags the portal by 3.1 ms" in text
+    assert diagnostic_level(replace(est, delay_s=-0.0015), f0, 0.05, 0.002)[0] == "OK"

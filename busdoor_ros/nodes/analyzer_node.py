@@ -91,6 +91,12 @@ PARAMETERS = {
         (0.0, 1000.0),
     ),
     "f0_warn_band_rel": (0.05, "WARN when |f0 - baseline| > this x baseline", False, (0.0, 1.0)),
+    "delay_warn_s": (
+        0.002,
+        "WARN when a door sensor lags or leads the portal by more than this [s]",
+        False,
+        (0.0, 1.0),
+    ),
     "stale_timeout_s": (
         3.0,
         "STALE after this long without messages [s] (wall time)",
@@ -242,6 +248,7 @@ class AnalyzerNode(Node):
         stamp = common.time_from_ns(int(round(result.t_end_s * 1e9)))
         baseline = self.get_parameter("baseline_f0_hz").value
         band_rel = self.get_parameter("f0_warn_band_rel").value
+        delay_warn = self.get_parameter("delay_warn_s").value
         statuses = []
         for door, est in result.estimates.items():
             pubs, frame = self._pub[door], common.frame_id(door)
@@ -254,13 +261,7 @@ class AnalyzerNode(Node):
                 )
             if est.spectrum is not None:
                 pubs["spectrum"].publish(_spectrum(est.spectrum))
-            level = diagnostic_level(est, baseline, band_rel)
-            if level == "WARN" and est.has_estimate:
-                text = f"f0 {est.f0_hz:.3f} Hz outside {baseline:g} Hz +- {100 * band_rel:g} %"
-            elif est.has_estimate:
-                text = f"f0 {est.f0_hz:.3f} Hz, zeta {est.zeta:.4f} ({est.quality})"
-            else:
-                text = f"no estimate: {est.reason}"
+            level, text = diagnostic_level(est, baseline, band_rel, delay_warn)
             values = {k: v for k, v in est.as_dict().items() if k != "sensor"}
             values.update(vars(result.counters[door]))
             statuses.append(_status(door, level, text, values))

@@ -381,13 +381,30 @@ def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
     return (UNCERTAIN, "; ".join(problems)) if problems else (GOOD, "")
 
 
-def diagnostic_level(est: DoorEstimate, baseline_f0_hz: float, warn_band_rel: float) -> str:
-    """'OK' | 'WARN' (f0 outside baseline * (1 -/+ warn_band_rel), or no resonance) | 'ERROR'."""
+def diagnostic_level(
+    est: DoorEstimate, baseline_f0_hz: float, warn_band_rel: float, delay_warn_s: float = 0.002
+) -> tuple[str, str]:
+    """(level, message) for /diagnostics: 'ERROR' on a fault; 'WARN' when f0 left baseline *
+    (1 -/+ warn_band_rel), the door sensor's delay exceeds delay_warn_s, the fit is suspect or
+    there is no resonance; else 'OK'."""
     if est.quality == FAULT:
-        return "ERROR"
-    drift = est.has_estimate and abs(est.f0_hz - baseline_f0_hz) > warn_band_rel * baseline_f0_hz
-    if drift and baseline_f0_hz > 0:
-        return "WARN"
-    if est.quality == NO_SIGNAL and "no resonance" in est.reason:
-        return "WARN"
-    return "OK"
+        return "ERROR", f"no estimate: {est.reason}"
+    if not est.has_estimate:
+        level = "WARN" if est.quality == NO_SIGNAL and "no resonance" in est.reason else "OK"
+        return level, f"no estimate: {est.reason}"
+    warnings = []
+    if baseline_f0_hz > 0 and abs(est.f0_hz - baseline_f0_hz) > warn_band_rel * baseline_f0_hz:
+        warnings.append(
+            f"f0 {est.f0_hz:.3f} Hz outside {baseline_f0_hz:g} Hz +- {100 * warn_band_rel:g} %"
+        )
+    if est.delay_s is not None and abs(est.delay_s) > delay_warn_s:
+        lags = "lags" if est.delay_s > 0 else "leads"
+        warnings.append(
+            f"{est.sensor} sensor {lags} the portal by {1e3 * abs(est.delay_s):.1f} ms "
+            f"(> {1e3 * delay_warn_s:g} ms)"
+        )
+    if est.quality == SUSPECT:
+        warnings.append(f"suspect fit: {est.reason}")
+    if warnings:
+        return "WARN", "; ".join(warnings)
+    return "OK", f"f0 {est.f0_hz:.3f} Hz, zeta {est.zeta:.4f} ({est.quality})"
