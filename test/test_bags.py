@@ -169,11 +169,12 @@ def test_unaligned_and_duplicated_messages_are_dropped_and_counted(tmp_path):
     np.testing.assert_array_equal(rec.accel["left"][:, 0], [0, 1, 2, 4, 5])  # first of a dup
     np.testing.assert_array_equal(rec.accel["right"][:, 0], [0, -1, -2, -4, -5])
     assert rec.skipped_rows == {
-        "duplicated stamp on /busdoor/left/imu": 1,
-        "stamp not on every topic (/busdoor/left/imu)": 1,
+        "duplicated stamp (left)": 1,
+        "grid time without a sample of right (edge or gap)": 1,  # nothing invented in a gap
     }
+    assert rec.alignment["right"]["gaps"] == 1 and rec.alignment["right"]["missing"] == 1
     _write_raw(tmp_path / "foreign", msgs)
-    with pytest.raises(BagError, match="share 1 stamp"):
+    with pytest.raises(BagError, match="overlap in 1 grid time"):
         read_bag(tmp_path / "foreign")
 
 

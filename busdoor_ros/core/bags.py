@@ -3,8 +3,8 @@
 Written: rosbag2 (format 9, as ROS 2 Jazzy writes it) in mcap (zstd chunks) or sqlite3, one
 topic /busdoor/<sensor>/imu per sensor, m/s^2, header stamp = log time = the recording's time.
 Read: rosbag2 directories, bare .mcap / .db3 files and ROS 1 .bag files. Every Imu topic
-becomes a sensor; samples are aligned by header stamp and messages whose stamp is not on every
-topic are dropped and counted in Recording.skipped_rows.
+becomes a sensor (or the topics a topic map names); topics with their own clocks are put on one
+time grid by core.align, and what cannot be aligned is counted in Recording.skipped_rows.
 """
 
 from __future__ import annotations
@@ -13,10 +13,12 @@ import os
 import re
 import struct
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BagError, RecordingError
 from busdoor_ros.core.recording import (
     SENSORS,
@@ -82,7 +84,8 @@ def find_recordings(folder: str | Path) -> list[Path]:
     if not folder.is_dir() or (folder / "metadata.yaml").exists():
         raise RecordingError(f"{folder}: not a folder of recordings")
     found = [
-        p for p in sorted(folder.iterdir())
+        p
+        for p in sorted(folder.iterdir())
         if (p.is_dir() and (p / "metadata.yaml").exists())
         or (p.is_file() and (p.suffix.lower() == ".csv" or p.suffix.lower() in BAG_SUFFIXES))
     ]
@@ -91,21 +94,33 @@ def find_recordings(folder: str | Path) -> list[Path]:
     return found
 
 
-def read_recording(path: str | Path, units: str | None = None, lenient: bool = False) -> Recording:
+def read_recording(
+    path: str | Path,
+    units: str | None = None,
+    lenient: bool = False,
+    topics: dict[str, str] | None = None,
+    axes: dict[str, str] | None = None,
+) -> Recording:
     """Read a CSV or a bag, whichever `path` is; every command that takes a recording uses this.
 
     units and lenient are the CSV reader's (units of the file's values). A bag's Imu values are
     m/s^2 by definition, so asking for other units there is an error rather than a silent
-    reinterpretation; unaligned bag messages are always dropped and counted.
+    reinterpretation; a bag's topics are put on one time grid (core.align), what cannot be
+    aligned is dropped and counted. topics: sensor -> Imu topic of a bag from another driver.
+    axes: sensor -> its axis along the door normal, with sign ('-x'), made the y axis.
     """
     if not is_bag_path(path):
-        return read_csv(path, units, lenient=lenient)
-    if units is not None and parse_units(units, "units option") != "m/s^2":
-        raise RecordingError(
-            f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
-            f"units {units!r} only applies to CSV input"
-        )
-    return read_bag(path)
+        if topics:
+            raise RecordingError(f"{path}: a topic map only applies to bags, not to a CSV")
+        rec = read_csv(path, units, lenient=lenient)
+    else:
+        if units is not None and parse_units(units, "units option") != "m/s^2":
+            raise RecordingError(
+                f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
+                f"units {units!r} only applies to CSV input"
+            )
+        rec = read_bag(path, topics)
+    return rec.with_axes(axes) if axes else rec
 
 
 # ---------------------------------------------------------------- writing
@@ -113,6 +128,16 @@ def read_recording(path: str | Path, units: str | None = None, lenient: bool = F
 
 def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
     """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
+    stamps = stamps_ns(rec.time_s)
+    if stamps.size and stamps[0] < 0:
+        raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    write_imu_streams({s: (stamps, rec.accel_ms2(s)) for s in rec.sensors}, path, storage)
+
+
+def write_imu_streams(streams: dict[str, tuple], path: str | Path, storage: str = "mcap") -> None:
+    """sensor -> (stamps_ns (n,), accel_ms2 (n, 3)), each sensor on its own clock, as a new
+    rosbag2 directory: one Imu topic per sensor, messages in stamp order as a recorder of
+    several drivers writes them (stamp = log time)."""
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -121,24 +146,26 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
     if path.exists():
         raise BagError(f"{path}: exists already, not overwriting")
-    stamps = stamps_ns(rec.time_s)
-    if stamps.size and stamps[0] < 0:
-        raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    sensors = list(streams)
+    stamps = [np.asarray(streams[s][0], dtype=np.int64) for s in sensors]
+    if any(st.size and st.min() < 0 for st in stamps):
+        raise BagError(f"{path}: stamps must be >= 0")
     store = get_typestore(Stores.ROS2_JAZZY)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
     if storage == "mcap":  # zstd chunks: the sample shrinks ~5x and every mcap reader takes it
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    serializers = {s: _imu_serializer(store, frame_id(s)) for s in rec.sensors}
-    values = {s: rec.accel_ms2(s) for s in rec.sensors}
+    serializers = [_imu_serializer(store, frame_id(s)) for s in sensors]
+    values = [np.asarray(streams[s][1], dtype=np.float64) for s in sensors]
+    # time order across topics; sensor order breaks ties (shared stamps: portal, left, right)
+    which = np.concatenate([np.full(st.size, k) for k, st in enumerate(stamps)])
+    row = np.concatenate([np.arange(st.size) for st in stamps])
+    order = np.lexsort((which, np.concatenate(stamps)))
     with writer:
-        conns = {
-            s: writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store)
-            for s in rec.sensors
-        }
-        for i, stamp in enumerate(stamps.tolist()):  # time order, as a recorder writes
-            for s in rec.sensors:
-                writer.write(conns[s], stamp, serializers[s](stamp, values[s][i]))
+        conns = [writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store) for s in sensors]
+        for k, i in zip(which[order].tolist(), row[order].tolist(), strict=True):
+            stamp = int(stamps[k][i])
+            writer.write(conns[k], stamp, serializers[k](stamp, values[k][i]))
 
 
 def _imu_serializer(store, frame: str):
@@ -173,8 +200,9 @@ def _imu_serializer(store, frame: str):
 # ---------------------------------------------------------------- reading
 
 
-def read_bag(path: str | Path) -> Recording:
-    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2."""
+def read_bag(path: str | Path, topics: dict[str, str] | None = None) -> Recording:
+    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2, or
+    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -192,7 +220,7 @@ def read_bag(path: str | Path) -> Recording:
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return _align(path, streams)
+    return _align(path, streams, topics)
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -257,34 +285,56 @@ def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
     return sec * 1_000_000_000 + nanosec, x, y, z
 
 
-def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Recording:
-    """Keep the stamps every topic has, once each, in time order; count what is dropped."""
-    skipped: dict[str, int] = {}
-    unique = {}
-    for topic, (stamps, accel) in streams.items():
-        order = np.argsort(stamps, kind="stable")
-        stamps, accel = stamps[order], accel[order]
-        first = np.concatenate(([True], np.diff(stamps) != 0))
-        if not first.all():
-            skipped[f"duplicated stamp on {topic}"] = int((~first).sum())
-        unique[topic] = (stamps[first], accel[first])
-    common = None
-    for stamps, _ in unique.values():
-        common = stamps if common is None else np.intersect1d(common, stamps, assume_unique=True)
-    accel_by_sensor = {}
-    for topic, (stamps, accel) in unique.items():
-        keep = np.isin(stamps, common, assume_unique=True)
-        if not keep.all():
-            skipped[f"stamp not on every topic ({topic})"] = int((~keep).sum())
-        sensor = sensor_from_topic(topic)
-        if sensor in accel_by_sensor:
-            raise BagError(f"{path}: topic {topic}: a second topic for sensor {sensor!r}")
-        accel_by_sensor[sensor] = accel[keep]
-    if common.size < 2:
+def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]], topics=None):
+    """One sensor per topic (the topic map's, else /busdoor/<sensor>/imu), put on one time
+    grid by core.align (exact when the topics share stamps); what is dropped is counted."""
+    by_sensor = {}
+    for sensor, topic in _sensor_topics(path, streams, topics).items():
+        by_sensor[sensor] = streams[topic]
+    aligned = align_streams(by_sensor, reference="portal")
+    if aligned.time_ns.size < 2:
         raise BagError(
-            f"{path}: topics {sorted(streams)} share {common.size} stamp(s); need at least 2"
+            f"{path}: topics {sorted(streams)} overlap in {aligned.time_ns.size} grid time(s) "
+            "once aligned; need at least 2"
         )
-    known = [s for s in SENSORS if s in accel_by_sensor]
-    order = known + sorted(set(accel_by_sensor) - set(known))
-    accel = {s: accel_by_sensor[s] for s in order}
-    return Recording(time_s_from_ns(common), accel, "m/s^2", str(path), skipped)
+    known = [s for s in SENSORS if s in aligned.values]
+    order = known + sorted(set(aligned.values) - set(known))
+    accel = {s: aligned.values[s] for s in order}
+    rec = Recording(time_s_from_ns(aligned.time_ns), accel, "m/s^2", str(path), aligned.skipped)
+    rec.alignment = {s: asdict(aligned.reports[s]) for s in order}
+    return rec
+
+
+def _sensor_topics(path: Path, streams, topics: dict[str, str] | None) -> dict[str, str]:
+    """sensor -> topic: the map given (every topic in it must be in the bag), else every Imu
+    topic under its conventional or flattened name."""
+    if topics:
+        missing = {s: t for s, t in topics.items() if t not in streams}
+        if missing:
+            raise BagError(
+                f"{path}: topic map names {missing}, not Imu topics of the bag; it has "
+                f"{sorted(streams)}"
+            )
+        return dict(topics)
+    out: dict[str, str] = {}
+    for topic in sorted(streams):
+        sensor = sensor_from_topic(topic)
+        if sensor in out:
+            raise BagError(f"{path}: topic {topic}: a second topic for sensor {sensor!r}")
+        out[sensor] = topic
+    return out
+
+
+def parse_sensor_map(text: str, what: str) -> dict[str, str]:
+    """'portal=/imu_front/data,left=/door_l/imu' -> {sensor: value}; errors name `what`."""
+    out: dict[str, str] = {}
+    for item in (part.strip() for part in text.split(",")):
+        if not item:
+            continue
+        sensor, sep, value = (x.strip() for x in item.partition("="))
+        if not sep or not sensor or not value:
+            raise RecordingError(f"{what}: {item!r} is not sensor=value (e.g. left=/door_l/imu)")
+        if sensor in out:
+            raise RecordingError(f"{what}: sensor {sensor!r} given twice")
+        out[sensor] = value
+    return out

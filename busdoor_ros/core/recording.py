@@ -42,6 +42,8 @@ class Recording:
     units: str = "g"
     source: str = ""
     skipped_rows: dict[str, int] = field(default_factory=dict)
+    # sensor -> how its stream met the common time grid (core.align.StreamReport as a dict)
+    alignment: dict[str, dict] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -102,6 +104,25 @@ class Recording:
             keep &= self.time_s < t1_s
         accel = {name: values[keep] for name, values in self.accel.items()}
         return Recording(self.time_s[keep], accel, self.units, self.source, dict(self.skipped_rows))
+
+    def with_axes(self, axes: dict[str, str]) -> Recording:
+        """The door normal of each sensor in `axes` ('-x', 'z', ...) made its y axis, the old
+        y taking that axis' place; for sensors mounted another way round (or another driver's
+        frame)."""
+        accel = dict(self.accel)
+        for sensor, spec in axes.items():
+            values = self._sensor(sensor)
+            sign = -1.0 if spec.strip().startswith("-") else 1.0
+            axis = spec.strip().lstrip("+-")
+            i = _axis_index(axis)
+            out = values.copy()
+            out[:, 1] = sign * values[:, i]
+            if i != 1:
+                out[:, i] = values[:, 1]
+            accel[sensor] = out
+        rec = Recording(self.time_s, accel, self.units, self.source, dict(self.skipped_rows))
+        rec.alignment = self.alignment
+        return rec
 
     def _sensor(self, sensor: str) -> np.ndarray:
         try:

@@ -1,0 +1,135 @@
+"""Streams with their own clocks on one grid: interpolation error against its closed form,
+exact pass-through, offsets, drift, rates, jitter, drops and duplicates counted; bags of
+independently stamped topics analysed like one clock."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from busdoor_ros.core.align import align_streams, interpolate
+from busdoor_ros.core.bags import read_bag, read_recording, write_imu_streams
+from busdoor_ros.core.errors import BagError, RecordingError
+from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
+from busdoor_ros.core.recording import G_MS2, stamps_ns
+from busdoor_ros.core.sim import Scenario, simulate
+from busdoor_ros.core.sim.sensor import delay
+
+FS = 256.0
+DT_NS = 1e9 / FS
+
+
+def _sine(t_ns, f_hz, phase=0.3):
+    return np.sin(2 * np.pi * f_hz * np.asarray(t_ns) / 1e9 + phase)
+
+
+@pytest.mark.parametrize("f_hz", [10.0, 20.0, 30.0])
+def test_cubic_interpolation_error_is_within_its_closed_form(f_hz):
+    src = np.round(np.arange(4000) * DT_NS).astype(np.int64) + 7
+    rng = np.random.default_rng(1)
+    target = src[5:-5] + rng.integers(0, int(DT_NS), src.size - 10)
+    values, ok = interpolate(src, _sine(src, f_hz), target, 1.5 * DT_NS)
+    assert ok.all()
+    bound = 3 / 128 * (2 * np.pi * f_hz / FS) ** 4  # 4-point Lagrange, uniform knots
+    assert np.max(np.abs(values - _sine(target, f_hz))) <= 1.01 * bound
+
+
+def test_shared_stamps_pass_through_exactly():
+    src = np.round(np.arange(100) * DT_NS).astype(np.int64)
+    v = np.random.default_rng(2).standard_normal((100, 3))
+    out, ok = interpolate(src, v, src, 1.5 * DT_NS)
+    assert ok.all() and np.array_equal(out, v)
+    aligned = align_streams({"a": (src, v), "b": (src, -v)})
+    assert aligned.grid == "" and np.array_equal(aligned.values["b"], -v)
+
+
+def test_nothing_is_invented_inside_a_gap_or_beyond_the_ends():
+    src = np.round(np.arange(50) * DT_NS).astype(np.int64)
+    src = np.delete(src, [20, 21, 22])  # three samples dropped
+    target = np.round((np.arange(-2, 53) + 0.5) * DT_NS).astype(np.int64)
+    _, ok = interpolate(src, np.ones(src.size), target, 1.5 * DT_NS)
+    inside_gap = (target > src[19]) & (target < src[20])
+    outside = (target < src[0]) | (target > src[-1])
+    assert not ok[inside_gap].any() and not ok[outside].any()
+    assert ok[~inside_gap & ~outside].all()
+
+
+def _streams(duration_s=30.0, seed=3):
+    """portal at 200 Hz, left 256 Hz +1.3 ms and +100 ppm, right 256 Hz +2.7 ms, -60 ppm with
+    jitter, 5 dropped and 2 duplicated samples: stamps are the sensors' true sample times."""
+    rng = np.random.default_rng(seed)
+    spec = {"portal": (200.0, 0.0, 0.0, 0.0), "left": (FS, 1.3e-3, 100.0, 0.0),
+            "right": (FS, 2.7e-3, -60.0, 2e-5)}  # fmt: skip
+    streams, truth = {}, {}
+    for name, (fs, offset_s, ppm, jitter_s) in spec.items():
+        n = int(duration_s * fs)
+        t = np.arange(n) / (fs * (1 + ppm * 1e-6)) + offset_s + 10.0
+        t = t + jitter_s * rng.uniform(-1, 1, n)
+        ns = np.round(t * 1e9).astype(np.int64)
+        values = np.column_stack([_sine(ns, 3.0), _sine(ns, 11.0), _sine(ns, 0.7)])
+        streams[name], truth[name] = (ns, values), (fs, ppm)
+    ns, v = streams["right"]
+    keep = np.ones(ns.size, dtype=bool)
+    keep[1000:1005] = False
+    ns, v = ns[keep], v[keep]
+    ns, v = np.insert(ns, [200, 300], ns[[200, 300]]), np.insert(v, [200, 300], v[[200, 300]], 0)
+    streams["right"] = (ns, v)
+    return streams, truth
+
+
+def test_offset_drifting_jittery_streams_of_different_rates_meet_on_one_grid():
+    streams, truth = _streams()
+    aligned = align_streams(streams, reference="portal")
+    assert aligned.grid == "left"  # the fastest stream's stamps: nothing is decimated
+    t = aligned.time_ns
+    assert np.array_equal(aligned.values["left"][:, 1], _sine(t, 11.0))
+    for name in ("portal", "right"):
+        err = np.abs(aligned.values[name][:, 1] - _sine(t, 11.0))
+        bound = 3 / 128 * (2 * np.pi * 11.0 / truth[name][0]) ** 4
+        assert err.max() < 1.5 * bound + 2 * np.pi * 11.0 * 2e-5 * (name == "right")
+    right = aligned.reports["right"]
+    assert right.duplicates == 2 and right.gaps == 1 and right.missing == 5
+    assert right.drift_ppm == pytest.approx(-60 - 100, abs=3)  # against the grid (left)
+    assert aligned.reports["portal"].rate_hz == pytest.approx(200.0, rel=1e-6)
+    assert aligned.skipped["duplicated stamp (right)"] == 2
+    assert aligned.skipped["grid time without a sample of right (edge or gap)"] >= 6
+
+
+def test_a_bag_of_independently_clocked_topics_is_analysed_like_one_clock(tmp_path):
+    """The issue's bag: portal, left and right stamped 0, 1.3 and 2.7 ms apart by their own
+    drivers. The values are what each sensor read at its own stamps (band-limited shift of
+    the simulated signals), so f0 and zeta must come out as the simulator's truth and the
+    delay as zero: the stamps were honest."""
+    sim = simulate(Scenario(duration_s=44.0), seed=7)
+    rec = sim.recording.select(2.0)
+    streams = {}
+    for sensor, offset_s in (("portal", 0.0), ("left", 1.3e-3), ("right", 2.7e-3)):
+        accel = rec.accel_ms2(sensor).copy()
+        accel = delay(accel, -offset_s, rec.fs_hz)  # the value at t + offset
+        streams[sensor] = (stamps_ns(rec.time_s + offset_s), accel)
+    write_imu_streams(streams, tmp_path / "clocks")
+    bag = read_bag(tmp_path / "clocks")
+    assert bag.alignment["left"]["interpolated"] and not bag.alignment["portal"]["interpolated"]
+    result = analyze_whole(bag.select(2.0, 40.0), AnalyzerConfig(input_model="foh"))
+    for leaf, est in result.estimates.items():
+        assert est.quality == "good", est.reason
+        assert abs(est.delay_s) < 3e-4
+        assert est.f0_hz == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
+        assert est.zeta == pytest.approx(sim.truth.zeta[leaf], rel=0.1)
+
+
+def test_topic_and_axis_maps_read_another_drivers_bag(tmp_path):
+    n = 600
+    ns = np.round(np.arange(n) * DT_NS).astype(np.int64)
+    door = np.column_stack([_sine(ns, 9.0), np.zeros(n), np.full(n, G_MS2)])  # normal on x
+    portal = np.column_stack([np.zeros(n), _sine(ns, 2.0), np.full(n, G_MS2)])
+    write_imu_streams({"imu_front/data": (ns, portal), "door_l/imu": (ns, -door)}, tmp_path / "b")
+    topics = {"portal": "/busdoor/imu_front/data/imu", "left": "/busdoor/door_l/imu/imu"}
+    rec = read_recording(tmp_path / "b", topics=topics, axes={"left": "-x"})
+    assert rec.sensors == ("portal", "left")
+    np.testing.assert_array_equal(rec.axis_ms2("left", "y"), _sine(ns, 9.0))
+    np.testing.assert_array_equal(rec.axis_ms2("portal", "y"), _sine(ns, 2.0))
+    with pytest.raises(BagError, match="not Imu topics of the bag"):
+        read_recording(tmp_path / "b", topics={"portal": "/imu/data"})
+    with pytest.raises(RecordingError, match="axis must be one of"):
+        read_recording(tmp_path / "b", topics=topics, axes={"left": "w"})
