@@ -1,5 +1,5 @@
 # analyzer_node parameters (ros2 run busdoor_ros analyzer_node --ros-args --params-file config/analyzer.yaml)
-# Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, stale_timeout_s change live.
+# Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, delay_warn_s, stale_timeout_s change live.
 analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]    # /busdoor/<sensor>/imu
@@ -21,4 +21,5 @@ analyzer_node:
     max_gap_fraction: 0.02            # more missing in a window: ERROR, no estimate
     baseline_f0_hz: 10.44             # healthy f0 (thesis ch. 5.1); 0 = no drift check
     f0_warn_band_rel: 0.05            # WARN when |f0 - baseline| > 5 % of baseline
+    delay_warn_s: 0.002               # WARN when a door sensor lags or leads the portal by more [s]
     stale_timeout_s: 3.0              # STALE after this long without messages [s]

@@ -305,7 +305,9 @@ def test_counters_and_nan_handling(short):
     for s in short.sensors:
         an.push(s, ns, y if s == "left" else short.accel_ms2(s))
     an.push("left", ns[-5:], y[-5:])  # 4 stamps older than the newest, 1 equal to it
-    an.push("left", ns[-1:] + 10**9 // 256 * 5, y[-1:])  # a gap of 4 missing samples
+    step = 10**9 // 256
+    after = ns[-1] + step * (5 + np.arange(4))  # a gap of 4 missing samples, then 4 more
+    an.push("left", after, y[-4:])  # (the grid is given 3 samples behind the newest)
     c = an.channels["left"].counters
     assert c.nan == 10 and c.clipped == 1
     assert c.duplicates == 1 and c.out_of_order == 4

@@ -199,3 +199,47 @@ def align_streams(streams: dict[str, tuple], reference: str | None = None) -> Al
         keep &= ok
     kept = {n: v[keep] for n, v in values.items()}
     return Aligned(grid[keep], kept, grid_name, reports, skipped)
+
+
+class GridResampler:
+    """One live stream onto the grid origin_ns + k dt_ns, chunk by chunk, with `interpolate`.
+
+    A grid time is given once three of the stream's stamps follow it (every knot the cubic
+    may choose), and the gap threshold comes from the stream's own first PROBE stamps, so the
+    numbers do not depend on how the stream is chunked. A stream already on the grid passes
+    through exactly (held back by three samples).
+    """
+
+    PROBE = 32
+
+    def __init__(self, origin_ns: int, dt_ns: int) -> None:
+        self.origin_ns, self.dt_ns = int(origin_ns), int(dt_ns)
+        self._src = np.zeros(0, dtype=np.int64)
+        self._val = np.zeros(0)
+        self._next_k: int | None = None
+        self.max_step_ns: float | None = None
+        self.rate_hz = 0.0  # the stream's own rate, once probed
+
+    def push(self, stamps_ns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Increasing stamps (n,) and values (n,) in; (grid stamps, values) ready out."""
+        self._src = np.concatenate([self._src, np.asarray(stamps_ns, dtype=np.int64)])
+        self._val = np.concatenate([self._val, np.asarray(values, dtype=np.float64)])
+        if self.max_step_ns is None:
+            if self._src.size < self.PROBE:
+                return np.zeros(0, dtype=np.int64), np.zeros(0)
+            step = median_step_ns(self._src[: self.PROBE])
+            self.max_step_ns, self.rate_hz = GAP_STEPS * step, 1e9 / step
+        if self._next_k is None:
+            self._next_k = -(-(int(self._src[0]) - self.origin_ns) // self.dt_ns)  # ceil
+        if self._src.size < 4:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        last_k = (int(self._src[-3]) - 1 - self.origin_ns) // self.dt_ns  # t < src[-3]
+        if last_k < self._next_k:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        grid = self.origin_ns + np.arange(self._next_k, last_k + 1, dtype=np.int64) * self.dt_ns
+        out, ok = interpolate(self._src, self._val, grid, self.max_step_ns)
+        self._next_k = last_k + 1
+        # keep the knots later grid times may need: from 2 stamps before the next one
+        keep_from = max(0, int(np.searchsorted(self._src, grid[-1], side="right")) - 3)
+        self._src, self._val = self._src[keep_from:], self._val[keep_from:]
+        return grid[ok], out[ok]

@@ -1,7 +1,8 @@
 """gap_node: the sim-to-real gap on a rolling window, live.
 
 Subscribes /busdoor/<sensor>/imu (portal and the door leaves), keeps the last window_s of
-samples that arrived for every sensor (matched by header stamp), and every update_period_s runs
+samples of every sensor, put on one time grid (core.align: each sensor may have its own clock,
+rate and stamps), and every update_period_s runs
 the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker process (its
 RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
 thread, so the subscriptions never stall. Publishes
@@ -37,6 +38,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 
+from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
@@ -128,25 +130,28 @@ class GapNode(Node):
             buf.popleft()
 
     def window(self) -> Recording | None:
-        """The aligned samples of the last window_s, or None when not enough."""
+        """The last window_s of every sensor on one time grid (core.align: each sensor on its
+        own clock), or None when not enough."""
         min_ns = self.get_parameter("min_window_s").value * 1e9
         if any(not b or b[-1][0] - b[0][0] < min_ns for b in self._buffers.values()):
             return None
-        stamps = None
-        tables = {}
+        streams = {}
         for s in self.sensors:
-            rows = dict(self._buffers[s])
-            tables[s] = rows
-            stamps = set(rows) if stamps is None else stamps & set(rows)
-        if not stamps or len(stamps) < 2:
+            rows = list(self._buffers[s])
+            stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
+            streams[s] = (stamps, np.array([r[1] for r in rows], dtype=np.float64))
+        aligned = align_streams(streams, reference=self.sensors[0])
+        ns = aligned.time_ns
+        if ns.size < 2:
             return None
-        ns = np.array(sorted(stamps), dtype=np.int64)
-        ns = ns[ns >= ns[-1] - int(self.get_parameter("window_s").value * 1e9)]
-        t = time_s_from_ns(ns)
+        keep = ns >= ns[-1] - int(self.get_parameter("window_s").value * 1e9)
+        t = time_s_from_ns(ns[keep])
         if t[-1] - t[0] < self.get_parameter("min_window_s").value:
             return None
-        accel = {s: np.array([tables[s][k] for k in ns]) for s in self.sensors}
-        return Recording(t - t[0], accel, "m/s^2", "gap_node window")
+        accel = {s: aligned.values[s][keep] for s in self.sensors}
+        rec = Recording(t - t[0], accel, "m/s^2", "gap_node window", aligned.skipped)
+        rec.alignment = {s: vars(r) for s, r in aligned.reports.items()}
+        return rec
 
     # -- diagnosis
     def _tick(self) -> None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from busdoor_ros.core.align import GridResampler
 from busdoor_ros.core.dsp import RingBuffer, StreamingDecimator, StreamingSOS
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.window import (
@@ -53,8 +54,10 @@ class _Channel:
         self.counters = StreamCounters()
         self.probe_ns: list[np.ndarray] = []
         self.probe_v: list[np.ndarray] = []
-        self.last_ns: int | None = None
+        self.last_raw_ns: int | None = None  # newest stamp received (the stream's own clock)
+        self.last_ns: int | None = None  # newest grid time ingested
         self.last_value = 0.0
+        self.resampler: GridResampler | None = None
         self.filters: list[StreamingSOS] = []
         self.decimator: StreamingDecimator | None = None
         self.values: RingBuffer | None = None  # filtered, raw, valid, clipped
@@ -73,6 +76,7 @@ class Analyzer:
         self._hop_ns = int(round(self.cfg.hop_s * 1e9))
         self._next_ns: int | None = None
         self._last_done_ns: int | None = None
+        self._origin_ns: int | None = None  # grid: origin + k dt_ns
         if self.cfg.fs_hz > 0:
             self._start(int(round(1e9 / self.cfg.fs_hz)))
 
@@ -120,6 +124,11 @@ class Analyzer:
             ch.decimator = StreamingDecimator(cfg.decimate, fs_in)
             ch.values = RingBuffer(capacity, 4)
             ch.stamps = RingBuffer(capacity, 1, dtype=np.int64)
+        # Every sensor's own stamps are resampled onto one grid (core.align), anchored at the
+        # reference's first stamp (else the earliest): streams sharing it pass exactly.
+        firsts = {name: int(ch.probe_ns[0][0]) for name, ch in self.channels.items() if ch.probe_ns}
+        self._origin_ns = firsts.get(cfg.reference, min(firsts.values(), default=None))
+        for ch in self.channels.values():
             probe_ns, probe_v = ch.probe_ns, ch.probe_v
             ch.probe_ns, ch.probe_v = [], []
             if probe_ns:
@@ -127,7 +136,7 @@ class Analyzer:
 
     def _ingest(self, ch: _Channel, stamps, values) -> None:
         c, dt = ch.counters, self.dt_ns
-        prev = ch.last_ns
+        prev = ch.last_raw_ns
         steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         if np.any(steps <= 0):  # rare: drop duplicated and backward stamps one by one
             keep = np.ones(stamps.size, dtype=bool)
@@ -144,7 +153,16 @@ class Analyzer:
             stamps, values = stamps[keep], values[keep]
             if stamps.size == 0:
                 return
-            steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
+        ch.last_raw_ns = int(stamps[-1])
+        if self._origin_ns is None:
+            self._origin_ns = int(stamps[0])
+        if ch.resampler is None:
+            ch.resampler = GridResampler(self._origin_ns, dt)
+        stamps, values = ch.resampler.push(stamps, values)
+        if stamps.size == 0:
+            return
+        prev = ch.last_ns
+        steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         finite = np.isfinite(values)
         if not finite.all():  # hold the last finite value; the slot is marked invalid
             c.nan += int(np.count_nonzero(~finite))
