@@ -16,6 +16,8 @@ busdoor_graph:            # what runs (read by the graph runner only)
 replay_node:
   ros__parameters:
     recording: ""         # '' = bundled sample; a CSV, rosbag2 dir, .mcap, .db3 or ROS 1 .bag
+    topics: ""            # another driver's bag: portal=/imu_front/data,left=/door_l/imu,...
+    axes: ""              # sensor axis along the door normal, with sign: left=-x,right=z
     rate_factor: 1.0      # x real time; 0 = as fast as the subscribers take it
     loop: true
 

@@ -133,3 +133,31 @@ def test_topic_and_axis_maps_read_another_drivers_bag(tmp_path):
         read_recording(tmp_path / "b", topics={"portal": "/imu/data"})
     with pytest.raises(RecordingError, match="axis must be one of"):
         read_recording(tmp_path / "b", topics=topics, axes={"left": "w"})
+
+
+def test_analyze_cli_reads_a_foreign_bag_and_reports_the_delay(tmp_path):
+    import json
+
+    from busdoor_ros.cli import main
+
+    sim = simulate(Scenario(duration_s=32.0), seed=9)
+    rec = sim.recording.select(2.0)
+    lag_s = 0.0045
+    names = {"portal": "imu_front/data", "left": "door_l/imu", "right": "door_r/imu"}
+    streams = {}
+    for sensor, offset_s in (("portal", 0.0), ("left", 1.3e-3), ("right", 2.7e-3)):
+        accel = delay(rec.accel_ms2(sensor), (lag_s if sensor != "portal" else 0.0) - offset_s, FS)
+        streams[names[sensor]] = (stamps_ns(rec.time_s + offset_s), accel)
+    write_imu_streams(streams, tmp_path / "foreign")
+    topics = ",".join(f"{s}=/busdoor/{t}/imu" for s, t in names.items())
+    out = tmp_path / "a.json"
+    argv = ["analyze", str(tmp_path / "foreign"), "--topics", topics, "--json", str(out)]
+    assert main(argv + ["--window", "28"]) == 0
+    sensors = json.loads(out.read_text())["sensors"]
+    for leaf in ("left", "right"):
+        assert sensors[leaf]["delay_s"] == pytest.approx(lag_s, abs=5e-4)
+        lo, hi = sensors[leaf]["delay_s_ci95"]
+        assert lo < sensors[leaf]["delay_s"] < hi
+        assert sensors[leaf]["f0_hz"] == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
+    assert main(["analyze", str(tmp_path / "foreign"), "--json", str(out)]) == 0  # own names
+    assert main(["analyze", str(tmp_path / "foreign"), "--topics", "left=/nope"]) == 2

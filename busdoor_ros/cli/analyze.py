@@ -8,6 +8,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from busdoor_ros.cli.recordings import add_source_maps, source_maps
 from busdoor_ros.core.bags import find_recordings, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.modal import (
@@ -42,6 +43,7 @@ def register(subparsers) -> None:
     p.add_argument("--units", help="units of CSV values, 'g' or 'm/s^2' (if the header omits)")
     p.add_argument("--lenient", action="store_true", help="skip bad CSV rows, report counts")
     p.add_argument("--axis", default="y", choices=("x", "y", "z"))
+    add_source_maps(p)
     p.add_argument(
         "--reference",
         default="portal",
@@ -102,6 +104,7 @@ def run_fleet(args, recordings: list[Path]) -> int:
 def _options(args) -> dict:
     return {
         "units": args.units, "lenient": args.lenient, "axis": args.axis,
+        "maps": source_maps(args),
         "reference": args.reference, "window_s": args.window, "hop_s": args.hop,
         "search_band_hz": tuple(args.search_band),
     }
@@ -109,7 +112,7 @@ def _options(args) -> dict:
 
 def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, list[str]]:
     """(JSON-ready result, printed table, notes) of one recording; one process's work."""
-    rec = read_recording(path, options["units"], lenient=options["lenient"])
+    rec = read_recording(path, options["units"], options["lenient"], *options["maps"])
     notes = [f"skipped {count} row(s): {reason}" for reason, count in rec.skipped_rows.items()]
     reference = options["reference"] if options["reference"] in rec.sensors else ""
     # Output-only analyses the door sensors; the portal is never a door.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from busdoor_ros.cli.recordings import add_source_maps, source_maps
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
@@ -31,6 +32,7 @@ def register(subparsers) -> None:
     d.add_argument("--baseline", choices=BASELINES, default="base",
                    help="base: base-excited SDOF (default); thesis: forced SDOF of ch. 5")
     d.add_argument("--units", default=None, help="units of a CSV without a unit header (g, m/s^2)")
+    add_source_maps(d)
     d.add_argument("--margin", type=float, default=Settings.margin_rel,
                    help="relative held-out improvement an effect must reach (default %(default)s)")
     d.set_defaults(run=run_diagnose)
@@ -48,7 +50,7 @@ def register(subparsers) -> None:
 
 
 def run_diagnose(args) -> int:
-    rec = read_recording(args.recording, args.units)
+    rec = read_recording(args.recording, args.units, False, *source_maps(args))
     diag = diagnose(rec, baseline=args.baseline, settings=Settings(margin_rel=args.margin))
     out = diag.to_json()
     write_json(args.json, out)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from busdoor_ros.core.bags import STORAGES, read_bag, write_bag
+from busdoor_ros.core.bags import STORAGES, parse_sensor_map, read_recording, write_bag
 from busdoor_ros.core.recording import Recording, read_csv, write_csv
 
 
@@ -29,15 +29,35 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "bag2csv",
         help="bag (rosbag2 dir, .mcap, .db3 or ROS 1 .bag) -> CSV, one sensor per Imu topic",
-        description="Imu topics aligned by header stamp; messages missing on some topic are "
-        "dropped and counted.",
+        description="Imu topics put on one time grid (each topic may have its own clock); grid "
+        "times a topic cannot give (edges, gaps) are dropped and counted.",
     )
     p.add_argument("bag", metavar="IN")
     p.add_argument("csv", metavar="OUT.csv")
     p.add_argument(
         "--units", default="g", help="units of the CSV written: 'g' (default, the thesis') or m/s^2"
     )
+    add_source_maps(p)
     p.set_defaults(run=bag2csv)
+
+
+def add_source_maps(parser) -> None:
+    """--topics and --axes: read bags of other drivers and sensors mounted another way."""
+    parser.add_argument(
+        "--topics", metavar="MAP", default="",
+        help="bag topics per sensor, e.g. portal=/imu_front/data,left=/door_l/imu,right=/door_r/imu"
+        " (default: /busdoor/<sensor>/imu)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--axes", metavar="MAP", default="",
+        help="the sensor axis along the door normal, with sign, e.g. left=-x,right=z (default y)",
+    )  # fmt: skip
+
+
+def source_maps(args) -> tuple[dict | None, dict | None]:
+    """(topics, axes) of add_source_maps' options, None where not given."""
+    topics = parse_sensor_map(args.topics, "--topics") or None
+    return topics, parse_sensor_map(args.axes, "--axes") or None
 
 
 def csv2bag(args) -> int:
@@ -49,7 +69,8 @@ def csv2bag(args) -> int:
 
 
 def bag2csv(args) -> int:
-    rec = read_bag(args.bag)
+    topics, axes = source_maps(args)
+    rec = read_recording(args.bag, topics=topics, axes=axes)
     report_skipped(rec)
     write_csv(rec, args.csv, units=args.units)
     print(f"{args.csv}: {rec.n_samples} samples of {', '.join(rec.sensors)} in {args.units}")

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.bags import bundled_sample, read_recording
+from busdoor_ros.core.bags import bundled_sample, parse_sensor_map, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.recording import stamps_ns
 from busdoor_ros.nodes import common
@@ -81,6 +81,21 @@ class ReplayNode(Node):
             "units", "", ParameterDescriptor(
                 description="units of a CSV's values, 'g' or 'm/s^2'; '' = from its header "
                 "(thesis layout: g). Bags are m/s^2.",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "topics", "", ParameterDescriptor(
+                description="bags from other drivers: sensor=topic pairs, e.g. "
+                "'portal=/imu_front/data,left=/door_l/imu,right=/door_r/imu'; '' = "
+                "/busdoor/<sensor>/imu",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "axes", "", ParameterDescriptor(
+                description="sensor=axis pairs: the sensor axis along the door normal, with "
+                "sign (e.g. 'left=-x'), published as y; '' = y everywhere",
                 **ro,
             )
         )
@@ -139,7 +154,8 @@ class ReplayNode(Node):
         )
 
     def _parameters_now(self) -> dict:
-        names = ("recording", "units", "lenient", "rate_factor", "stamps", "loop", "start_s",
+        names = ("recording", "units", "topics", "axes", "lenient", "rate_factor", "stamps",
+                 "loop", "start_s",
                  "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
         values = {}
         for n in names:
@@ -173,7 +189,9 @@ class ReplayNode(Node):
     def _load(self) -> None:
         p = self._parameters_now()
         path = p["recording"] or str(bundled_sample("bag"))
-        rec = read_recording(path, p["units"] or None, lenient=p["lenient"])
+        topics = parse_sensor_map(p["topics"], "parameter topics") or None
+        axes = parse_sensor_map(p["axes"], "parameter axes") or None
+        rec = read_recording(path, p["units"] or None, p["lenient"], topics, axes)
         for reason, count in rec.skipped_rows.items():
             self.get_logger().warning(f"{path}: skipped {count} row(s): {reason}")
         t0 = rec.time_s[0]

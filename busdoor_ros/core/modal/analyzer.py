@@ -96,13 +96,32 @@ class Analyzer:
         if self.dt_ns is None:
             ch.probe_ns.append(stamps)
             ch.probe_v.append(values)
-            probe = np.concatenate(ch.probe_ns)
-            steps = np.diff(probe)
-            steps = steps[steps > 0]
-            if steps.size >= RATE_PROBE_SAMPLES - 1:
-                self._start(int(np.median(steps)))
+            dt_ns = self._probe_rate()
+            if dt_ns is not None:
+                self._start(dt_ns)
             return
         self._ingest(ch, stamps, values)
+
+    def _probe_rate(self) -> int | None:
+        """The grid step once every sensor has sent RATE_PROBE_SAMPLES (or one has sent LAG_S
+        worth, the others being silent): the fastest sensor's median step (the reference's
+        among equally fast ones), so no stream is decimated by the grid. It depends on the
+        data only, not on how they arrive."""
+        steps = {}
+        for name, ch in self.channels.items():
+            probe = np.concatenate(ch.probe_ns) if ch.probe_ns else np.zeros(0, np.int64)
+            positive = np.diff(probe)
+            positive = positive[positive > 0]
+            if positive.size >= RATE_PROBE_SAMPLES - 1:
+                steps[name] = float(np.median(positive[: RATE_PROBE_SAMPLES - 1]))
+                if positive.size * steps[name] >= LAG_S * 1e9:
+                    break  # waited long enough for the silent ones
+        else:
+            if len(steps) < len(self.channels):
+                return None
+        fastest = min(steps.values())
+        near = [n for n, step in steps.items() if step <= fastest * (1 + 1e-3)]
+        return int(steps[self.cfg.reference if self.cfg.reference in near else near[0]])
 
     def _start(self, dt_ns: int) -> None:
         cfg = self.cfg
@@ -126,7 +145,7 @@ class Analyzer:
             ch.stamps = RingBuffer(capacity, 1, dtype=np.int64)
         # Every sensor's own stamps are resampled onto one grid (core.align), anchored at the
         # reference's first stamp (else the earliest): streams sharing it pass exactly.
-        firsts = {name: int(ch.probe_ns[0][0]) for name, ch in self.channels.items() if ch.probe_ns}
+        firsts = {n: int(np.min(ch.probe_ns[0])) for n, ch in self.channels.items() if ch.probe_ns}
         self._origin_ns = firsts.get(cfg.reference, min(firsts.values(), default=None))
         for ch in self.channels.values():
             probe_ns, probe_v = ch.probe_ns, ch.probe_v

@@ -159,7 +159,7 @@ class DoorEstimate:
 def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tuple[str, str]:
     """(quality, reason) of a sensor's window before any fitting: '' reason when usable."""
     n = win.valid.size
-    if n < cfg.min_window_s * fs_hz:
+    if n < round(cfg.min_window_s * fs_hz):
         return NO_SIGNAL, f"warming up: {n / fs_hz:.1f} of {cfg.min_window_s:g} s"
     gaps = 1.0 - np.count_nonzero(win.valid) / n
     if gaps > cfg.max_gap_fraction:
