@@ -21,6 +21,11 @@ median compute time per window and leaf.
     .venv/bin/python bench/bench_analyzer_accuracy.py --thesis-check bags/sample.csv
 
 runs the thesis' method and ours on the bundled sample against bags/sample_truth.json.
+
+    .venv/bin/python bench/bench_analyzer_accuracy.py --delays --windows 100
+
+the same windows without and with door sensors lagging the portal by U(0, 15) ms: ours (delay
+fitted jointly with f0 and zeta) against the previous estimator (no delay term), same run.
 """
 
 from __future__ import annotations
@@ -276,17 +281,73 @@ def thesis_check(csv_path: str) -> int:
     return 0
 
 
+DELAY_METHODS = {"ours (joint delay)": {}, "previous (no delay term)": {"fit_delay": False}}
+
+
+def delay_bench(n_windows: int, seed: int) -> int:
+    """Door sensors lagging the portal by U(0, 15) ms against the same windows without a
+    delay: ours (f0, zeta and the delay fitted jointly) and the previous estimator (no delay
+    term), same data, same run."""
+    rows = []
+    for w in range(n_windows):
+        lag_s = float(np.random.default_rng(seed * 7919 + w).uniform(0.0, 0.015))
+        for case, delay_s in (("no delay", 0.0), ("delay 0-15 ms", lag_s)):
+            rec, truth, _ = make_window(seed * 100000 + w, delay_s)
+            for name, extra in DELAY_METHODS.items():
+                t = time.perf_counter()
+                est = analyze_whole(rec, AnalyzerConfig(**extra)).estimates
+                dt = (time.perf_counter() - t) / len(LEAVES)
+                for leaf, e in est.items():
+                    ok = e.has_estimate
+                    rows.append(dict(
+                        case=case, method=name, f0=e.f0_hz if ok else np.nan,
+                        zeta=e.zeta if ok else np.nan, f0_ci=e.f0_hz_ci95, zeta_ci=e.zeta_ci95,
+                        f0_true=truth[leaf][0], zeta_true=truth[leaf][1], time_s=dt,
+                        delay=e.delay_s, delay_ci=e.delay_s_ci95, delay_true=delay_s,
+                        quality=e.quality,
+                    ))  # fmt: skip
+        if (w + 1) % 20 == 0:
+            print(f"... {w + 1} windows", file=sys.stderr, flush=True)
+    print(f"{n_windows} windows x 2 leaves, each without and with a door delay U(0, 15) ms\n")
+    for case in ("no delay", "delay 0-15 ms"):
+        sel = [r for r in rows if r["case"] == case]
+        print(f"{case}:")
+        print(summarise(sel, list(DELAY_METHODS)))
+        for name in DELAY_METHODS:
+            m = [r for r in sel if r["method"] == name]
+            err = np.array([abs(r["delay"] - r["delay_true"]) for r in m if r["delay"] is not None])
+            cov = [r["delay_ci"][0] <= r["delay_true"] <= r["delay_ci"][1] for r in m
+                   if r["delay_ci"] and r["delay_ci"][1] > r["delay_ci"][0]]  # fmt: skip
+            good = np.mean([r["quality"] == "good" for r in m])
+            suspect = np.mean([r["quality"] == "suspect" for r in m])
+            line = f"  {name:26s} quality good {100 * good:5.1f} %, suspect {100 * suspect:5.1f} %"
+            if cov:
+                line += (
+                    f"; delay |err| median {1e3 * np.median(err):.3f} ms, p95 "
+                    f"{1e3 * np.percentile(err, 95):.3f} ms, max {1e3 * err.max():.3f} ms, "
+                    f"95 % coverage {100 * np.mean(cov):.1f} %"
+                )
+            print(line)
+        print()
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--windows", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--methods", nargs="*", default=list(METHODS))
     parser.add_argument("--thesis-check", metavar="CSV", help="only run the thesis check on CSV")
+    parser.add_argument(
+        "--delays", action="store_true", help="door sensor delays: ours against the previous fit"
+    )
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     warnings.filterwarnings("ignore")
     if args.thesis_check:
         return thesis_check(args.thesis_check)
+    if args.delays:
+        return delay_bench(args.windows, args.seed)
     rows = []
     for w in range(args.windows):
         rec, truth, tonal = make_window(args.seed * 100000 + w)
