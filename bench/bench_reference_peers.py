@@ -24,6 +24,10 @@ engineer would reach for on the same simulated windows:
                        s^2 (J^T J)^-1
   rational LS + delay  the same times exp(-i w tau), tau fitted too
 
+The H1 segment (--h1-segment-s, 8 s as welch_half_power) is the one setting the peers share and
+were not tuned on: 16 s narrows the Hann leakage that biases the rational fit's zeta upwards
+(most for light damping), while LSCF's picked damping gets noisier with fewer averages.
+
 Windows: bench_analyzer_accuracy.make_window(seed) (f0 ~ U(8, 14) Hz, zeta ~ U(0.02, 0.10) per
 leaf, ISO 8608 road C/D, a portal line near the left f0 in a third of the windows, white noise of
 10 % of the door RMS). Each seed is run twice: as is (no delay) and with both door sensors lagging
