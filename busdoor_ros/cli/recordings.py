@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from busdoor_ros.core.bags import STORAGES, parse_sensor_map, read_recording, write_bag
+from busdoor_ros.core.bags import STORAGES, parse_sensor_map, read_bag, write_bag
 from busdoor_ros.core.recording import Recording, read_csv, write_csv
 
 
@@ -70,7 +70,8 @@ def csv2bag(args) -> int:
 
 def bag2csv(args) -> int:
     topics, axes = source_maps(args)
-    rec = read_recording(args.bag, topics=topics, axes=axes)
+    rec = read_bag(args.bag, topics)
+    rec = rec.with_axes(axes) if axes else rec
     report_skipped(rec)
     write_csv(rec, args.csv, units=args.units)
     print(f"{args.csv}: {rec.n_samples} samples of {', '.join(rec.sensors)} in {args.units}")

@@ -99,6 +99,10 @@ class GapNode(Node):
         self._pub_band = self.create_publisher(Vector3Stamped, "/busdoor/gap/band", 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(0.2, self._tick)
+        self.get_logger().info(
+            f"diagnosing {', '.join(self.sensors)} on {self.get_parameter('window_s').value:g} s "
+            f"windows every {self.get_parameter('update_period_s').value:g} s"
+        )
 
     # -- parameters
     def _params(self) -> dict:
