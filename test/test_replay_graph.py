@@ -193,3 +193,36 @@ def test_rate_change_mid_replay_loses_nothing(ros_graph, bundled_sample):
     total = 3 * expected.n_samples
     assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=30)
     assert_exact(listener, expected)
+
+
+def test_a_bag_of_other_drivers_on_their_own_clocks_replays_on_one_grid(ros_graph, tmp_path):
+    """Topics /imu_front/data, /door_l/imu, /door_r/imu stamped 0, 1.3 and 2.7 ms apart, the
+    door normal on -x of the left sensor: with the topic and axis maps the replay publishes
+    /busdoor/<sensor>/imu on one grid, the values read_recording aligns (the same function)."""
+    from busdoor_ros.core.bags import read_recording, write_imu_streams
+
+    n, step = 400, 3_906_250
+    t = np.arange(n) * step
+    streams = {}
+    for name, offset_ns in (("imu_front/data", 0), ("door_l/imu", 1_300_000),
+                            ("door_r/imu", 2_700_000)):  # fmt: skip
+        ns = t + offset_ns
+        y = np.sin(2 * np.pi * 3.0 * ns / 1e9)
+        streams[name] = (ns, np.column_stack([-y if name == "door_l/imu" else y, y, y]))
+    write_imu_streams(streams, tmp_path / "foreign")
+    topics = "portal=/busdoor/imu_front/data/imu,left=/busdoor/door_l/imu/imu," \
+             "right=/busdoor/door_r/imu/imu"  # fmt: skip
+    expected = read_recording(tmp_path / "foreign", topics=dict(
+        kv.split("=") for kv in topics.split(",")), axes={"left": "-x"})  # fmt: skip
+    assert expected.n_samples == n - 1  # the last portal stamp is past the doors' last ones
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(tmp_path / "foreign"), topics=topics,
+                  axes="left=-x", rate_factor=0.0)  # fmt: skip
+    total = expected.n_samples * 3
+    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=60)
+    assert node.error is None
+    assert_exact(listener, expected)
+    grid = listener.stamps("portal")
+    assert np.array_equal(listener.stamps("left"), grid)
+    np.testing.assert_allclose(listener.accel("left")[:, 1], np.sin(2 * np.pi * 3.0 * grid / 1e9),
+                               atol=1e-6)  # fmt: skip
