@@ -8,7 +8,8 @@ not blur it) is fed the same simulated 3-sensor data twice per round: once with 
 (every sensor on the portal's clock: the resampler passes them through) and once with three
 clocks (left 1.3 ms late and 100 ppm fast, right 2.7 ms late and 60 ppm slow: every door
 sample is interpolated). Messages per CPU second of each, alternated over rounds, and their
-ratio (aim: >= 0.9).
+ratio (aim: >= 0.9). The best round of each is compared: on a shared machine other processes
+only ever slow a round down, so the fastest is the closest to the code's own cost.
 """
 
 from __future__ import annotations
@@ -76,11 +77,13 @@ def main() -> int:
             rates[name].append(rate)
     n = len(cases["shared stamps"])
     print(f"analyzer_node own work, {n} messages ({args.seconds:g} s x 3 sensors at 256 Hz), "
-          f"{updates} estimates, {args.rounds} rounds, median msg per CPU second:")  # fmt: skip
-    med = {k: float(np.median(v)) for k, v in rates.items()}
-    for name, value in med.items():
-        print(f"  {name:14s} {value:10,.0f}  ({', '.join(f'{r:,.0f}' for r in rates[name])})")
-    print(f"ratio three clocks / shared stamps: {med['three clocks'] / med['shared stamps']:.3f}")
+          f"{updates} estimates, {args.rounds} rounds, best round, msg per CPU s:")  # fmt: skip
+    best = {k: float(np.max(v)) for k, v in rates.items()}
+    for name, value in best.items():
+        rounds = ", ".join(f"{r:,.0f}" for r in rates[name])
+        print(f"  {name:14s} {value:10,.0f}  (rounds: {rounds})")
+    ratio = best["three clocks"] / best["shared stamps"]
+    print(f"ratio three clocks / shared stamps: {ratio:.3f}")
     return 0
 
 

@@ -106,6 +106,9 @@ def _lagrange(src, v, t, i1, max_step_ns):
     an end or a gap) none of whose steps is a gap, else linear through src[i1], src[i1+1].
     Times relative to src[i1], in float64 ns."""
     n = src.size
+    lo, hi = int(i1.min()) - 1, int(i1.max()) + 2
+    if lo >= 0 and hi < n and np.all(np.diff(src[lo : hi + 1]) <= max_step_ns):
+        return _centred_cubic(src, v, t, i1)  # the usual case: no gap, no end near
     k = np.zeros_like(i1)
     cubic = np.zeros(i1.size, dtype=bool)
     steps_ok = np.diff(src) <= max_step_ns
@@ -132,6 +135,24 @@ def _lagrange(src, v, t, i1, max_step_ns):
     lin = xt / (src[i1 + 1] - src[i1]).astype(np.float64)[:, None]
     linear_values = (1.0 - lin) * v[i1] + lin * v[i1 + 1]
     return np.where(cubic[:, None], cubic_values, linear_values)
+
+
+def _centred_cubic(src, v, t, i1):
+    """Lagrange through src[i1-1 .. i1+2], closed-form weights (times relative to src[i1])."""
+    base = src[i1]
+    x = (t - base).astype(np.float64)
+    x0 = (src[i1 - 1] - base).astype(np.float64)
+    x2 = (src[i1 + 1] - base).astype(np.float64)
+    x3 = (src[i1 + 2] - base).astype(np.float64)
+    a, b, c = x - x0, x - x2, x - x3
+    w0 = x * b * c / (x0 * (x0 - x2) * (x0 - x3))
+    w1 = a * b * c / (-x0 * x2 * x3)
+    w2 = a * x * c / ((x2 - x0) * x2 * (x2 - x3))
+    w3 = a * x * b / ((x3 - x0) * x3 * (x3 - x2))
+    return (
+        w0[:, None] * v[i1 - 1] + w1[:, None] * v[i1] + w2[:, None] * v[i1 + 1]
+        + w3[:, None] * v[i1 + 2]
+    )  # fmt: skip
 
 
 def _report(stamps: np.ndarray, received: int, duplicates: int, out_of_order: int):
