@@ -161,3 +161,14 @@ def test_analyze_cli_reads_a_foreign_bag_and_reports_the_delay(tmp_path):
         assert sensors[leaf]["f0_hz"] == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
     assert main(["analyze", str(tmp_path / "foreign"), "--json", str(out)]) == 0  # own names
     assert main(["analyze", str(tmp_path / "foreign"), "--topics", "left=/nope"]) == 2
+    gap = tmp_path / "gap.json"  # the gap diagnosis and the model take the same bag
+    assert main(["gap", "diagnose", str(tmp_path / "foreign"), "--topics", topics,
+                 "--json", str(gap)]) == 0  # fmt: skip
+    assert json.loads(gap.read_text())["gap_before"] >= 0
+    door = tmp_path / "door.csv"
+    assert main(["model", "simulate", "--model", "sdof", "--forcing", "base", "--base",
+                 str(tmp_path / "foreign"), "--csv", str(door)]) == 2  # fmt: skip  # no portal name
+    bag2 = tmp_path / "ours"
+    write_imu_streams({s: streams[names[s]] for s in names}, bag2)  # our topic names
+    assert main(["model", "simulate", "--model", "sdof", "--forcing", "base", "--base",
+                 str(bag2), "--csv", str(door)]) == 0  # fmt: skip
