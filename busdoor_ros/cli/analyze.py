@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from busdoor_ros.core.bags import find_recordings, read_recording
-from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.errors import BusdoorError, ParameterError, RecordingError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
     WindowResult,
@@ -130,6 +130,10 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
     if not cfg.doors:
         raise ParameterError(f"{path}: no door sensor besides the reference {reference}")
     whole = analyze_whole(rec, cfg)
+    if whole is None:  # the analyzer had no window to report
+        raise RecordingError(
+            f"{path}: too short to analyse: {rec.n_samples} samples ({rec.duration_s:.3g} s)"
+        )
     out = {
         "recording": path,
         "fs_hz": rec.fs_hz,

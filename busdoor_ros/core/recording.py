@@ -156,6 +156,8 @@ def time_s_from_ns(ns: np.ndarray) -> np.ndarray:
 THESIS_COLUMNS = ("time",) + tuple(f"{s}_{a}" for s in SENSORS for a in AXES)
 _HEADER_CELL = re.compile(r"^\s*([A-Za-z][\w]*?)\s*(?:\[([^\]]+)\])?\s*$")
 _TIME_NAMES = {"time", "t", "time_s", "timestamp"}
+_TIME_UNITS_S = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+_LATEST_PLAUSIBLE_S = 32503680000.0  # 3000-01-01 in epoch seconds: later stamps are not seconds
 
 
 @dataclass
@@ -164,6 +166,7 @@ class _Layout:
     columns: dict[str, list[int]]  # sensor -> column indices of x, y, z
     units: str | None  # from the header, if it says
     names: list[str]  # every column's display name, for messages
+    time_scale_s: float = 1.0  # seconds per unit of the time column (header 'time [ms]': 1e-3)
 
 
 def read_csv(
@@ -178,18 +181,20 @@ def read_csv(
 
     Without a header the file must have the thesis' 10 columns (time, portal/left/right x,y,z).
     A header names `time` and `<sensor>_<axis>` columns in any order, optionally with a unit
-    (`left_y [g]`). `units` must agree with the header's; where neither says, 'g' (the thesis'
-    unit) is assumed only for the headerless thesis layout, otherwise it is an error.
-    lenient=True skips unparseable, non-finite, ragged, duplicated or backward rows and counts
-    them in `skipped_rows`; otherwise the first such row raises a RecordingError naming it.
+    (`left_y [g]`, `time [ms]`). `units` must agree with the header's; where neither says, 'g'
+    (the thesis' unit) is assumed only for the headerless thesis layout, otherwise it is an error.
+    Time is in s unless the header says s, ms, us or ns. A UTF-8 BOM, double-quoted cells and one
+    trailing delimiter per line are accepted.
+    lenient=True skips unparseable, non-finite, ragged, duplicated or out-of-order rows (the
+    fewest rows that leave time strictly increasing) and counts them in `skipped_rows`;
+    otherwise the first such row raises a RecordingError naming it.
     jitter_tol bounds max |dt - median dt| / median dt.
+
+    The numbers go through numpy's C parser; when it refuses the file, the row-by-row parser
+    runs instead, to name the first bad row (or, lenient, to skip and count every bad row).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot read ({exc.strerror})") from None
-    lines = text.splitlines()
+    lines = _read_lines(path)
     delimiter = _sniff_delimiter(lines)
     first = next((i for i, line in enumerate(lines) if line.strip()), None)
     if first is None:
@@ -199,10 +204,14 @@ def read_csv(
     layout = _header_layout(path, cells) if has_header else _thesis_layout(path, len(cells))
     units = _resolve_units(path, units, layout.units, has_header)
     data_start = first + 1 if has_header else first
-    table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient)
+    table = _fast_table(lines, data_start, delimiter, len(layout.names))
+    skipped: dict[str, int] = {}
+    if table is None:
+        table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient)
     if table.shape[0] == 0:
         raise RecordingError(f"{path}: no data rows after the header")
-    time_s = table[:, layout.time_col]
+    time_s = table[:, layout.time_col] * layout.time_scale_s
+    _check_time_scale(path, time_s, layout)
     time_s, table, dropped = _check_time(path, time_s, table, data_start, lenient)
     for reason, count in dropped.items():
         skipped[reason] = skipped.get(reason, 0) + count
@@ -212,6 +221,59 @@ def read_csv(
     if check_units:
         _check_unit_plausibility(path, rec, layout)
     return rec
+
+
+def _read_lines(path: Path) -> list[str]:
+    """The file's lines (UTF-8, BOM dropped); a byte that is not UTF-8 is named by row."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        row = raw.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise RecordingError(
+            f"{path}: row {row}: byte 0x{raw[exc.start]:02x} at character {col} is not UTF-8 "
+            "text (a binary file, or another encoding: save the CSV as UTF-8)"
+        ) from None
+    return text.splitlines()
+
+
+def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int):
+    """The data rows as an (n, n_cols) float array through numpy's C parser, or None when the
+    file needs the row-by-row parser (a ragged, non-numeric or non-finite row, or blank lines)."""
+    body = lines[start:]
+    if delimiter is not None:
+        end = delimiter
+        body = [line[:-1] if line.endswith(end) else line for line in body]
+    try:
+        table = np.loadtxt(
+            body, delimiter=delimiter, dtype=np.float64, ndmin=2, comments=None,
+            quotechar='"' if delimiter else None,
+        )
+    except ValueError:
+        return None
+    if table.shape[1] != n_cols or not np.isfinite(table).all():
+        return None
+    return table
+
+
+def _check_time_scale(path: Path, time_s: np.ndarray, layout: _Layout) -> None:
+    """Stamps after the year 3000 are not seconds: name the unit they look like."""
+    latest = float(np.max(np.abs(time_s)))
+    if latest <= _LATEST_PLAUSIBLE_S:
+        return
+    guess = next((u for u, f in (("ms", 1e3), ("us", 1e6), ("ns", 1e9))
+                  if latest / f <= _LATEST_PLAUSIBLE_S), None)
+    name = layout.names[layout.time_col]
+    hint = f"epoch {guess}: name the column 'time [{guess}]'" if guess else "no time unit"
+    raise RecordingError(
+        f"{path}: column {layout.time_col + 1} ({name}): time {latest:.6g} s is after the year "
+        f"3000; the stamps look like {hint}"
+        + (" (times in the header's unit are converted to s)" if guess else "")
+    )
 
 
 def write_csv(rec: Recording, path: str | Path, units: str | None = None) -> None:
@@ -235,7 +297,21 @@ def _sniff_delimiter(lines: list[str]) -> str | None:
 
 
 def _split(line: str, delimiter: str | None) -> list[str]:
-    return [c.strip() for c in (line.split(delimiter) if delimiter else line.split())]
+    """Cells of a line, whitespace and one pair of double quotes stripped; one trailing
+    delimiter (an empty last cell) is dropped."""
+    if not delimiter:
+        return [_unquote(c) for c in line.split()]
+    cells = [_unquote(c) for c in line.split(delimiter)]
+    if len(cells) > 1 and cells[-1] == "" and line.rstrip().endswith(delimiter):
+        cells.pop()
+    return cells
+
+
+def _unquote(cell: str) -> str:
+    cell = cell.strip()
+    if len(cell) >= 2 and cell[0] == cell[-1] == '"':
+        return cell[1:-1].strip()
+    return cell
 
 
 def _is_number(cell: str) -> bool:
@@ -259,7 +335,7 @@ def _thesis_layout(path: Path, n_columns: int) -> _Layout:
 
 
 def _header_layout(path: Path, cells: list[str]) -> _Layout:
-    time_col, units, names = None, set(), []
+    time_col, units, names, time_scale = None, set(), [], 1.0
     found: dict[str, dict[str, int]] = {}
     for col, cell in enumerate(cells):
         match = _HEADER_CELL.match(cell)
@@ -272,6 +348,12 @@ def _header_layout(path: Path, cells: list[str]) -> _Layout:
             if time_col is not None:
                 raise RecordingError(f"{where}: a second time column")
             time_col = col
+            if unit is not None:
+                time_scale = _TIME_UNITS_S.get(unit.strip().lower())
+                if time_scale is None:
+                    raise RecordingError(
+                        f"{where}: unknown time unit {unit.strip()!r}; use s, ms, us or ns"
+                    )
             continue
         sensor, _, axis = name.rpartition("_")
         if not sensor or axis not in AXES:
@@ -292,7 +374,7 @@ def _header_layout(path: Path, cells: list[str]) -> _Layout:
     if len(units) > 1:
         raise RecordingError(f"{path}: row 1: header mixes units {sorted(units)}")
     columns = {s: [axes[a] for a in AXES] for s, axes in found.items()}
-    return _Layout(time_col, columns, units.pop() if units else None, names)
+    return _Layout(time_col, columns, units.pop() if units else None, names, time_scale)
 
 
 def _resolve_units(path: Path, option: str | None, header: str | None, has_header: bool) -> str:
@@ -353,7 +435,8 @@ def _parse_rows(path, lines, start, delimiter, layout, lenient):
 
 
 def _check_time(path, time_s, table, start, lenient):
-    """Time strictly increasing; lenient mode drops duplicated and backward stamps."""
+    """Time strictly increasing; lenient mode drops the fewest rows that make it so (a glitched
+    stamp costs its own row, not every row after it), counted by what was wrong with them."""
     dropped: dict[str, int] = {}
     steps = np.diff(time_s)
     if np.all(steps > 0):
@@ -365,18 +448,46 @@ def _check_time(path, time_s, table, start, lenient):
             f"{path}: data row {i + 1} (line {start + i + 1}), column time: {what}: "
             f"{float(time_s[i])!r} after {float(time_s[i - 1])!r}"
         )
-    keep = np.ones(len(time_s), dtype=bool)
-    latest = -np.inf
-    for i, t in enumerate(time_s):
-        if t == latest:
-            keep[i] = False
-            dropped["duplicated stamp"] = dropped.get("duplicated stamp", 0) + 1
-        elif t < latest:
-            keep[i] = False
-            dropped["time going backward"] = dropped.get("time going backward", 0) + 1
+    keep = _longest_increasing(time_s)
+    kept = np.flatnonzero(keep)
+    for i in np.flatnonzero(~keep):  # judged against the kept rows around it
+        j = int(np.searchsorted(kept, i))
+        before = time_s[kept[j - 1]] if j > 0 else -np.inf
+        after = time_s[kept[j]] if j < kept.size else np.inf
+        if time_s[i] in (before, after):
+            reason = "duplicated stamp"
+        elif time_s[i] > after:
+            reason = "time jumping forward (glitch)"
+        elif time_s[i] < before:
+            reason = "time going backward"
         else:
-            latest = t
-    return time_s[keep], table[keep], dropped
+            reason = "out of order"
+        dropped[reason] = dropped.get(reason, 0) + 1
+    kept_t = time_s[keep]
+    return kept_t, table[keep], dropped
+
+
+def _longest_increasing(values: np.ndarray) -> np.ndarray:
+    """Mask of one longest strictly increasing subsequence (patience sorting, O(n log n))."""
+    import bisect
+
+    tails: list[float] = []  # smallest tail value of an increasing run of each length
+    tail_index: list[int] = []
+    parent = np.full(values.size, -1, dtype=np.int64)
+    for i, v in enumerate(values.tolist()):
+        k = bisect.bisect_left(tails, v)
+        if k == len(tails):
+            tails.append(v)
+            tail_index.append(i)
+        else:
+            tails[k], tail_index[k] = v, i
+        parent[i] = tail_index[k - 1] if k else -1
+    keep = np.zeros(values.size, dtype=bool)
+    i = tail_index[-1] if tail_index else -1
+    while i >= 0:
+        keep[i] = True
+        i = int(parent[i])
+    return keep
 
 
 def sampling_jitter(time_s: np.ndarray) -> tuple[float, float]:
