@@ -9,25 +9,34 @@ import sys
 from busdoor_ros.core.errors import BusdoorError
 
 # Each module defines register(subparsers), which adds its subcommand(s) with set_defaults(run=...).
-SUBCOMMAND_MODULES = ("recordings", "sim", "analyze", "model", "gap", "demo")
+SUBCOMMAND_MODULES = ("recordings", "sim", "analyze", "model", "gap", "fleet", "demo")
+# Which module registers which command: a run imports only its own module (a subcommand module
+# pulls in scipy, the simulator, rosbags ...: seconds of imports for a 0.1 s analysis).
+COMMAND_MODULE = {
+    "csv2bag": "recordings", "bag2csv": "recordings", "simulate": "sim", "analyze": "analyze",
+    "model": "model", "gap": "gap", "fleet": "fleet", "demo": "demo",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand, or with only `command`'s module when it is known."""
     parser = argparse.ArgumentParser(prog="busdoor", description=__doc__)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMAND_MODULES:
+    module = COMMAND_MODULE.get(command or "")
+    for name in (module,) if module else SUBCOMMAND_MODULES:
         try:
-            module = importlib.import_module(f"busdoor_ros.cli.{name}")
+            loaded = importlib.import_module(f"busdoor_ros.cli.{name}")
         except ModuleNotFoundError as exc:
             if exc.name != f"busdoor_ros.cli.{name}":
                 raise
             continue  # subcommand not built yet
-        module.register(subparsers)
+        loaded.register(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv[0] if argv else None).parse_args(argv)
     try:
         return int(args.run(args) or 0)
     except BusdoorError as exc:

@@ -53,6 +53,52 @@ def register(subparsers) -> None:
         "--plot", metavar="OUT.png", help="plot the y spectra (like the thesis' Figure 3.2)"
     )
     p.set_defaults(run=run)
+    sub = p.add_subparsers(dest="sim_command", metavar="{fleet}")
+    f = sub.add_parser(
+        "fleet", help="a simulated fleet in the fleet layout, with wear and truth",
+        description="OUT/<bus>/<start>.csv for every bus, day and recording: each bus its own "
+        "doors (f0 8-13 Hz), a daily wander, K doors wearing from a random day on (f0 falling "
+        "3-8 %% by the end, zeta rising 20-50 %%); the truth in OUT.truth.json beside OUT.",
+    )
+    f.add_argument("out", metavar="OUT", help="fleet folder to create (must not exist)")
+    f.add_argument("--buses", type=int, default=4, metavar="B")
+    f.add_argument("--days", type=int, default=30, metavar="D")
+    f.add_argument("--per-day", type=int, default=2, metavar="R", help="recordings a day")
+    f.add_argument("--seed", type=int, default=0, metavar="S")
+    f.add_argument("--wear", type=int, default=1, metavar="K", help="doors that wear")
+    f.add_argument("--duration", type=float, default=60.0, metavar="S",
+                   help="length of each recording in s (60)")
+    f.add_argument("--jobs", type=int, default=0, metavar="N", help="processes (0 = per core)")
+    f.set_defaults(run=run_fleet)
+
+
+def run_fleet(args) -> int:
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
+
+    from busdoor_ros.core.fleet.simfleet import plan_fleet, render_recording, write_truth
+
+    out = Path(args.out)
+    if out.exists():
+        raise ParameterError(f"{out}: exists already, not overwriting")
+    if not (math.isfinite(args.duration) and args.duration >= 20.0):
+        raise ParameterError(f"--duration must be >= 20 s (the analyzer's shortest window), "
+                             f"got {args.duration}")
+    if args.jobs < 0 or args.seed < 0:
+        raise ParameterError("--jobs and --seed must be >= 0")
+    plan = plan_fleet(args.buses, args.days, args.per_day, args.seed, args.wear)
+    out.mkdir(parents=True)
+    with ProcessPoolExecutor(max_workers=args.jobs or os.cpu_count() or 1) as pool:
+        list(pool.map(render_recording, [str(out)] * len(plan.recordings), plan.recordings,
+                      [args.duration] * len(plan.recordings), chunksize=4))
+    truth = write_truth(plan, out)
+    worn = [f"{b} {d}" for b, ds in plan.doors.items() for d, t in ds.items()
+            if t.wear_start_day is not None]
+    print(f"{out}: {len(plan.recordings)} recordings of {args.duration:g} s, {args.buses} buses x "
+          f"{args.days} days x {args.per_day}; wearing: {', '.join(worn) or 'none'}; "
+          f"truth {truth}")
+    return 0
 
 
 def parse_sets(items: list[str]) -> dict[str, float]:
