@@ -1,7 +1,8 @@
 """Streaming signal processing: SOS Butterworth with carried state, ring buffers, spectra.
 
-Pure numpy/scipy. Every filter keeps its state between calls, so a stream filtered sample by
-sample, in chunks of any size, or all at once gives the same output (to rounding, ~1e-15).
+Pure numpy (the filters are core.iir's, not scipy.signal's, whose import alone took seconds).
+Every filter keeps its state between calls, so a stream filtered sample by sample, in chunks of
+any size, or all at once gives the same output (to rounding, ~1e-14).
 """
 
 from __future__ import annotations
@@ -9,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.iir import SosFilter, butter_sos
 
 
 class StreamingSOS:
@@ -37,22 +38,21 @@ class StreamingSOS:
             raise ParameterError(f"filter order must be 1..12, got {order}")
         self.kind, self.fs_hz, self.order = kind, float(fs_hz), int(order)
         wn = corners if kind == "bandpass" else corners[0]
-        self.sos = signal.butter(int(order), wn, btype=kind, fs=fs_hz, output="sos")
-        self._zi = np.zeros((self.sos.shape[0], 2))
+        self.sos = butter_sos(int(order), wn, kind, fs_hz)  # as scipy.signal.butter(..., 'sos')
+        self._filter = SosFilter(self.sos)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if x.size == 0:
             return x.copy()
-        y, self._zi = signal.sosfilt(self.sos, x, zi=self._zi)
-        return y
+        return self._filter(x)
 
     def reset(self) -> None:
-        self._zi[:] = 0.0
+        self._filter.zi = np.zeros_like(self._filter.zi)
 
     def settle(self, x0: float) -> None:
         """Start in the steady state of a constant input x0 (no start-up transient)."""
-        self._zi = signal.sosfilt_zi(self.sos) * float(x0)
+        self._filter.zi = self._filter.steady_state(float(x0))
 
 
 class StreamingDecimator:

@@ -245,9 +245,8 @@ def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int
     """The data rows as an (n, n_cols) float array through numpy's C parser, or None when the
     file needs the row-by-row parser (a ragged, non-numeric or non-finite row, or blank lines)."""
     body = lines[start:]
-    if delimiter is not None:
-        end = delimiter
-        body = [line[:-1] if line.endswith(end) else line for line in body]
+    if delimiter is not None and body and body[0].endswith(delimiter):  # trailing delimiters
+        body = [line[:-1] if line.endswith(delimiter) else line for line in body]
     try:
         table = np.loadtxt(
             body, delimiter=delimiter, dtype=np.float64, ndmin=2, comments=None,
