@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 BLOCK = 64  # samples per matrix product: short enough to keep rounding at ~1e-15
+# The block products go through einsum's own loops, not BLAS: at these sizes BLAS threads only
+# contend (16 ms against einsum's 1.8 ms per product on a loaded 2-core machine).
 
 
 def butter_sos(order: int, wn_hz, btype: str, fs_hz: float) -> np.ndarray:
@@ -141,7 +143,7 @@ class _BlockSection:
         s = np.array(s0, dtype=float)  # modal coordinates
         if nb:
             blocks = x[: nb * BLOCK].reshape(nb, BLOCK)
-            driven = (blocks @ self.in_state.T).tolist()  # (nb, 2) state increments
+            driven = np.einsum("ij,kj->ik", blocks, self.in_state).tolist()  # (nb, 2)
             (m00, m01), (m10, m11) = self.powers[BLOCK].tolist()
             s0, s1 = float(s[0]), float(s[1])
             walked = []
@@ -150,7 +152,8 @@ class _BlockSection:
                 s0, s1 = m00 * s0 + m01 * s1 + d0, m10 * s0 + m11 * s1 + d1
             states = np.array(walked)
             s = np.array([s0, s1])
-            y[: nb * BLOCK] = (blocks @ self.toeplitz.T + states @ self.out_state.T).ravel()
+            y[: nb * BLOCK] = (np.einsum("ij,kj->ik", blocks, self.toeplitz)
+                               + np.einsum("ij,kj->ik", states, self.out_state)).ravel()
         m = n - nb * BLOCK
         if m:
             tail = x[nb * BLOCK :]
