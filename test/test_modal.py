@@ -325,3 +325,15 @@ def test_diagnostic_levels(sim60):
     level, text = diagnostic_level(replace(est, delay_s=0.0031), f0, 0.05, delay_warn_s=0.002)
     assert level == "WARN" and "left sensor lags the portal by 3.1 ms" in text
     assert diagnostic_level(replace(est, delay_s=-0.0015), f0, 0.05, 0.002)[0] == "OK"
+
+
+@pytest.mark.parametrize(("d1", "d2"), [(8, 200), (20, 800), (60, 1500), (16, np.inf)])
+def test_goodness_of_fit_tail_matches_the_exact_f_distribution(d1, d2):
+    import scipy.stats
+
+    from busdoor_ros.core.modal.fit import f_sf
+
+    exact = scipy.stats.chi2(d1, scale=1 / d1) if np.isinf(d2) else scipy.stats.f(d1, d2)
+    for p, rel in ((0.5, 0.01), (0.05, 0.01), (0.01, 0.015), (1e-3, 0.08)):
+        assert f_sf(exact.isf(p), d1, d2) == pytest.approx(p, rel=rel)
+    assert f_sf(exact.isf(1e-6), d1, d2) >= 1e-6  # conservative in the far tail

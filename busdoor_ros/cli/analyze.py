@@ -5,12 +5,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from busdoor_ros.cli.recordings import add_source_maps, source_maps
 from busdoor_ros.core.bags import find_recordings, read_recording
-from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.errors import BusdoorError, ParameterError, RecordingError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
     WindowResult,
@@ -77,6 +76,8 @@ def run(args) -> int:
 
 def run_fleet(args, recordings: list[Path]) -> int:
     """Every recording in its own process; failures are counted and listed, never fatal."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed  # a folder only
+
     jobs = args.jobs or os.cpu_count() or 1
     options = _options(args)
     results: dict[str, dict] = {}
@@ -133,6 +134,10 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
     if not cfg.doors:
         raise ParameterError(f"{path}: no door sensor besides the reference {reference}")
     whole = analyze_whole(rec, cfg)
+    if whole is None:  # the analyzer had no window to report
+        raise RecordingError(
+            f"{path}: too short to analyse: {rec.n_samples} samples ({rec.duration_s:.3g} s)"
+        )
     out = {
         "recording": path,
         "fs_hz": rec.fs_hz,

@@ -20,6 +20,7 @@ local power law. Fisher scoring; the inverse Fisher information gives the covari
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -203,8 +204,6 @@ def _misfit_test(f, r, u, theta, n_params) -> tuple[float, float]:
     F = (explained / 2B) / (rest / (2n - 2B - p)) ~ F(2B, 2n - 2B - p) is self-normalised, so a
     misestimated noise level cannot fail it (Pintelon & Schoukens' residual tests, in blocks).
     """
-    import scipy.stats
-
     block = _blocks(f, theta[0], theta[1])
     n_blocks = int(block[-1]) + 1
     ru = r * u.conj()
@@ -216,20 +215,31 @@ def _misfit_test(f, r, u, theta, n_params) -> tuple[float, float]:
     if dof_rest <= 0 or total <= explained:
         return float("nan"), float("nan")
     stat = (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
-    return float(stat), float(scipy.stats.f.sf(stat, 2 * n_blocks, dof_rest))
+    return float(stat), f_sf(stat, 2 * n_blocks, dof_rest)
+
+
+def f_sf(x: float, d1: float, d2: float) -> float:
+    """P(F(d1, d2) > x) by Paulson's normal approximation of the cube root of F (d2 = inf:
+    chi^2(d1) / d1, Wilson-Hilferty). Within 1 % of the exact tail at p = 0.01 and 8 % at
+    p = 1e-3 for d1 >= 8, erring high (conservative) further out (test/test_modal.py checks
+    it against scipy); it keeps scipy out of the import path of every `busdoor analyze`."""
+    if not x > 0:
+        return 1.0
+    a, b = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
+    cube = x ** (1.0 / 3.0)
+    z = ((1.0 - b) * cube - (1.0 - a)) / math.sqrt(a + b * cube * cube)
+    return 0.5 * math.erfc(z / math.sqrt(2.0))
 
 
 def _whittle_test(f, ratio, f0_hz, zeta) -> tuple[float, float]:
     """Periodogram over fitted spectrum, I_k / S_k, is Exp(1) under the model: block means
     m (mean - 1)^2 summed over blocks ~ chi^2(B). (statistic / B, p value)."""
-    import scipy.stats
-
     block = _blocks(f, f0_hz, zeta)
     n_blocks = int(block[-1]) + 1
     counts = np.bincount(block, minlength=n_blocks)
     means = np.bincount(block, ratio, n_blocks) / np.maximum(counts, 1)
     stat = float(np.sum(counts * (means - 1.0) ** 2))
-    return stat / n_blocks, float(scipy.stats.chi2.sf(stat, n_blocks))
+    return stat / n_blocks, f_sf(stat / n_blocks, n_blocks, math.inf)
 
 
 def fit_whittle(
