@@ -48,7 +48,7 @@ class PtyLogger(threading.Thread):
         self.rng = np.random.default_rng(seed)
         self.good: list[list[tuple]] = []  # per pty session: (t_us, (ax, ay, az) in m/s^2)
         self.faults = {"torn": 0, "garbled": 0, "field_count": 0, "out_of_range": 0,
-                       "time_backward": 0}  # fmt: skip
+                       "time_backward": 0, "time_jump": 0}  # fmt: skip
         self.ready = threading.Event()  # the driver connected: start writing
         self.done = threading.Event()
         self._open_pty()
@@ -112,6 +112,12 @@ class PtyLogger(threading.Thread):
         elif event == "backward":
             self._write(f"{round((k - 10) * 1e6 / self.rate_hz)},0.5,0.5,0.5\n")
             self.faults["time_backward"] += 1
+        elif event == "jump":  # one glitched device time, 1000 s ahead
+            self._write(f"{round(k * 1e6 / self.rate_hz) + 10**9}" + line[line.index(","):] + "\n")
+            self.faults["time_jump"] += 1
+        elif event == "huge":  # one glitched device time of 1e30 us
+            self._write("1e30" + line[line.index(","):] + "\n")
+            self.faults["out_of_range"] += 1
         elif event == "silence":
             time.sleep(1.2)
             return 1.2
@@ -153,13 +159,13 @@ class Listener(Node):
             self.diagnostics.append({"level": status.level, "message": status.message, **values})
 
 
-def _run(ros_graph, tmp_path, rate_hz: float, n_lines: int, script: dict):
+def _run(ros_graph, tmp_path, rate_hz: float, n_lines: int, script: dict, expected_hz=None):
     link = str(tmp_path / "busdoor-left")
     logger = PtyLogger(link, rate_hz, n_lines, script)
     params = [
         Parameter("port", value=link),
         Parameter("sensors", value=["left"]),
-        Parameter("rate_hz", value=rate_hz),
+        Parameter("rate_hz", value=expected_hz or rate_hz),
         Parameter("silence_s", value=0.4),
         Parameter("reconnect_s", value=0.05),
         Parameter("diagnostics_period_s", value=0.2),
@@ -242,3 +248,32 @@ def test_driver_1khz_symlink_replaced(ros_graph, tmp_path):
     logger, driver, listener = _run(ros_graph, tmp_path, 1000.0, 3000, script)
     _check_samples(logger, listener, 1000.0)
     _check_faults(logger, listener, set(script.values()))
+
+
+def _level(diagnostic: dict) -> int:
+    level = diagnostic["level"]
+    return int.from_bytes(level, "little") if isinstance(level, bytes) else level
+
+
+def test_driver_time_glitches_cost_one_line_each_and_health_stays_ok(ros_graph, tmp_path):
+    script = {100: "jump", 300: "huge", 500: "backward", 700: "jump"}
+    logger, driver, listener = _run(ros_graph, tmp_path, 256.0, 1200, script)
+    _check_samples(logger, listener, 256.0)  # every other line published, rate right
+    final = _check_faults(logger, listener, set(script.values()))
+    assert int(final["device_reboots"]) == 0
+    stamps = np.array([s for s, _, _ in listener.samples]) * 1e-9
+    assert np.max(np.diff(stamps)) < 3 / 256  # no hole, no jump into the future
+    # Once streaming, every report but the first and the last (partial periods) is OK.
+    streaming = [d for d in listener.diagnostics if "torn" in d and float(d["samples_per_s"]) > 0]
+    levels = [_level(d) for d in streaming]
+    assert levels[1:-1] and set(levels[1:-1]) == {0}, [(d["level"], d["message"]) for d in streaming]
+
+
+def test_driver_says_error_when_samples_do_not_flow_at_the_expected_rate(ros_graph, tmp_path):
+    # The logger writes 100 lines/s, the driver is told 256 Hz: less than half the rate.
+    logger, driver, listener = _run(ros_graph, tmp_path, 100.0, 300, {}, expected_hz=256.0)
+    streaming = [d for d in listener.diagnostics if "torn" in d and float(d["samples_per_s"]) > 0]
+    assert streaming
+    middle = streaming[1:-1] or streaming
+    assert all(_level(d) == 2 for d in middle), [d["message"] for d in middle]
+    assert all("expected 256" in d["message"] for d in middle)

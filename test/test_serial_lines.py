@@ -12,6 +12,7 @@ from busdoor_ros.core.serial_lines import (
     GARBLED,
     OUT_OF_RANGE,
     TIME_BACKWARD,
+    TIME_JUMP,
     TORN,
     ClockMapper,
     Fault,
@@ -153,10 +154,67 @@ def test_device_clock_wrap_and_reboot():
     assert stamper.wraps == 1
     steps = np.diff(stamps)
     assert np.all(np.abs(steps - 10_000_000) < 1_000)  # no jump across the wrap
-    stamp = stamper.stamp(0.0, t0_ns + 300 * 10_000_000)  # device rebooted: time restarts at 0
+    # Device rebooted: time restarts at 0 and goes on. The first confirm_lines - 1 lines are
+    # faults (they could be a glitch), then the new time line is believed.
+    after = [stamper.stamp(j / rate_hz, t0_ns + (300 + j) * 10_000_000) for j in range(10)]
+    lost = stamper.confirm_lines - 1
+    assert [_kind(r) for r in after[:lost]] == [TIME_BACKWARD] * lost
     assert stamper.reboots == 1
-    assert stamp > stamps[-1]
-    assert _kind(stamper.stamp(0.0, t0_ns + 301 * 10_000_000)) == TIME_BACKWARD
+    good = after[lost:]
+    assert all(isinstance(r, int) for r in good)
+    assert good[0] > stamps[-1]
+    assert np.all(np.abs(np.diff(good) - 10_000_000) < 1_000)
+    assert _kind(stamper.stamp(9 / rate_hz, t0_ns + 310 * 10_000_000)) == TIME_BACKWARD  # duplicate
+
+
+def _stream_with(glitch_s, rate_hz=256.0, n=2000, at=1000):
+    """Device time k / rate (arrival 1 ms later) with line `at` carrying glitch_s instead."""
+    stamper = Stamper(rate_hz)
+    out = []
+    for k in range(n):
+        device_s = k / rate_hz if k != at else glitch_s
+        out.append(stamper.stamp(device_s, 10**12 + round((k / rate_hz + 1e-3) * 1e9)))
+    return stamper, out
+
+
+@pytest.mark.parametrize(
+    ("glitch_s", "kind"),
+    [(1e30, OUT_OF_RANGE), (1000 / 256 + 1000.0, TIME_JUMP), (1000 / 256 + 3.0, TIME_JUMP),
+     (1000 / 256 - 5.0, TIME_BACKWARD), (999 / 256, TIME_BACKWARD), (float("nan"), OUT_OF_RANGE)],
+)  # fmt: skip
+def test_one_glitched_time_costs_one_line_and_the_stream_goes_on(glitch_s, kind):
+    rate_hz = 256.0
+    stamper, out = _stream_with(glitch_s, rate_hz)
+    assert _kind(out[1000]) == kind
+    good = np.array([r for k, r in enumerate(out) if k != 1000])
+    assert all(isinstance(r, int) for k, r in enumerate(out) if k != 1000)
+    assert stamper.reboots == stamper.clock_steps == 0
+    true_ns = 10**12 + np.round((np.delete(np.arange(2000), 1000) / rate_hz + 1e-3) * 1e9)
+    # every good sample keeps its own time: within 0.1 ms of when it was taken (+ latency)
+    assert np.max(np.abs(good - true_ns)) < 1e5
+
+
+def test_device_clock_step_forward_confirmed_by_the_following_lines():
+    rate_hz = 256.0
+    stamper = Stamper(rate_hz)
+    out = []
+    for k in range(600):
+        device_s = k / rate_hz + (1000.0 if k >= 300 else 0.0)  # device clock set forward
+        out.append(stamper.stamp(device_s, 10**12 + round(k / rate_hz * 1e9)))
+    lost = stamper.confirm_lines - 1
+    assert [_kind(r) for r in out[300 : 300 + lost]] == [TIME_JUMP] * lost
+    assert stamper.clock_steps == 1
+    good = np.array(out[300 + lost :])
+    arrival = 10**12 + np.round(np.arange(300 + lost, 600) / rate_hz * 1e9)
+    assert np.max(np.abs(good - arrival)) < 1e6  # host time, not 1000 s in the future
+
+
+def test_port_gap_with_device_time_going_on_is_no_fault():
+    stamper = Stamper(100.0)
+    out = [stamper.stamp(k / 100, 10**12 + k * 10_000_000) for k in range(100)]
+    out += [stamper.stamp(k / 100, 10**12 + k * 10_000_000) for k in range(1100, 1200)]  # 10 s gap
+    assert all(isinstance(r, int) for r in out)
+    assert out[100] - out[99] == pytest.approx(10.01e9, abs=1e6)
 
 
 def test_arrival_mode_gap_leaves_a_gap_in_time():

@@ -31,8 +31,9 @@ PARTIAL = "partial"  # an unterminated fragment: before the first newline after 
 #                      left in the buffer when the port vanished, or a runaway over max_line
 FIELD_COUNT = "field_count"  # numbers, but not the expected count
 OUT_OF_RANGE = "out_of_range"  # |value| beyond the sensor's range, or NaN/inf
-TIME_BACKWARD = "time_backward"  # device time not increasing (duplicate or out of order)
-FAULTS = (TORN, GARBLED, PARTIAL, FIELD_COUNT, OUT_OF_RANGE, TIME_BACKWARD)
+TIME_BACKWARD = "time_backward"  # device time not increasing (duplicate, out of order, glitch)
+TIME_JUMP = "time_jump"  # device time ahead of the stream and of the arrival times (a glitch)
+FAULTS = (TORN, GARBLED, PARTIAL, FIELD_COUNT, OUT_OF_RANGE, TIME_BACKWARD, TIME_JUMP)
 
 _SPLIT = re.compile(r"\s*[,;\t]\s*|\s+")
 _GLUED = re.compile(r"^[+-]?\d*\.\d*\.|\d[+-]\d|^[+-]?\d*\.?\d+[eE][+-]?\d+\.")
@@ -287,9 +288,18 @@ class ClockMapper:
 class Stamper:
     """Host stamps (ns) for one stream: device time when lines carry it, else arrival time.
 
-    Device time: unwrapped (a 32-bit microsecond counter wraps every 4294.967296 s), checked
-    to increase (else TIME_BACKWARD), a backward jump beyond reboot_s is a device reboot that
-    resets the mapper. Arrival mode: line k has device time k / rate_hz, every line counting
+    Device time: unwrapped (a 32-bit microsecond counter wraps every 4294.967296 s), then
+    checked against the stream so far. A line continues the stream when its device time is
+    later than the last accepted one by at most jump_s, or by more but matched by the host
+    arrival times within jump_s (the port was gone or silent and the device kept counting).
+    Any other line (a glitched field: 1e30, +1000 s, one line 5 s back, a duplicate) is a fault,
+    TIME_JUMP forward or TIME_BACKWARD otherwise, and costs that line only: the stream goes on
+    from the last good line. A new time line is believed only when confirm_lines lines in a row
+    agree with each other and not with the stream: then it is a device reboot (time went back)
+    or a device clock step (forward), the mapper is reset and the stream goes on from there
+    (the confirm_lines - 1 lines before were counted as faults). A device time beyond
+    max_device_s (or not finite) is OUT_OF_RANGE: it cannot be mapped to ns.
+    Arrival mode: line k has device time k / rate_hz, every line counting
     (faulty ones too, they took their slot); a pause in arrivals longer than gap_s (lines lost
     while the port was gone or silent) advances k by the elapsed periods.
     Either way ClockMapper turns device time into host time with the drift corrected.
@@ -300,41 +310,76 @@ class Stamper:
         rate_hz: float,
         *,
         wrap_s: float | None = 2**32 * 1e-6,
-        reboot_s: float = 1.0,
+        jump_s: float = 0.5,
+        confirm_lines: int = 3,
+        max_device_s: float = 1e10,
         gap_s: float = 0.5,
         mapper: ClockMapper | None = None,
     ) -> None:
-        if not rate_hz > 0:
-            raise ParameterError(f"rate_hz: must be > 0, got {rate_hz!r}")
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ParameterError(f"rate_hz: must be a positive number, got {rate_hz!r}")
+        if not (jump_s > 0 and math.isfinite(jump_s)):
+            raise ParameterError(f"jump_s: must be a positive number, got {jump_s!r}")
+        if confirm_lines < 2:
+            raise ParameterError(f"confirm_lines: must be >= 2, got {confirm_lines!r}")
         self.period_s = 1.0 / rate_hz
-        self.wrap_s, self.reboot_s, self.gap_s = wrap_s, reboot_s, gap_s
+        self.wrap_s, self.jump_s, self.gap_s = wrap_s, jump_s, gap_s
+        self.confirm_lines, self.max_device_s = confirm_lines, max_device_s
         self.mapper = mapper or ClockMapper()
-        self.reboots = 0
+        self.reboots = 0  # device time restarted (confirmed by confirm_lines lines)
+        self.clock_steps = 0  # device time stepped forward (confirmed), no arrival gap
         self.wraps = 0
         self._wrap_offset_s = 0.0
         self._last_device_s: float | None = None
+        self._last_device_arrival_ns = 0
+        self._candidate: tuple[float, int, int] | None = None  # device s, arrival ns, lines
         self._k = -1
         self._last_arrival_ns: int | None = None
 
     def stamp(self, device_s: float | None, arrival_ns: int) -> int | Fault:
         if device_s is None:
             return self.mapper.stamp_ns(self._slot(arrival_ns) * self.period_s, arrival_ns)
-        device_s += self._wrap_offset_s
+        if not (math.isfinite(device_s) and abs(device_s) <= self.max_device_s):
+            return Fault(OUT_OF_RANGE, f"device time {device_s!r} s beyond +-{self.max_device_s}")
         last = self._last_device_s
-        if last is not None and device_s <= last:
-            back = last - device_s
-            if self.wrap_s and abs(back - self.wrap_s) < 0.01 * self.wrap_s:
-                self._wrap_offset_s += self.wrap_s
-                device_s += self.wrap_s
-                self.wraps += 1
-            elif back > self.reboot_s:
-                self.reboots += 1
-                device_s -= self._wrap_offset_s
+        if last is None:
+            return self._accept(device_s, arrival_ns)
+        unwrapped = device_s + self._wrap_offset_s
+        if self._continues(last, self._last_device_arrival_ns, unwrapped, arrival_ns):
+            return self._accept(unwrapped, arrival_ns)
+        if self.wrap_s and self._continues(
+            last, self._last_device_arrival_ns, unwrapped + self.wrap_s, arrival_ns
+        ):
+            self._wrap_offset_s += self.wrap_s
+            self.wraps += 1
+            return self._accept(unwrapped + self.wrap_s, arrival_ns)
+        # Not the stream: a glitch, or the first lines of a new time line (reboot, clock step).
+        cand = self._candidate
+        if cand is not None and self._continues(cand[0], cand[1], device_s, arrival_ns):
+            lines = cand[2] + 1
+            if lines >= self.confirm_lines:
+                if device_s < last:
+                    self.reboots += 1
+                else:
+                    self.clock_steps += 1
                 self._wrap_offset_s = 0.0
                 self.mapper.reset()
-            else:
-                return Fault(TIME_BACKWARD, f"device time {device_s!r} s after {last!r} s")
-        self._last_device_s = device_s
+                return self._accept(device_s, arrival_ns)
+            self._candidate = (device_s, arrival_ns, lines)
+        else:
+            self._candidate = (device_s, arrival_ns, 1)
+        kind = TIME_BACKWARD if unwrapped <= last else TIME_JUMP
+        return Fault(kind, f"device time {device_s!r} s after {last - self._wrap_offset_s!r} s")
+
+    def _continues(self, last_s: float, last_ns: int, device_s: float, arrival_ns: int) -> bool:
+        step_s = device_s - last_s
+        if step_s <= 0:
+            return False
+        return step_s <= self.jump_s or abs(step_s - (arrival_ns - last_ns) * 1e-9) <= self.jump_s
+
+    def _accept(self, device_s: float, arrival_ns: int) -> int:
+        self._last_device_s, self._last_device_arrival_ns = device_s, arrival_ns
+        self._candidate = None
         return self.mapper.stamp_ns(device_s, arrival_ns)
 
     def skip(self, arrival_ns: int) -> None:

@@ -104,6 +104,8 @@ class DriverNode(Node):
         self.last_error = ""
         self.last_rx = time.monotonic()
         self._window = [None, None, 0]  # first stamp, last stamp, count since the last diagnostics
+        self._window_start = time.monotonic()
+        self.rate_hz = p["rate_hz"]
         self._stop = threading.Event()
         self._thread = threading.Thread(
             target=self._reader, name=f"{node_name}-serial", daemon=True
@@ -115,14 +117,20 @@ class DriverNode(Node):
 
     def _declare_parameters(self) -> dict:
         ro = True
+        # What a sample means (units, full scale) is fixed at start unless the operator opts in:
+        # on a shared DDS network any host could otherwise rescale or drop every sample.
+        self.declare_parameter("allow_reconfigure", False, _descriptor(
+            "let units and range_max change at run time (default: read-only)", read_only=True))
+        meaning_ro = not self.get_parameter("allow_reconfigure").value
         specs = {  # name: (default, description, read_only, (lo, hi) or None)
             "port": ("/dev/ttyUSB0", "serial device path (the udev symlink)", ro, None),
             "baud": (115200, f"baud rate, one of {sorted(BAUDS)}", ro, None),
             "sensors": (["left"], "sensor names of the x,y,z groups on a line, in order", ro, None),
             "time_field": ("us", "first field is device time in 'us', 'ms', 's'; or 'none'", ro,
                            None),
-            "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", False, None),
-            "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", False,
+            "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", meaning_ro,
+                      None),
+            "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", meaning_ro,
                           (1e-6, 1e6)),
             "rate_hz": (256.0, "nominal sample rate (stamps when lines carry no time)", ro,
                         (0.1, 1e5)),
@@ -201,7 +209,8 @@ class DriverNode(Node):
         else:
             self.get_logger().info(f"{self.port}: connected")
         self.connected, self.silent = True, False
-        self.last_rx = time.monotonic()
+        self.last_rx = self._window_start = time.monotonic()
+        self._window = [None, None, 0]
         return fd
 
     def _disconnect(self, fd: int | None, why: str) -> None:
@@ -294,30 +303,45 @@ class DriverNode(Node):
 
     def _publish_diagnostics(self) -> None:
         first, last, n = self._window
+        now = time.monotonic()
+        elapsed_s, self._window_start = now - self._window_start, now
         self._window = [None, None, 0]
         rate_hz = (n - 1) / ((last - first) * 1e-9) if n > 1 and last > first else 0.0
+        flow_hz = n / elapsed_s if elapsed_s > 0 else 0.0  # samples per host second
         status = DiagnosticStatus(name=f"{self.get_name()}: serial {self.port}",
                                   hardware_id=self.port)  # fmt: skip
-        age_s = time.monotonic() - self.last_rx
-        if not self.connected:
-            status.level = DiagnosticStatus.ERROR
-            status.message = f"disconnected: {self.last_error}"
-        elif self.silent:
-            status.level, status.message = DiagnosticStatus.WARN, f"silent for {age_s:.1f} s"
-        else:
-            status.level, status.message = DiagnosticStatus.OK, f"streaming {rate_hz:.1f} Hz"
+        age_s = now - self.last_rx
+        status.level, status.message = self._health(rate_hz, flow_hz, age_s)
         values = {
             "connected": self.connected,
             "rate_hz": round(rate_hz, 3),
+            "samples_per_s": round(flow_hz, 3),
+            "expected_rate_hz": self.rate_hz,
             "last_rx_age_s": round(age_s, 3),
             "clock_drift_ppm": round(self.stamper.mapper.drift * 1e6, 1),
             "device_reboots": self.stamper.reboots,
+            "device_clock_steps": self.stamper.clock_steps,
             **self.counts,
         }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
+
+    def _health(self, rate_hz: float, flow_hz: float, age_s: float) -> tuple[bytes, str]:
+        """Level and message: ERROR unless samples flow at >= half the expected rate, WARN
+        unless both the flow (per host second) and the stamp rate are within 10 % of it."""
+        expected = self.rate_hz
+        if not self.connected:
+            return DiagnosticStatus.ERROR, f"disconnected: {self.last_error}"
+        if self.silent:
+            return DiagnosticStatus.WARN, f"silent for {age_s:.1f} s"
+        text = f"{flow_hz:.1f} samples/s, stamps at {rate_hz:.1f} Hz, expected {expected:g} Hz"
+        if flow_hz < 0.5 * expected:
+            return DiagnosticStatus.ERROR, f"not streaming: {text}"
+        if abs(flow_hz / expected - 1) > 0.1 or abs(rate_hz / expected - 1) > 0.1:
+            return DiagnosticStatus.WARN, f"off rate: {text}"
+        return DiagnosticStatus.OK, f"streaming {rate_hz:.1f} Hz"
 
     def destroy_node(self) -> None:
         self._stop.set()
