@@ -266,7 +266,7 @@ def test_driver_time_glitches_cost_one_line_each_and_health_stays_ok(ros_graph, 
     # Once streaming, every report but the first and the last (partial periods) is OK.
     streaming = [d for d in listener.diagnostics if "torn" in d and float(d["samples_per_s"]) > 0]
     levels = [_level(d) for d in streaming]
-    assert levels[1:-1] and set(levels[1:-1]) == {0}, [(d["level"], d["message"]) for d in streaming]
+    assert levels[1:-1] and set(levels[1:-1]) == {0}, [d["message"] for d in streaming]
 
 
 def test_driver_says_error_when_samples_do_not_flow_at_the_expected_rate(ros_graph, tmp_path):
