@@ -76,7 +76,7 @@ def test_split_by_size_and_retention(tmp_path, serializers):
     recorder = BagRecorder(tmp_path, split_duration_s=None, split_size_mb=size_mb, max_splits=3)
     for topic, stamp, data, _ in messages:
         recorder.write(topic, IMU, stamp, data)
-    recorder.close()
+    recorder.release()
     total_bytes = sum(len(m[2]) for m in messages)
     assert recorder.stats.splits_closed == int(np.ceil(total_bytes / (size_mb * 1e6)))
     splits = _closed(tmp_path)
@@ -99,7 +99,7 @@ def test_numbering_continues_after_a_restart(tmp_path, serializers):
         recorder = BagRecorder(tmp_path)
         for topic, stamp, data, _ in messages:
             recorder.write(topic, IMU, stamp, data)
-        recorder.close()
+        recorder.release()
     assert [p.name[:13] for p in _closed(tmp_path)] == ["busdoor_00001", "busdoor_00002"]
 
 
@@ -237,3 +237,172 @@ recorder_node:
     (split,) = _closed(bags)
     assert read_recording(split).n_samples == n
     assert not list((bags / PARTIAL_DIR).iterdir())
+
+
+# ------------------------------------------------------------ faults: crash, second recorder,
+# look-alikes, disk full
+
+
+def _read_all(directory) -> list:
+    """(topic, stamp, data) of every message in every closed split of `directory`."""
+    from rosbags.rosbag2 import Reader
+
+    out = []
+    for split in _closed(directory):
+        with Reader(split) as reader:
+            out += [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
+    return out
+
+
+def _crash(recorder) -> None:
+    """What kill -9 leaves: the open split in .partial/, no close, the lock gone with the pid."""
+    recorder._lock.close()
+
+
+@pytest.mark.parametrize("stamps", ["keep", "now"])
+def test_starts_after_a_crash_keep_every_split_with_its_own_index(tmp_path, serializers, stamps):
+    messages, _ = _stream(serializers, n_rows=1500)  # one 1 MiB chunk reaches the disk
+    written = []
+    for start in range(3):
+        recorder = BagRecorder(tmp_path, split_duration_s=None, max_splits=10)
+        shift = 0 if stamps == "keep" else start * 10**9  # 'now' stamps: later each start
+        batch = [(t, s + shift, d) for t, s, d, _ in messages]
+        for topic, stamp, data in batch:
+            recorder.write(topic, IMU, stamp, data)
+        if start == 0:
+            pending = sum(len(v) for v in recorder._writer.storage.chunk.msgs.values())
+            written += batch[: len(batch) - pending]  # what the crash leaves on disk
+            _crash(recorder)
+            del recorder
+        else:
+            recorder.release()  # a clean stop works after a crash
+            written += batch
+    indices = [int(p.name.split("_")[1]) for p in _closed(tmp_path)]
+    assert len(indices) == 3 == len(set(indices))
+    assert sorted(_read_all(tmp_path)) == sorted(written)  # every split kept, nothing twice
+
+
+def test_a_second_recorder_in_the_same_folder_is_refused(tmp_path, serializers):
+    messages, _ = _stream(serializers, n_rows=600)
+    first = BagRecorder(tmp_path, split_duration_s=None)
+    for topic, stamp, data, _ in messages[:900]:
+        first.write(topic, IMU, stamp, data)
+    with pytest.raises(ParameterError, match=rf"{tmp_path}.*in use by another recorder"):
+        BagRecorder(tmp_path, split_duration_s=None)
+    for topic, stamp, data, _ in messages[900:]:
+        first.write(topic, IMU, stamp, data)
+    first.release()
+    assert len(_read_all(tmp_path)) == len(messages)  # the first one's split is whole
+    BagRecorder(tmp_path).release()  # free again once the first is done
+
+
+def test_retention_and_salvage_touch_only_what_the_recorder_wrote(tmp_path, serializers):
+    from busdoor_ros.core.bags import write_bag
+
+    n = 64
+    rec = Recording(np.arange(n) / FS_HZ, {s: np.zeros((n, 3)) for s in SENSORS}, "g")
+    look_alike = tmp_path / "busdoor_00003_20260101T000000Z"  # a bag someone copied in
+    write_bag(rec, look_alike)
+    foreign = tmp_path / PARTIAL_DIR / "notes"
+    foreign.mkdir(parents=True)
+    (foreign / "keep.txt").write_text("mine")
+    (tmp_path / PARTIAL_DIR / "readme.txt").write_text("mine too")
+    messages, _ = _stream(serializers, n_rows=int(6 * FS_HZ))
+    recorder = BagRecorder(tmp_path, split_duration_s=1.0, max_splits=1)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp, data)
+    recorder.release()
+    assert recorder.stats.splits_deleted == 5
+    assert read_recording(look_alike).n_samples == n
+    assert (foreign / "keep.txt").read_text() == "mine"
+    assert (tmp_path / PARTIAL_DIR / "readme.txt").exists()
+    own = [p for p in _closed(tmp_path) if p != look_alike]
+    assert len(own) == 1 and int(own[0].name.split("_")[1]) > 3  # numbered past the look-alike
+
+
+class _Quota:
+    """A disk of `limit` bytes under `root`: writes through Path.open fail with ENOSPC beyond it
+    (rosbags opens its files with Path.open). Deleting files frees space, as on a real disk."""
+
+    def __init__(self, monkeypatch, root, limit: int) -> None:
+        import errno
+        import pathlib
+
+        self.root, self.limit = str(root), limit
+        real_open = pathlib.Path.open
+        quota = self
+
+        class File:
+            def __init__(self, handle):
+                self._handle = handle
+
+            def write(self, data):
+                if quota.used() + len(data) > quota.limit:
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return self._handle.write(data)
+
+            def __getattr__(self, name):
+                return getattr(self._handle, name)
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                self._handle.close()
+
+        def open_(path, mode="r", *args, **kwargs):
+            handle = real_open(path, mode, *args, **kwargs)
+            inside = str(path).startswith(quota.root)
+            return File(handle) if inside and any(c in mode for c in "wax+") else handle
+
+        monkeypatch.setattr(pathlib.Path, "open", open_)
+
+    def used(self) -> int:
+        return sum(os.path.getsize(os.path.join(d, f))
+                   for d, _, files in os.walk(self.root) for f in files)  # fmt: skip
+
+
+def test_disk_full_frees_space_by_retention_and_counts_every_lost_message(
+    tmp_path, serializers, monkeypatch
+):
+    messages, _ = _stream(serializers, n_rows=int(40 * FS_HZ))  # ~40 s, ~12 MB of messages
+    quota = _Quota(monkeypatch, tmp_path, limit=1_000_000)
+    recorder = BagRecorder(tmp_path, split_duration_s=4.0, max_total_mb=100.0, fsync=False)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp, data)  # never raises
+    recorder.release()
+    stats = recorder.stats
+    assert stats.disk_full_events >= 1 and stats.lost_messages > 0
+    assert stats.splits_deleted >= 1  # retention made room, recording went on
+    assert quota.used() <= quota.limit
+    kept = _read_all(tmp_path)
+    assert kept[-1][1] > messages[-int(5 * FS_HZ) * 3][1]  # recording in the last 5 s
+    # After the disk is freed a restart salvages what was abandoned; the counts add up.
+    quota.limit = 10**9
+    again = BagRecorder(tmp_path, fsync=False)
+    again.release()
+    on_disk = _read_all(tmp_path)
+    assert set(on_disk) <= {(t, s, d) for t, s, d, _ in messages}  # nothing not written
+    assert len(on_disk) == len(set(on_disk))
+    deleted = stats.deleted_messages + again.stats.deleted_messages
+    assert stats.messages == len(messages) == len(on_disk) + stats.lost_messages + deleted
+
+
+def test_disk_full_at_start_does_not_refuse_to_start(tmp_path, serializers, monkeypatch):
+    messages, _ = _stream(serializers, n_rows=1500)
+    recorder = BagRecorder(tmp_path, split_duration_s=None)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp, data)
+    _crash(recorder)
+    del recorder
+    quota = _Quota(monkeypatch, tmp_path, limit=0)
+    quota.limit = quota.used()  # not one byte free: salvage cannot write its copy
+    again = BagRecorder(tmp_path, fsync=False)
+    assert again.stats.unsalvaged_splits == 1
+    again.write(*messages[0][:1], IMU, *messages[0][1:3])  # counted, not raised
+    assert again.stats.lost_messages == 1
+    again.release()
+    assert list((tmp_path / PARTIAL_DIR).iterdir())  # kept for a later start
+    quota.limit = 10**9
+    BagRecorder(tmp_path).release()
+    assert len(_read_all(tmp_path)) > 0

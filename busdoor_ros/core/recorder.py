@@ -7,11 +7,22 @@ with core.bags.read_recording or replays with replay_node. rosbags writes the mc
 open split's pending chunk: on the next start salvage() turns what reached the disk into a
 closed split. Splits are cut by data time (split_duration_s) and/or message bytes (split_size_mb);
 the oldest closed splits are deleted beyond max_splits or max_total_mb.
+
+Only splits this recorder wrote are ever deleted or salvaged: their metadata.yaml carries
+custom_data `busdoor_recorder: <prefix>`, and .partial/ entries must have a split's name.
+One recorder per directory: a lock file (`.busdoor_recorder.lock`, flock) refuses a second
+one. On start, retention runs before salvage (so max_total_mb frees space first); split numbers
+continue after every name present (closed, open or salvaged), so a crash never makes two
+splits share an index. Disk full (ENOSPC, EDQUOT) never raises: the open split is abandoned
+to .partial/ (salvaged later), the oldest own split is deleted when a retention limit is set,
+and every message that could not be kept is counted in stats.lost_messages.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import os
 import re
 import shutil
@@ -29,6 +40,11 @@ else:  # what rosbags itself uses for mcap chunks
     from backports import zstd
 
 PARTIAL_DIR = ".partial"
+LOCK_FILE = ".busdoor_recorder.lock"
+OWNER_KEY = "busdoor_recorder"  # custom_data key in metadata.yaml: the prefix that wrote it
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+_RETRY_NS = 1_000_000_000  # after a disk-full failure, data seconds before the next try
+_SALVAGE = ".salvage"
 _NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d{5,})_\d{8}T\d{6}Z$")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -46,6 +62,10 @@ class RecorderStats:
     splits_closed: int = 0
     splits_deleted: int = 0
     salvaged_messages: int = 0  # recovered from splits a crash left open
+    lost_messages: int = 0  # could not be kept (disk full)
+    deleted_messages: int = 0  # in splits retention deleted: messages = kept + lost + deleted
+    disk_full_events: int = 0
+    unsalvaged_splits: int = 0  # left in .partial/ for a later start (no space to salvage)
     current: str = ""  # name of the open split
     closed: list[Path] = field(default_factory=list)  # closed this run, oldest first
 
@@ -84,39 +104,113 @@ class BagRecorder:
         self.fsync = fsync
         self.stats = RecorderStats()
         self.directory.mkdir(parents=True, exist_ok=True)
-        (self.directory / PARTIAL_DIR).mkdir(exist_ok=True)
-        self._next_index = 1 + max((i for _, i in self._closed_splits()), default=0)
+        self._lock = _lock_directory(self.directory)
+        try:
+            (self.directory / PARTIAL_DIR).mkdir(exist_ok=True)
+        except OSError as exc:
+            self._lock.close()
+            raise ParameterError(f"directory {self.directory}: {exc.strerror}") from None
         self._writer = None
         self._conns: dict[str, object] = {}
         self._split_start_ns = 0
         self._split_bytes = 0
+        self._split_messages = 0
+        self._synced_messages = 0  # of the open split, in chunks that reached the disk
         self._chunks_synced = 0
-        for partial in sorted((self.directory / PARTIAL_DIR).iterdir()):
-            self._salvage(partial)
+        self._retry_after_ns: int | None = None
+        self._next_index = 1 + max((i for _, i in self._all_names()), default=0)
         self._apply_retention()
+        for partial in self._own_partials():
+            self._salvage(partial)
+
+    def _all_names(self) -> list[tuple[Path, int]]:
+        """Every entry named like one of our splits, closed or in .partial/, owned or not."""
+        found = []
+        for folder in (self.directory, self.directory / PARTIAL_DIR):
+            for path in folder.iterdir():
+                match = _NAME.match(path.name.removesuffix(_SALVAGE))
+                if match and match["prefix"] == self.prefix:
+                    found.append((path, int(match["index"])))
+        return found
+
+    def _own_partials(self) -> list[Path]:
+        """Open splits a crash left (our names, real folders); a half-done salvage is dropped."""
+        out = []
+        for path in sorted((self.directory / PARTIAL_DIR).iterdir()):
+            if path.is_symlink() or not path.is_dir():
+                continue
+            if path.name.endswith(_SALVAGE) and _NAME.match(path.name.removesuffix(_SALVAGE)):
+                shutil.rmtree(path, ignore_errors=True)  # ours: the original is still there
+                continue
+            match = _NAME.match(path.name)
+            if match and match["prefix"] == self.prefix:
+                out.append(path)
+        return out
+
+    def release(self) -> None:
+        """Close the open split and give up the directory lock (the recorder is done)."""
+        self.close()
+        self._lock.close()
 
     # ------------------------------------------------------------ writing
 
     def write(self, topic: str, msgtype: str, stamp_ns: int, data: bytes) -> None:
-        """Append one serialized (CDR) message with log time stamp_ns."""
-        if self._writer is not None and self._split_due(stamp_ns, len(data)):
-            self._close_split()
-        if self._writer is None:
-            self._open_split(stamp_ns)
-        conn = self._conns.get(topic)
-        if conn is None:
-            conn = self._conns[topic] = self._writer.add_connection(
-                topic, msgtype, typestore=self._store
-            )
-        self._writer.write(conn, stamp_ns, data)
-        self._split_bytes += len(data)
+        """Append one serialized (CDR) message with log time stamp_ns (never raises on disk full:
+        the message is counted in stats.lost_messages)."""
         self.stats.messages += 1
-        self._sync_new_chunks()
+        if self._retry_after_ns is not None:
+            if stamp_ns < self._retry_after_ns:
+                self.stats.lost_messages += 1
+                return
+            self._retry_after_ns = None
+        try:
+            if self._writer is not None and self._split_due(stamp_ns, len(data)):
+                self._close_split()
+            if self._writer is None:
+                self._open_split(stamp_ns)
+            conn = self._conns.get(topic)
+            if conn is None:
+                conn = self._conns[topic] = self._writer.add_connection(
+                    topic, msgtype, typestore=self._store
+                )
+            self._writer.write(conn, stamp_ns, data)
+            self._split_bytes += len(data)
+            self._split_messages += 1
+            self._sync_new_chunks()
+        except OSError as exc:
+            if exc.errno not in _DISK_FULL:
+                raise
+            self._disk_full(stamp_ns, this_message=1)
 
     def close(self) -> None:
         """Close the open split (flushes its last chunk); the recorder may be written to again."""
         if self._writer is not None:
-            self._close_split()
+            try:
+                self._close_split()
+            except OSError as exc:
+                if exc.errno not in _DISK_FULL:
+                    raise
+                self._disk_full(None, this_message=0)
+
+    def _disk_full(self, stamp_ns: int | None, this_message: int) -> None:
+        """Abandon the open split to .partial/ (its flushed chunks are salvaged on a later start),
+        count what is lost, free space by retention, retry after _RETRY_NS of data time."""
+        self.stats.disk_full_events += 1
+        lost = this_message
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            lost += self._split_messages - self._synced_messages
+            storage = getattr(writer, "storage", None)
+            with contextlib.suppress(Exception):
+                storage.bio.close()
+        self.stats.lost_messages += lost
+        self.stats.current = ""
+        if self.max_splits is not None or self.max_total_mb is not None:
+            own = [path for path, _ in self._closed_splits()]
+            if own:  # disk full overrides the kept count: the newest data matters more
+                self._delete(own[0])
+        if stamp_ns is not None:
+            self._retry_after_ns = stamp_ns + _RETRY_NS
 
     def _split_due(self, stamp_ns: int, size: int) -> bool:
         if self.split_duration_ns is not None and stamp_ns - self._split_start_ns >= (
@@ -138,9 +232,11 @@ class BagRecorder:
         writer = Writer(self.directory / PARTIAL_DIR / name, version=9,
                         storage_plugin=StoragePlugin.MCAP)  # fmt: skip
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.set_custom_data(OWNER_KEY, self.prefix)
         writer.open()
         self._writer, self._conns = writer, {}
         self._split_start_ns, self._split_bytes, self._chunks_synced = stamp_ns, 0, 0
+        self._split_messages = self._synced_messages = 0
         self.stats.current = name
 
     def _sync_new_chunks(self) -> None:
@@ -151,6 +247,8 @@ class BagRecorder:
             return
         self._chunks_synced = len(chunks)
         storage.bio.flush()
+        pending = sum(len(v) for v in storage.chunk.msgs.values())
+        self._synced_messages = self._split_messages - pending
         if self.fsync:
             os.fsync(storage.bio.fileno())
 
@@ -159,12 +257,17 @@ class BagRecorder:
         writer.close()
         self._finish(writer.path)
 
-    def _finish(self, partial: Path) -> None:
-        """Make a written split durable and move it out of .partial/."""
+    def _finish(self, partial: Path, name: str | None = None) -> None:
+        """Make a written split durable and move it out of .partial/ (under `name`, default its
+        own; a fresh index if a split of that name exists already)."""
         if self.fsync:
             for path in partial.iterdir():
                 _fsync_path(path)
-        final = self.directory / partial.name
+        final = self.directory / (name or partial.name)
+        if final.exists():
+            stamp = _NAME.match(final.name).group(0).rsplit("_", 1)[1]
+            final = self.directory / f"{self.prefix}_{self._next_index:05d}_{stamp}"
+            self._next_index += 1
         os.replace(partial, final)
         if self.fsync:
             _fsync_path(self.directory)
@@ -179,9 +282,20 @@ class BagRecorder:
         found = []
         for path in self.directory.iterdir():
             match = _NAME.match(path.name)
-            if match and match["prefix"] == self.prefix and (path / "metadata.yaml").exists():
+            if match and match["prefix"] == self.prefix and self._wrote(path):
                 found.append((path, int(match["index"])))
         return sorted(found, key=lambda item: item[1])
+
+    def _wrote(self, path: Path) -> bool:
+        """A real folder whose metadata.yaml says this recorder (prefix) wrote it."""
+        if path.is_symlink() or not path.is_dir():
+            return False
+        try:
+            text = (path / "metadata.yaml").read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            return False
+        match = re.search(rf"^\s*{OWNER_KEY}:\s*['\"]?([\w.-]+)", text, re.MULTILINE)
+        return bool(match and match[1] == self.prefix)
 
     def _apply_retention(self) -> None:
         splits = [path for path, _ in self._closed_splits()]
@@ -193,34 +307,93 @@ class BagRecorder:
         ):
             oldest = splits.pop(0)
             total -= sizes[oldest]
-            shutil.rmtree(oldest, ignore_errors=True)
-            self.stats.splits_deleted += 1
+            self._delete(oldest)
+
+    def _delete(self, split: Path) -> None:
+        """Retention: remove one own closed split, counting its messages."""
+        text = (split / "metadata.yaml").read_text(encoding="utf-8", errors="replace")
+        count = re.search(r"^  message_count:\s*(\d+)", text, re.MULTILINE)
+        shutil.rmtree(split, ignore_errors=True)
+        self.stats.splits_deleted += 1
+        self.stats.deleted_messages += int(count[1]) if count else 0
 
     # ------------------------------------------------------------ crash recovery
 
     def _salvage(self, partial: Path) -> None:
-        """A split a crash left open: keep its complete chunks as a closed split, drop the rest."""
-        mcaps = sorted(partial.glob("*.mcap")) if partial.is_dir() else []
+        """A split a crash left open: keep its complete chunks as a closed split, drop the rest.
+
+        Written beside it as `<name>.salvage` first, so a crash or a full disk during salvage
+        loses nothing: the original is removed only once the copy is complete. On disk full
+        the oldest own split is deleted (when a retention limit is set) and salvage tried once
+        more; failing that the split stays in .partial/ for a later start (counted)."""
+        mcaps = sorted(partial.glob("*.mcap"))
         messages = []
-        with contextlib.suppress(BagError):
+        with contextlib.suppress(BagError, OSError):
             messages = read_mcap_prefix(mcaps[0]) if mcaps else []
-        shutil.rmtree(partial, ignore_errors=True)
         if not messages:
+            shutil.rmtree(partial, ignore_errors=True)
             return
+        for attempt in range(2):
+            copy = partial.with_name(partial.name + _SALVAGE)
+            try:
+                self._write_copy(copy, messages)
+                break
+            except OSError as exc:
+                shutil.rmtree(copy, ignore_errors=True)
+                if exc.errno not in _DISK_FULL:
+                    raise
+                if attempt == 0 and self._closed_splits() and (
+                    self.max_splits is not None or self.max_total_mb is not None
+                ):
+                    self._delete(self._closed_splits()[0][0])
+                    continue
+                self.stats.disk_full_events += 1
+                self.stats.unsalvaged_splits += 1
+                return
+        shutil.rmtree(partial)
+        self.stats.salvaged_messages += len(messages)
+        self._finish(copy, name=partial.name)
+
+    def _write_copy(self, path: Path, messages: list) -> None:
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
         store = get_typestore(Stores.ROS2_JAZZY)
-        writer = Writer(partial, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.set_custom_data(OWNER_KEY, self.prefix)
         conns: dict[str, object] = {}
         with writer:
             for topic, msgtype, stamp_ns, data in messages:
                 if topic not in conns:
                     conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
                 writer.write(conns[topic], stamp_ns, data)
-        self.stats.salvaged_messages += len(messages)
-        self._finish(partial)
+        # rosbags names the file after the folder: give it the split's own name
+        (mcap,) = path.glob("*.mcap")
+        mcap.rename(path / (path.name.removesuffix(_SALVAGE) + ".mcap"))
+        meta = path / "metadata.yaml"
+        meta.write_text(meta.read_text().replace(path.name, path.name.removesuffix(_SALVAGE)))
+
+
+def _lock_directory(directory: Path):
+    """Hold an exclusive flock on directory/LOCK_FILE, or refuse naming who holds it."""
+    path = directory / LOCK_FILE
+    handle = path.open("a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "?"
+        handle.close()
+        raise ParameterError(
+            f"directory {directory}: in use by another recorder (pid {holder}, lock {path}); "
+            "give each recorder its own directory"
+        ) from None
+    with contextlib.suppress(OSError):  # no space for the pid: the lock holds all the same
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+    return handle
 
 
 def read_mcap_prefix(path: str | Path) -> list[tuple[str, str, int, bytes]]:

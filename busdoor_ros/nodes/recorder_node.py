@@ -77,6 +77,7 @@ class RecorderNode(Node):
         self.lock = threading.Lock()  # callbacks may run on a multi-threaded executor
         self.errors = 0
         self.last_error = ""
+        self._lost_reported = 0
         group = MutuallyExclusiveCallbackGroup()
         for topic in p["topics"]:
             self.create_subscription(
@@ -103,6 +104,12 @@ class RecorderNode(Node):
         status = DiagnosticStatus(name=f"{self.get_name()}: bags", hardware_id="recorder")
         if self.errors:
             status.level, status.message = DiagnosticStatus.ERROR, self.last_error
+        elif stats.lost_messages > self._lost_reported:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"disk full: {stats.lost_messages} messages lost so far"
+        elif stats.unsalvaged_splits:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"{stats.unsalvaged_splits} crashed split(s) not salvaged: disk full"
         else:
             status.level, status.message = DiagnosticStatus.OK, f"recording {stats.current}"
         values = {
@@ -112,10 +119,14 @@ class RecorderNode(Node):
             "splits_closed": stats.splits_closed,
             "splits_deleted": stats.splits_deleted,
             "salvaged_messages": stats.salvaged_messages,
+            "lost_messages": stats.lost_messages,
+            "disk_full_events": stats.disk_full_events,
+            "unsalvaged_splits": stats.unsalvaged_splits,
             "errors": self.errors,
             "disk_free_mb": round(free_mb, 1),
         }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self._lost_reported = stats.lost_messages
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -126,7 +137,8 @@ class RecorderNode(Node):
             self.recorder.close()
 
     def destroy_node(self) -> None:
-        self.close()
+        with self.lock:
+            self.recorder.release()  # closes the open split, frees the directory lock
         super().destroy_node()
 
 
