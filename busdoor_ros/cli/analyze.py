@@ -8,6 +8,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from busdoor_ros.cli.options import count, positive
 from busdoor_ros.core.bags import find_recordings, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.modal import (
@@ -33,30 +34,30 @@ def register(subparsers) -> None:
     )
     p.add_argument("recording", metavar="RECORDING", help="CSV, bag, or a folder of them")
     p.add_argument(
-        "--jobs", type=int, default=0, metavar="N",
+        "--jobs", type=count, default=0, metavar="N",
         help="processes for a folder of recordings (0 = one per CPU)",
     )
     p.add_argument("--json", metavar="OUT.json", help="write the results here")
-    p.add_argument("--window", type=float, metavar="S", help="rolling window length [s]")
-    p.add_argument("--hop", type=float, default=1.0, metavar="S", help="rolling hop [s] (1)")
+    p.add_argument("--window", type=positive, metavar="S", help="rolling window length [s]")
+    p.add_argument("--hop", type=positive, default=1.0, metavar="S", help="rolling hop [s] (1)")
     p.add_argument("--units", help="units of CSV values, 'g' or 'm/s^2' (if the header omits)")
     p.add_argument("--lenient", action="store_true", help="skip bad CSV rows, report counts")
     p.add_argument("--axis", default="y", choices=("x", "y", "z"))
     p.add_argument(
         "--reference",
-        default="portal",
+        default=None,
         help="reference (input) sensor; '' for output-only of every sensor but the portal "
-        "(default portal, if present)",
+        "(default portal, if present; a sensor named here must be in the recording)",
     )
     p.add_argument(
         "--search-band",
-        type=float,
+        type=positive,
         nargs=2,
         default=(5.0, 20.0),
         metavar=("LO", "HI"),
         help="eigenfrequency search band [Hz] (5 20)",
     )
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, inputs=("recording",), outputs=("json",), positional=("recording",))
 
 
 def run(args) -> int:
@@ -87,9 +88,11 @@ def run_fleet(args, recordings: list[Path]) -> int:
                 results[name] = future.result()[0]
             except BusdoorError as exc:
                 failed[name] = str(exc)
+            except Exception as exc:  # a bug or a dead worker: one named row, the rest goes on
+                failed[name] = f"{type(exc).__name__}: {exc}"
             _bar(done / len(futures), f"{done}/{len(futures)} recordings")
     print(file=sys.stderr)
-    print(fleet_table({k: results[k] for k in sorted(results)}))
+    print(fleet_table({k: results[k] for k in sorted(results)}, failed))
     for name, reason in sorted(failed.items()):
         print(f"busdoor analyze: {name}: failed: {reason}", file=sys.stderr)
     print(f"{len(results)} of {len(recordings)} recordings analysed with {jobs} processes"
@@ -111,7 +114,14 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
     """(JSON-ready result, printed table, notes) of one recording; one process's work."""
     rec = read_recording(path, options["units"], lenient=options["lenient"])
     notes = [f"skipped {count} row(s): {reason}" for reason, count in rec.skipped_rows.items()]
-    reference = options["reference"] if options["reference"] in rec.sensors else ""
+    reference = options["reference"]
+    if reference is None:  # the default: the portal when the recording has one
+        reference = "portal" if "portal" in rec.sensors else ""
+    elif reference and reference not in rec.sensors:
+        raise ParameterError(
+            f"--reference {reference}: no such sensor in {path}; has {list(rec.sensors)} "
+            "('' = output-only)"
+        )
     # Output-only analyses the door sensors; the portal is never a door.
     sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
     window_s = options["window_s"]
@@ -129,6 +139,8 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
         raise ParameterError(f"options: {exc}") from None
     if not cfg.doors:
         raise ParameterError(f"{path}: no door sensor besides the reference {reference}")
+    if window_s:
+        _check_hop(path, rec, options["hop_s"])
     whole = analyze_whole(rec, cfg)
     out = {
         "recording": path,
@@ -152,8 +164,23 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
     return out, table, notes
 
 
-def fleet_table(results: dict[str, dict]) -> str:
-    """One row per recording and door: f0, zeta, excitation, quality."""
+MAX_WINDOWS = 100_000  # rolling estimates per recording (--hop bounded by this and one sample)
+
+
+def _check_hop(path: str, rec, hop_s: float) -> None:
+    if hop_s * rec.fs_hz < 1.0:
+        raise ParameterError(
+            f"--hop {hop_s:g}: shorter than one sample ({1 / rec.fs_hz:.6g} s) of {path}"
+        )
+    if rec.duration_s / hop_s > MAX_WINDOWS:
+        raise ParameterError(
+            f"--hop {hop_s:g}: {rec.duration_s / hop_s:.3g} windows over {path} "
+            f"({rec.duration_s:.6g} s); at most {MAX_WINDOWS}, use a longer hop"
+        )
+
+
+def fleet_table(results: dict[str, dict], failed: dict[str, str] | None = None) -> str:
+    """One row per recording and door: f0, zeta, excitation, quality; one per failed file."""
     rows = [("recording", "sensor", "f0 Hz", "zeta", "excitation Hz", "quality")]
     for name, out in results.items():
         for door, e in out["sensors"].items():
@@ -164,6 +191,8 @@ def fleet_table(results: dict[str, dict]) -> str:
                 "-" if e["excitation_hz"] is None else f"{e['excitation_hz']:.3f}",
                 e["quality"],
             ))
+    for name, reason in sorted((failed or {}).items()):
+        rows.append((Path(name).name, "-", "-", "-", "-", f"failed: {reason[:60]}"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
 

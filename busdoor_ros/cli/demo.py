@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from busdoor_ros.cli.options import non_negative, positive
 from busdoor_ros.core.bags import bundled_sample
 from busdoor_ros.core.errors import RecordingError
 
@@ -166,12 +167,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("--recording", help="CSV or bag to replay instead of the bundled sample")
     p.add_argument(
-        "--rate-factor", type=float, default=0.0,
+        "--rate-factor", type=non_negative, default=0.0,
         help="x real time; 0 (default) = as fast as the graph takes it",
     )
-    p.add_argument("--timeout-s", type=float, default=600.0, help="give up after this long")
-    p.add_argument("--settle-s", type=float, default=30.0, help="wait after the replay, at most")
-    p.set_defaults(run=run_demo)
+    p.add_argument("--timeout-s", type=positive, default=600.0, help="give up after this long")
+    p.add_argument("--settle-s", type=non_negative, default=30.0,
+                   help="wait after the replay, at most")
+    p.set_defaults(run=run_demo, inputs=("recording",), outputs=())
 
 
 def run_demo(args) -> int:

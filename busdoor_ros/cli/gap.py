@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from busdoor_ros.cli.options import count, non_negative
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
@@ -31,20 +32,21 @@ def register(subparsers) -> None:
     d.add_argument("--baseline", choices=BASELINES, default="base",
                    help="base: base-excited SDOF (default); thesis: forced SDOF of ch. 5")
     d.add_argument("--units", default=None, help="units of a CSV without a unit header (g, m/s^2)")
-    d.add_argument("--margin", type=float, default=Settings.margin_rel,
+    d.add_argument("--margin", type=non_negative, default=Settings.margin_rel,
                    help="relative held-out improvement an effect must reach (default %(default)s)")
-    d.set_defaults(run=run_diagnose)
+    d.set_defaults(run=run_diagnose, inputs=("recording",), outputs=("json", "report"),
+                   positional=("recording",))
 
     b = sub.add_parser(
         "benchmark", help="diagnose N simulated recordings with hidden effects; confusion matrix",
     )
-    b.add_argument("--n", type=int, default=70, help="number of recordings (default 70)")
-    b.add_argument("--seed", type=int, default=0, help="random seed")
+    b.add_argument("--n", type=count, default=70, help="number of recordings (default 70)")
+    b.add_argument("--seed", type=count, default=0, help="random seed")
     b.add_argument("--base-data", metavar="DIR",
                    help="real bus floor CSVs (x y z, 500 Hz) as portal motion instead of the road")
     b.add_argument("--json", metavar="OUT.json", help="write the scores and every case here")
     b.add_argument("--quiet", action="store_true", help="no line per recording")
-    b.set_defaults(run=run_benchmark)
+    b.set_defaults(run=run_benchmark, inputs=("base_data",), outputs=("json",))
 
 
 def run_diagnose(args) -> int:

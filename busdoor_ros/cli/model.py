@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.cli.options import positive
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.models import build, modal_properties, simulate
 from busdoor_ros.core.models.builders import MODEL_KINDS, model_param_names
@@ -45,13 +46,13 @@ def register(subparsers) -> None:
     )
     sim.add_argument(
         "--duration",
-        type=float,
+        type=positive,
         metavar="S",
         help="seconds (default 10; with --base: the whole recording)",
     )
     sim.add_argument(
         "--fs",
-        type=float,
+        type=positive,
         metavar="HZ",
         help="sample rate (default 256; with --base: the recording's, must match)",
     )
@@ -62,7 +63,7 @@ def register(subparsers) -> None:
         help="input between samples: linear (foh, default) or held (zoh)",
     )
     sim.add_argument("--csv", required=True, metavar="OUT.csv", help="output CSV ('-' = stdout)")
-    sim.set_defaults(run=run_simulate)
+    sim.set_defaults(run=run_simulate, inputs=("base",), outputs=("csv",))
 
     modes = sub.add_parser("modes", help="print a model's modal properties as JSON")
     _model_args(modes)
@@ -178,14 +179,15 @@ def write_simulation_csv(sim, kind: str, path: str) -> None:
     for i in range(len(sim.coords)):
         cols += [sim.u[:, i], sim.v[:, i], sim.a[:, i]]
     table = np.column_stack(cols)
-    out = sys.stdout if path == "-" else open(Path(path), "w", newline="")  # noqa: SIM115
-    try:
-        out.write(",".join(header) + "\n")
-        for row in table:
-            out.write(",".join(repr(float(x)) for x in row) + "\n")
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    text = ",".join(header) + "\n" + "".join(
+        ",".join(repr(float(x)) for x in row) + "\n" for row in table
+    )
+    if path == "-":
+        sys.stdout.write(text)
+    else:
+        from busdoor_ros.core.outputs import write_text_atomic
+
+        write_text_atomic(Path(path), text)
 
 
 def run_modes(args) -> int:

@@ -24,7 +24,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--lenient", action="store_true", help="skip bad rows instead of failing; report counts"
     )
-    p.set_defaults(run=csv2bag)
+    p.set_defaults(run=csv2bag, inputs=("csv",), outputs=("bag",), positional=("csv", "bag"))
 
     p = subparsers.add_parser(
         "bag2csv",
@@ -37,7 +37,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--units", default="g", help="units of the CSV written: 'g' (default, the thesis') or m/s^2"
     )
-    p.set_defaults(run=bag2csv)
+    p.set_defaults(run=bag2csv, inputs=("bag",), outputs=("csv",), positional=("csv", "bag"))
 
 
 def csv2bag(args) -> int:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
+from busdoor_ros.cli.options import count, non_negative, positive
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import (
@@ -27,11 +29,11 @@ def register(subparsers) -> None:
         "Effect parameters: "
         + "; ".join(f"{n}: {', '.join(EFFECT_PARAMS[n]) or '-'}" for n in EFFECT_NAMES),
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same data)")
-    p.add_argument("--duration", type=float, default=52.836, metavar="S", help="length in s")
-    p.add_argument("--fs", type=float, default=256.0, metavar="HZ", help="sample rate in Hz")
+    p.add_argument("--seed", type=count, default=0, help="random seed (same seed, same data)")
+    p.add_argument("--duration", type=positive, default=52.836, metavar="S", help="length in s")
+    p.add_argument("--fs", type=positive, default=256.0, metavar="HZ", help="sample rate in Hz")
     p.add_argument("--road-class", default="C", help="ISO 8608 class A..H (default C)")
-    p.add_argument("--speed", type=float, default=40.0, metavar="KMH", help="speed in km/h")
+    p.add_argument("--speed", type=non_negative, default=40.0, metavar="KMH", help="speed in km/h")
     p.add_argument("--effect", choices=EFFECT_NAMES, default="none", help="unmodelled effect")
     p.add_argument(
         "--set", action="append", default=[], metavar="K=V", help="effect parameter (repeatable)"
@@ -45,14 +47,14 @@ def register(subparsers) -> None:
         help="external portal excitation: bus floor recording ('x y z' header, m/s^2, "
         "gravity on z), resampled to --fs; its y drives the doors, its length the duration",
     )
-    p.add_argument("--base-fs", type=float, default=500.0, metavar="HZ", help="rate of --base")
+    p.add_argument("--base-fs", type=positive, default=500.0, metavar="HZ", help="rate of --base")
     p.add_argument("--csv", metavar="OUT.csv", help="write the recording as CSV (g)")
     p.add_argument("--bag", metavar="OUT", help="write the recording as rosbag2 (mcap, m/s^2)")
     p.add_argument("--truth", metavar="OUT.json", help="write the ground truth as JSON")
     p.add_argument(
         "--plot", metavar="OUT.png", help="plot the y spectra (like the thesis' Figure 3.2)"
     )
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, inputs=("base",), outputs=("csv", "bag", "truth", "plot"))
 
 
 def parse_sets(items: list[str]) -> dict[str, float]:
@@ -155,5 +157,8 @@ def plot_spectra(result, path: str) -> None:
     axes[-1].set_xlabel("frequency [Hz]")
     fig.suptitle(f"FFT amplitude of the y accelerations, {rec.source}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    from busdoor_ros.core.outputs import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=90, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)

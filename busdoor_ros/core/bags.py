@@ -105,7 +105,7 @@ def read_recording(path: str | Path, units: str | None = None, lenient: bool = F
             f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
             f"units {units!r} only applies to CSV input"
         )
-    return read_bag(path)
+    return read_bag(path, lenient=lenient)
 
 
 # ---------------------------------------------------------------- writing
@@ -113,9 +113,6 @@ def read_recording(path: str | Path, units: str | None = None, lenient: bool = F
 
 def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
     """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
     path = Path(path)
     if storage not in STORAGES:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
@@ -124,6 +121,17 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
     stamps = stamps_ns(rec.time_s)
     if stamps.size and stamps[0] < 0:
         raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    from busdoor_ros.core.outputs import atomic_output
+
+    with atomic_output(path, directory=True) as tmp:  # a complete bag or none
+        _write_bag_to(rec, tmp, storage, stamps)
+        _rename_storage(tmp, path)
+
+
+def _write_bag_to(rec: Recording, path: Path, storage: str, stamps: np.ndarray) -> None:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.ROS2_JAZZY)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
@@ -139,6 +147,16 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
         for i, stamp in enumerate(stamps.tolist()):  # time order, as a recorder writes
             for s in rec.sensors:
                 writer.write(conns[s], stamp, serializers[s](stamp, values[s][i]))
+
+
+def _rename_storage(tmp: Path, final: Path) -> None:
+    """rosbags names the storage file after its folder: give it the final folder's name."""
+    for storage_file in tmp.iterdir():
+        if storage_file.name.startswith(tmp.name + "."):
+            target = tmp / (final.name + storage_file.name[len(tmp.name) :])
+            storage_file.rename(target)
+    meta = tmp / "metadata.yaml"
+    meta.write_text(meta.read_text().replace(tmp.name + ".", final.name + "."))
 
 
 def _imu_serializer(store, frame: str):
@@ -173,8 +191,11 @@ def _imu_serializer(store, frame: str):
 # ---------------------------------------------------------------- reading
 
 
-def read_bag(path: str | Path) -> Recording:
-    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2."""
+def read_bag(path: str | Path, lenient: bool = False) -> Recording:
+    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2.
+
+    Checked (check_bag_samples): values finite and physical, a plausible rate, no gap; lenient
+    keeps the longest gap-free stretch and counts the rest instead of refusing."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -187,12 +208,63 @@ def read_bag(path: str | Path) -> Recording:
         streams = _read_imu_streams(path, where)
     except BagError:
         raise
+    except PermissionError as exc:
+        raise BagError(f"{exc.filename or path}: permission denied") from None
     except Exception as exc:  # rosbags, sqlite3, zstd, struct: damaged files fail in many ways
         topic = f", topic {where[-1]}" if where else ""
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return _align(path, streams)
+    return check_bag_samples(_align(path, streams), lenient)
+
+
+MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
+RATE_RANGE_HZ = (0.5, 50_000.0)  # accelerometer rates; outside: stamps in the wrong unit
+GAP_STEPS = 2.0  # a step longer than this many median steps is a gap
+
+
+def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
+    """Refuse what would be silently wrong downstream, naming sensor, axis, sample and time."""
+    where = rec.source
+    for sensor, values in rec.accel.items():
+        bad = ~np.isfinite(values) | (np.abs(values) > MAX_ACCEL_MS2)
+        if bad.any():
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            t_s, value = float(rec.time_s[i]), float(values[i, j])
+            raise BagError(
+                f"{where}: topic {imu_topic(sensor)}, message {i + 1} (t = {t_s!r} s), "
+                f"linear_acceleration.{'xyz'[j]} = {value!r}: not a finite acceleration "
+                f"within +-{MAX_ACCEL_MS2:g} m/s^2 ({int(bad.any(axis=1).sum())} such message(s))"
+            )
+    steps = np.diff(rec.time_s)
+    median = float(np.median(steps))
+    rate_hz = 1.0 / median
+    if not RATE_RANGE_HZ[0] <= rate_hz <= RATE_RANGE_HZ[1]:
+        raise BagError(
+            f"{where}: header stamps {median * 1e9:.6g} ns apart (rate {rate_hz:.6g} Hz), outside "
+            f"{RATE_RANGE_HZ[0]:g}-{RATE_RANGE_HZ[1]:g} Hz: stamps in the wrong unit "
+            "(microseconds written as nanoseconds?)"
+        )
+    gaps = np.flatnonzero(steps > GAP_STEPS * median)
+    if gaps.size == 0:
+        return rec
+    if not lenient:
+        i = int(gaps[0])
+        t_s = float(rec.time_s[i])
+        raise BagError(
+            f"{where}: {gaps.size} gap(s) in the data; the first, {steps[i]:.6g} s, after "
+            f"message {i + 1} at t = {t_s!r} s (rate {rate_hz:.6g} Hz); split the bag "
+            "there, or --lenient keeps the longest stretch without a gap"
+        )
+    edges = np.concatenate(([0], gaps + 1, [rec.n_samples]))
+    k = int(np.argmax(np.diff(edges)))
+    lo, hi = int(edges[k]), int(edges[k + 1])
+    out = Recording(rec.time_s[lo:hi], {s: v[lo:hi] for s, v in rec.accel.items()}, rec.units,
+                    rec.source, dict(rec.skipped_rows))  # fmt: skip
+    out.skipped_rows[f"outside the longest stretch without a gap ({gaps.size} gap(s))"] = (
+        rec.n_samples - (hi - lo)
+    )
+    return out
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

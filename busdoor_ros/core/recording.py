@@ -221,7 +221,9 @@ def write_csv(rec: Recording, path: str | Path, units: str | None = None) -> Non
     header = ["time [s]"] + [f"{s}_{a} [{unit}]" for s in out.sensors for a in AXES]
     columns = [out.time_s] + [out.accel[s][:, i] for s in out.sensors for i in range(3)]
     rows = zip(*(c.tolist() for c in columns), strict=True)
-    with Path(path).open("w") as handle:
+    from busdoor_ros.core.outputs import atomic_output
+
+    with atomic_output(path) as tmp, tmp.open("w") as handle:  # temp + rename: never half a CSV
         handle.write(",".join(header) + "\n")
         handle.writelines(",".join(map(repr, row)) + "\n" for row in rows)
 

@@ -23,7 +23,11 @@ def json_ready(obj):
 
 
 def write_json(path: str | Path, obj) -> None:
+    """Strict JSON, written atomically (a crash leaves the old file or none, never half)."""
+    from busdoor_ros.core.outputs import write_text_atomic
+
+    text = json.dumps(json_ready(obj), indent=1) + "\n"
     try:
-        Path(path).write_text(json.dumps(json_ready(obj), indent=1) + "\n")
+        write_text_atomic(path, text)
     except OSError as exc:
         raise BusdoorError(f"{path}: cannot write ({exc.strerror})") from None

@@ -179,7 +179,8 @@ def fit_candidate(
         b_z, b_zd = _base_dicts(theta, doors)
         params, feasible = to_params(theta[n_base:], knob)
         best = Fit(name, on, b_z, b_zd, params, n_base + n_extra, feasible, rss)
-    assert best is not None
+    if best is None:  # no variant applies (coupled_leaf with one door): not a candidate here
+        return Fit(name, (), base.b_z, base.b_zd, {}, base.n_params, False, math.inf)
     return best
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidates import (
     EFFECTS,
@@ -31,8 +31,9 @@ from busdoor_ros.core.gap.candidates import (
     fit_candidate,
     nonlinear_states,
 )
-from busdoor_ros.core.gap.prepare import GapData, prepare
+from busdoor_ros.core.gap.prepare import PORTAL, GapData, prepare
 from busdoor_ros.core.gap.split import BlockSplit, split_blocks
+from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
 from busdoor_ros.core.sim import LEAVES, respond
 
@@ -107,6 +108,7 @@ class Diagnosis:
     elapsed_s: float = 0.0
     thesis_phase_rad: float | None = None
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
+    excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
 
     @property
     def shrink(self) -> float:
@@ -138,8 +140,28 @@ class Diagnosis:
                          "min_block_wins": _min_wins(self.split),
                          "parsimony_rel": self.settings.parsimony_rel},
             "source": self.source,
+            "excluded_sensors": self.excluded,
             "elapsed_s": self.elapsed_s,
         }
+
+
+def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
+    """Drop dead, stuck or spiking door sensors (named); refuse when the portal or every door
+    is bad: a diagnosis of a dead sensor would be a perfect fit of nothing."""
+    problems = sensor_problems(rec)
+    where = rec.source or "recording"
+    if PORTAL in problems:
+        raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
+    doors = [s for s in rec.sensors if s != PORTAL]
+    good = [s for s in doors if s not in problems]
+    if doors and not good:
+        what = "; ".join(f"{s} is {problems[s]}" for s in doors)
+        raise RecordingError(f"{where}: no usable door sensor: {what}")
+    excluded = {s: problems[s] for s in doors if s in problems}
+    if not excluded:
+        return rec, {}
+    accel = {s: v for s, v in rec.accel.items() if s not in excluded}
+    return Recording(rec.time_s, accel, rec.units, rec.source, dict(rec.skipped_rows)), excluded
 
 
 def _min_wins(split: BlockSplit) -> int:
@@ -264,6 +286,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     settings.validate()
     if baseline not in BASELINES:
         raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
+    rec, excluded = exclude_bad_sensors(rec)
     data = prepare(rec, settings.f_lo_hz)
     split = split_blocks(data.n_samples, data.fs_hz, settings.n_blocks, settings.guard_s)
     base = fit_baseline(data, split)
@@ -333,6 +356,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         source=rec.source,
         thesis_phase_rad=thesis_phase,
         signals={"data": data, "before": before_res, "after": after_res, "base": base_res},
+        excluded=excluded,
     )
     diag.elapsed_s = time.perf_counter() - started
     return diag

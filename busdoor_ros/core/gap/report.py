@@ -109,7 +109,9 @@ Decision: cross-validated margin, an effect must improve the held-out gap by at 
 ![gap by band and amplitude](gap_splits.png)
 """
     path = out / "report.md"
-    path.write_text(text)
+    from busdoor_ros.core.outputs import write_text_atomic
+
+    write_text_atomic(path, text)
     return path
 
 
@@ -124,7 +126,10 @@ def _range(w: dict) -> str:
 
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    from busdoor_ros.core.outputs import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=90, format=Path(path).suffix.lstrip(".") or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -37,6 +37,7 @@ class StreamCounters:
     out_of_order: int = 0  # stamps older than the newest seen (dropped)
     duplicates: int = 0  # stamps equal to the newest seen (dropped)
     nan: int = 0  # non-finite values (treated as missing)
+    spikes: int = 0  # |a| beyond spike_factor x clip level (treated as missing)
     clipped: int = 0  # |a| at or above the clip level
 
 
@@ -146,6 +147,12 @@ class Analyzer:
                 return
             steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         finite = np.isfinite(values)
+        spike_level = self.cfg.spike_factor * self.cfg.clip_level_ms2
+        spike = np.abs(np.where(finite, values, 0.0)) > spike_level
+        if spike.any():  # not a measurement: missing, like NaN
+            c.spikes += int(np.count_nonzero(spike))
+            c.nan -= int(np.count_nonzero(spike))  # counted below with the NaN, not as NaN
+            finite &= ~spike
         if not finite.all():  # hold the last finite value; the slot is marked invalid
             c.nan += int(np.count_nonzero(~finite))
             idx = np.where(finite, np.arange(values.size), -1)

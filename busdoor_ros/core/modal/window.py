@@ -50,6 +50,10 @@ class AnalyzerConfig:
     max_gap_fraction: float = 0.02
     clip_level_ms2: float = 2.0 * G_MS2  # |a| at or above this counts as clipped (+-2 g sensor)
     max_clip_fraction: float = 0.001
+    # |a| beyond spike_factor x clip_level_ms2 cannot come from the sensor (a glitch, e.g. a
+    # 500 g one-sample spike): the sample is treated as missing (counted), so its broadband
+    # energy does not drown the spectrum ("no excitation") or the fit.
+    spike_factor: float = 4.0
     max_stuck_fraction: float = 0.5  # share of zero sample-to-sample steps of a dead sensor
     min_snr: float = 3.0  # search-band power / noise floor below this: no excitation
     max_zeta: float = 0.3  # fitted damping above this: no resonance (door held?)
@@ -81,6 +85,7 @@ class AnalyzerConfig:
         check(self.decimate >= 1, "decimate", "must be >= 1")
         check(0 <= self.max_gap_fraction < 1, "max_gap_fraction", "must be in [0, 1)")
         check(self.clip_level_ms2 > 0, "clip_level_ms2", "must be > 0")
+        check(self.spike_factor >= 1, "spike_factor", "must be >= 1")
         check(self.input_model in ("continuous", "foh"), "input_model", "continuous or foh")
 
     @property

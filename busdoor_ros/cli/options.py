@@ -1,0 +1,64 @@
+"""argparse types with the project's ranges: a bad number is one line naming the option, exit 2.
+
+Each subcommand also declares which of its arguments are inputs and which outputs
+(set_defaults(inputs=..., outputs=...)); main() refuses an output that is an input, or one in a
+folder that does not exist, before any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from busdoor_ros.core.outputs import check_outputs
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number")
+    return value
+
+
+def positive(text: str) -> float:
+    """A finite number > 0."""
+    value = _number(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0")
+    return value
+
+
+def non_negative(text: str) -> float:
+    """A finite number >= 0."""
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
+    return value
+
+
+def finite(text: str) -> float:
+    return _number(text)
+
+
+def count(text: str) -> int:
+    """An integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
+    return value
+
+
+def check_io(args: argparse.Namespace) -> None:
+    """Inputs and outputs the subcommand declared, checked before it runs."""
+    def values(names):
+        return {f"--{n.replace('_', '-')}" if n not in positional else n: getattr(args, n, None)
+                for n in names}  # fmt: skip
+
+    positional = getattr(args, "positional", ())
+    check_outputs(values(getattr(args, "inputs", ())), values(getattr(args, "outputs", ())))
