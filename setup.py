@@ -24,6 +24,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/deploy", sorted(glob("deploy/*"))),
     ]
     + [(f"share/{PACKAGE}/{folder}", files) for folder, files in bundled_files("bags")],
     # ROS dependencies live in package.xml (apt/rosdep) or requirements.txt (PyPI).

@@ -79,3 +79,17 @@ def check_outputs(inputs: dict[str, str], outputs: dict[str, str]) -> None:
     resolved = [Path(v).resolve() for v in names]
     if len(set(resolved)) < len(resolved):
         raise ParameterError(f"outputs {names}: two outputs share one path")
+
+
+def check_inside_roots(path: str | Path, roots: list[str], parameter: str) -> Path:
+    """`path` resolved (symlinks, '..', '~'), refused unless inside one of `roots` (none given =
+    anywhere): a node's file parameters cannot reach outside what the operator configured."""
+    resolved = Path(path).expanduser().resolve()
+    if not roots:
+        return resolved
+    allowed = [Path(r).expanduser().resolve() for r in roots]
+    if not any(resolved == r or r in resolved.parents for r in allowed):
+        raise ParameterError(
+            f"parameter {parameter}: {path} is outside allowed_roots {[str(r) for r in allowed]}"
+        )
+    return resolved

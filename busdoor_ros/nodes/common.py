@@ -124,7 +124,12 @@ def run(node_class, args=None) -> None:
     A node that ends on a failure it recorded in `node.error` exits with status 1.
     """
     rclpy.init(args=args)
-    node = node_class()
+    try:
+        node = node_class()
+    except Exception:
+        if rclpy.ok():
+            raise
+        return  # a signal during start-up: the context is gone, nothing to clean up
     executor = make_executor()
     try:
         executor.add_node(node)
@@ -134,6 +139,9 @@ def run(node_class, args=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if node.context.ok():
+            raise  # a real failure; a publish on a context a signal shut down is none
     finally:
         error = getattr(node, "error", None)
         executor.shutdown()

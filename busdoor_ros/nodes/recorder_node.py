@@ -13,11 +13,14 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
 from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, run
@@ -39,6 +42,8 @@ class RecorderNode(Node):
         super().__init__(node_name, **kwargs)
         specs = {
             "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
+            "allowed_roots": (Parameter.Type.STRING_ARRAY, _descriptor(
+                "directory must lie inside one of these (resolved); unset = anywhere")),
             "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),
             "topics": ([imu_topic(s) for s in SENSORS], _descriptor("sensor_msgs/Imu topics")),
             "split_duration_s": (60.0, _descriptor("data seconds per split, 0 = no limit",
@@ -54,8 +59,13 @@ class RecorderNode(Node):
         }  # fmt: skip
         for name, (default, descriptor) in specs.items():
             self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in specs}
+        p = {name: self.get_parameter(name).value for name in specs if name != "allowed_roots"}
         try:
+            roots = list(self.get_parameter("allowed_roots").value)
+        except ParameterUninitializedException:
+            roots = []
+        try:
+            check_inside_roots(p["directory"], roots, "directory")
             self.recorder = BagRecorder(
                 p["directory"],
                 prefix=p["prefix"],

@@ -32,6 +32,7 @@ from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.bags import bundled_sample, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recording import stamps_ns
 from busdoor_ros.nodes import common
 
@@ -74,6 +75,13 @@ class ReplayNode(Node):
         self.declare_parameter(
             "recording", "", ParameterDescriptor(
                 description="CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "allowed_roots", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+                description="recording must lie inside one of these folders (resolved); "
+                "unset = anywhere",
                 **ro,
             )
         )
@@ -139,7 +147,8 @@ class ReplayNode(Node):
         )
 
     def _parameters_now(self) -> dict:
-        names = ("recording", "units", "lenient", "rate_factor", "stamps", "loop", "start_s",
+        names = ("recording", "allowed_roots", "units", "lenient", "rate_factor", "stamps", "loop",
+                 "start_s",
                  "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
         values = {}
         for n in names:
@@ -148,6 +157,7 @@ class ReplayNode(Node):
             except ParameterUninitializedException:  # 'sensors' left unset: every sensor
                 values[n] = []
         values["sensors"] = list(values["sensors"])
+        values["allowed_roots"] = list(values["allowed_roots"])
         return values
 
     @staticmethod
@@ -172,6 +182,8 @@ class ReplayNode(Node):
 
     def _load(self) -> None:
         p = self._parameters_now()
+        if p["recording"]:
+            check_inside_roots(p["recording"], p["allowed_roots"], "recording")
         path = p["recording"] or str(bundled_sample("bag"))
         rec = read_recording(path, p["units"] or None, lenient=p["lenient"])
         for reason, count in rec.skipped_rows.items():
@@ -260,6 +272,8 @@ class ReplayNode(Node):
             self._anchor_row = 0
 
     def _publish_row(self) -> None:
+        if not self.context.ok():  # SIGINT/SIGTERM shut the context down: stop quietly
+            return
         i = self._row
         stamp_ns = int(self._stamps_ns[i]) + self._shift_ns + self._pass * self._pass_ns
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
