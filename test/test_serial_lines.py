@@ -71,6 +71,11 @@ def test_no_time_field_and_other_separators():
         (b"1000,0.1,16.5,0.3", OUT_OF_RANGE),
         (b"1000,0.1,nan,0.3", OUT_OF_RANGE),
         (b"1000,inf,0.1,0.3", OUT_OF_RANGE),
+        (b"1000,1_0,0.1,0.3", GARBLED),  # Python's float() reads 10
+        (b"1000,-0.,0.1,0.3", GARBLED),
+        (b"1000,0.1,1.,0.3", GARBLED),
+        (b"1_000,0.1,0.2,0.3", GARBLED),
+        (b"1000,0x1p3,0.1,0.3", GARBLED),
     ],
 )
 def test_fault_classes(line, kind):

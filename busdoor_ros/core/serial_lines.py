@@ -35,6 +35,11 @@ TIME_BACKWARD = "time_backward"  # device time not increasing (duplicate, out of
 TIME_JUMP = "time_jump"  # device time ahead of the stream and of the arrival times (a glitch)
 FAULTS = (TORN, GARBLED, PARTIAL, FIELD_COUNT, OUT_OF_RANGE, TIME_BACKWARD, TIME_JUMP)
 
+# A number as a data logger prints it; not Python's float() grammar, which also takes '1_0'
+# (= 10), '-0.', '1.', ' 1', '0x..' is refused there anyway. nan/inf are numbers here and
+# become OUT_OF_RANGE faults.
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)",
+                     re.IGNORECASE)  # fmt: skip
 _SPLIT = re.compile(r"\s*[,;\t]\s*|\s+")
 _GLUED = re.compile(r"^[+-]?\d*\.\d*\.|\d[+-]\d|^[+-]?\d*\.?\d+[eE][+-]?\d+\.")
 
@@ -131,9 +136,9 @@ class LineParser:
         cells = [c for c in _SPLIT.split(line) if c]
         if cells[0][0].isalpha() and not any(map(_is_float, cells)):
             return None  # a header row such as 'time [s],portal_x [g],...'
-        try:
+        if all(map(_is_float, cells)):
             values = [float(c) for c in cells]
-        except ValueError:
+        else:
             bad = next(c for c in cells if not _is_float(c))
             kind = TORN if _GLUED.search(bad) else GARBLED
             return Fault(kind, f"field {bad!r} is not a number in {line[:60]!r}")
@@ -154,11 +159,7 @@ class LineParser:
 
 
 def _is_float(cell: str) -> bool:
-    try:
-        float(cell)
-    except ValueError:
-        return False
-    return True
+    return _NUMBER.fullmatch(cell) is not None
 
 
 def _check_sum(line: str) -> tuple[str, Fault | None]:
