@@ -18,9 +18,16 @@ COMMAND_MODULE = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad options are one line naming the option (exit 2), not a usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser with every subcommand, or with only `command`'s module when it is known."""
-    parser = argparse.ArgumentParser(prog="busdoor", description=__doc__)
+    parser = _Parser(prog="busdoor", description=__doc__)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     module = COMMAND_MODULE.get(command or "")
     for name in (module,) if module else SUBCOMMAND_MODULES:
@@ -35,15 +42,24 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from busdoor_ros.cli.options import check_io
+
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv[0] if argv else None).parse_args(argv)
     try:
+        args = build_parser(argv[0] if argv else None).parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line already printed)
+        return int(exc.code or 0)
+    try:
+        check_io(args)
         return int(args.run(args) or 0)
     except BusdoorError as exc:
         print(f"busdoor {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except PermissionError as exc:  # a folder or file the user may not read or write
+        print(f"busdoor {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

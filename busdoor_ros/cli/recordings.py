@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from busdoor_ros.core.bags import STORAGES, parse_sensor_map, read_bag, write_bag
+from busdoor_ros.cli.options import add_source_maps, source_maps
+from busdoor_ros.core.bags import STORAGES, read_bag, write_bag
 from busdoor_ros.core.recording import Recording, read_csv, write_csv
 
 
@@ -24,7 +25,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--lenient", action="store_true", help="skip bad rows instead of failing; report counts"
     )
-    p.set_defaults(run=csv2bag)
+    p.set_defaults(run=csv2bag, inputs=("csv",), outputs=("bag",), positional=("csv", "bag"))
 
     p = subparsers.add_parser(
         "bag2csv",
@@ -38,26 +39,7 @@ def register(subparsers) -> None:
         "--units", default="g", help="units of the CSV written: 'g' (default, the thesis') or m/s^2"
     )
     add_source_maps(p)
-    p.set_defaults(run=bag2csv)
-
-
-def add_source_maps(parser) -> None:
-    """--topics and --axes: read bags of other drivers and sensors mounted another way."""
-    parser.add_argument(
-        "--topics", metavar="MAP", default="",
-        help="bag topics per sensor, e.g. portal=/imu_front/data,left=/door_l/imu,right=/door_r/imu"
-        " (default: /busdoor/<sensor>/imu)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--axes", metavar="MAP", default="",
-        help="the sensor axis along the door normal, with sign, e.g. left=-x,right=z (default y)",
-    )  # fmt: skip
-
-
-def source_maps(args) -> tuple[dict | None, dict | None]:
-    """(topics, axes) of add_source_maps' options, None where not given."""
-    topics = parse_sensor_map(args.topics, "--topics") or None
-    return topics, parse_sensor_map(args.axes, "--axes") or None
+    p.set_defaults(run=bag2csv, inputs=("bag",), outputs=("csv",), positional=("csv", "bag"))
 
 
 def csv2bag(args) -> int:

@@ -119,7 +119,7 @@ def read_recording(
                 f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
                 f"units {units!r} only applies to CSV input"
             )
-        rec = read_bag(path, topics)
+        rec = read_bag(path, topics, lenient)
     return rec.with_axes(axes) if axes else rec
 
 
@@ -137,19 +137,27 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
 def write_imu_streams(streams: dict[str, tuple], path: str | Path, storage: str = "mcap") -> None:
     """sensor -> (stamps_ns (n,), accel_ms2 (n, 3)), each sensor on its own clock, as a new
     rosbag2 directory: one Imu topic per sensor, messages in stamp order as a recorder of
-    several drivers writes them (stamp = log time)."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    several drivers writes them (stamp = log time). A complete bag or none."""
+    from busdoor_ros.core.outputs import atomic_output
 
     path = Path(path)
     if storage not in STORAGES:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
     if path.exists():
         raise BagError(f"{path}: exists already, not overwriting")
+    if any(np.asarray(st).size and np.min(st) < 0 for st, _ in streams.values()):
+        raise BagError(f"{path}: stamps must be >= 0")
+    with atomic_output(path, directory=True) as tmp:
+        _write_streams_to(streams, tmp, storage)
+        _rename_storage(tmp, path)
+
+
+def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str) -> None:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
     sensors = list(streams)
     stamps = [np.asarray(streams[s][0], dtype=np.int64) for s in sensors]
-    if any(st.size and st.min() < 0 for st in stamps):
-        raise BagError(f"{path}: stamps must be >= 0")
     store = get_typestore(Stores.ROS2_JAZZY)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
@@ -166,6 +174,16 @@ def write_imu_streams(streams: dict[str, tuple], path: str | Path, storage: str 
         for k, i in zip(which[order].tolist(), row[order].tolist(), strict=True):
             stamp = int(stamps[k][i])
             writer.write(conns[k], stamp, serializers[k](stamp, values[k][i]))
+
+
+def _rename_storage(tmp: Path, final: Path) -> None:
+    """rosbags names the storage file after its folder: give it the final folder's name."""
+    for storage_file in tmp.iterdir():
+        if storage_file.name.startswith(tmp.name + "."):
+            target = tmp / (final.name + storage_file.name[len(tmp.name) :])
+            storage_file.rename(target)
+    meta = tmp / "metadata.yaml"
+    meta.write_text(meta.read_text().replace(tmp.name + ".", final.name + "."))
 
 
 def _imu_serializer(store, frame: str):
@@ -200,9 +218,14 @@ def _imu_serializer(store, frame: str):
 # ---------------------------------------------------------------- reading
 
 
-def read_bag(path: str | Path, topics: dict[str, str] | None = None) -> Recording:
+def read_bag(
+    path: str | Path, topics: dict[str, str] | None = None, lenient: bool = False
+) -> Recording:
     """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2, or
-    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid."""
+    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid.
+
+    Checked (check_bag_samples): values finite and physical, a plausible rate, no gap; lenient
+    keeps the longest gap-free stretch and counts the rest instead of refusing."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -215,12 +238,64 @@ def read_bag(path: str | Path, topics: dict[str, str] | None = None) -> Recordin
         streams = _read_imu_streams(path, where)
     except BagError:
         raise
+    except PermissionError as exc:
+        raise BagError(f"{exc.filename or path}: permission denied") from None
     except Exception as exc:  # rosbags, sqlite3, zstd, struct: damaged files fail in many ways
         topic = f", topic {where[-1]}" if where else ""
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return _align(path, streams, topics)
+    return check_bag_samples(_align(path, streams, topics), lenient)
+
+
+MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
+RATE_RANGE_HZ = (0.5, 50_000.0)  # accelerometer rates; outside: stamps in the wrong unit
+GAP_STEPS = 2.0  # a step longer than this many median steps is a gap
+
+
+def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
+    """Refuse what would be silently wrong downstream, naming sensor, axis, sample and time."""
+    where = rec.source
+    for sensor, values in rec.accel.items():
+        bad = ~np.isfinite(values) | (np.abs(values) > MAX_ACCEL_MS2)
+        if bad.any():
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            t_s, value = float(rec.time_s[i]), float(values[i, j])
+            raise BagError(
+                f"{where}: topic {imu_topic(sensor)}, message {i + 1} (t = {t_s!r} s), "
+                f"linear_acceleration.{'xyz'[j]} = {value!r}: not a finite acceleration "
+                f"within +-{MAX_ACCEL_MS2:g} m/s^2 ({int(bad.any(axis=1).sum())} such message(s))"
+            )
+    steps = np.diff(rec.time_s)
+    median = float(np.median(steps))
+    rate_hz = 1.0 / median
+    if not RATE_RANGE_HZ[0] <= rate_hz <= RATE_RANGE_HZ[1]:
+        raise BagError(
+            f"{where}: header stamps {median * 1e9:.6g} ns apart (rate {rate_hz:.6g} Hz), outside "
+            f"{RATE_RANGE_HZ[0]:g}-{RATE_RANGE_HZ[1]:g} Hz: stamps in the wrong unit "
+            "(microseconds written as nanoseconds?)"
+        )
+    gaps = np.flatnonzero(steps > GAP_STEPS * median)
+    if gaps.size == 0:
+        return rec
+    if not lenient:
+        i = int(gaps[0])
+        t_s = float(rec.time_s[i])
+        raise BagError(
+            f"{where}: {gaps.size} gap(s) in the data; the first, {steps[i]:.6g} s, after "
+            f"message {i + 1} at t = {t_s!r} s (rate {rate_hz:.6g} Hz); split the bag "
+            "there, or --lenient keeps the longest stretch without a gap"
+        )
+    edges = np.concatenate(([0], gaps + 1, [rec.n_samples]))
+    k = int(np.argmax(np.diff(edges)))
+    lo, hi = int(edges[k]), int(edges[k + 1])
+    out = Recording(rec.time_s[lo:hi], {s: v[lo:hi] for s, v in rec.accel.items()}, rec.units,
+                    rec.source, dict(rec.skipped_rows))  # fmt: skip
+    out.skipped_rows[f"outside the longest stretch without a gap ({gaps.size} gap(s))"] = (
+        rec.n_samples - (hi - lo)
+    )
+    out.alignment = rec.alignment
+    return out
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

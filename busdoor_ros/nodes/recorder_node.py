@@ -13,11 +13,14 @@ import threading
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
 from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, run
@@ -39,6 +42,8 @@ class RecorderNode(Node):
         super().__init__(node_name, **kwargs)
         specs = {
             "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
+            "allowed_roots": (Parameter.Type.STRING_ARRAY, _descriptor(
+                "directory must lie inside one of these (resolved); unset = anywhere")),
             "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),
             "topics": ([imu_topic(s) for s in SENSORS], _descriptor("sensor_msgs/Imu topics")),
             "split_duration_s": (60.0, _descriptor("data seconds per split, 0 = no limit",
@@ -54,8 +59,13 @@ class RecorderNode(Node):
         }  # fmt: skip
         for name, (default, descriptor) in specs.items():
             self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in specs}
+        p = {name: self.get_parameter(name).value for name in specs if name != "allowed_roots"}
         try:
+            roots = list(self.get_parameter("allowed_roots").value)
+        except ParameterUninitializedException:
+            roots = []
+        try:
+            check_inside_roots(p["directory"], roots, "directory")
             self.recorder = BagRecorder(
                 p["directory"],
                 prefix=p["prefix"],
@@ -77,6 +87,7 @@ class RecorderNode(Node):
         self.lock = threading.Lock()  # callbacks may run on a multi-threaded executor
         self.errors = 0
         self.last_error = ""
+        self._lost_reported = 0
         group = MutuallyExclusiveCallbackGroup()
         for topic in p["topics"]:
             self.create_subscription(
@@ -103,6 +114,12 @@ class RecorderNode(Node):
         status = DiagnosticStatus(name=f"{self.get_name()}: bags", hardware_id="recorder")
         if self.errors:
             status.level, status.message = DiagnosticStatus.ERROR, self.last_error
+        elif stats.lost_messages > self._lost_reported:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"disk full: {stats.lost_messages} messages lost so far"
+        elif stats.unsalvaged_splits:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"{stats.unsalvaged_splits} crashed split(s) not salvaged: disk full"
         else:
             status.level, status.message = DiagnosticStatus.OK, f"recording {stats.current}"
         values = {
@@ -112,10 +129,14 @@ class RecorderNode(Node):
             "splits_closed": stats.splits_closed,
             "splits_deleted": stats.splits_deleted,
             "salvaged_messages": stats.salvaged_messages,
+            "lost_messages": stats.lost_messages,
+            "disk_full_events": stats.disk_full_events,
+            "unsalvaged_splits": stats.unsalvaged_splits,
             "errors": self.errors,
             "disk_free_mb": round(free_mb, 1),
         }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self._lost_reported = stats.lost_messages
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -126,7 +147,8 @@ class RecorderNode(Node):
             self.recorder.close()
 
     def destroy_node(self) -> None:
-        self.close()
+        with self.lock:
+            self.recorder.release()  # closes the open split, frees the directory lock
         super().destroy_node()
 
 

@@ -32,6 +32,7 @@ from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.bags import bundled_sample, parse_sensor_map, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recording import stamps_ns
 from busdoor_ros.nodes import common
 
@@ -74,6 +75,13 @@ class ReplayNode(Node):
         self.declare_parameter(
             "recording", "", ParameterDescriptor(
                 description="CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
+                **ro,
+            )
+        )
+        self.declare_parameter(
+            "allowed_roots", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+                description="recording must lie inside one of these folders (resolved); "
+                "unset = anywhere",
                 **ro,
             )
         )
@@ -154,8 +162,8 @@ class ReplayNode(Node):
         )
 
     def _parameters_now(self) -> dict:
-        names = ("recording", "units", "topics", "axes", "lenient", "rate_factor", "stamps",
-                 "loop", "start_s",
+        names = ("recording", "allowed_roots", "units", "topics", "axes", "lenient",
+                 "rate_factor", "stamps", "loop", "start_s",
                  "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
         values = {}
         for n in names:
@@ -164,6 +172,7 @@ class ReplayNode(Node):
             except ParameterUninitializedException:  # 'sensors' left unset: every sensor
                 values[n] = []
         values["sensors"] = list(values["sensors"])
+        values["allowed_roots"] = list(values["allowed_roots"])
         return values
 
     @staticmethod
@@ -188,6 +197,8 @@ class ReplayNode(Node):
 
     def _load(self) -> None:
         p = self._parameters_now()
+        if p["recording"]:
+            check_inside_roots(p["recording"], p["allowed_roots"], "recording")
         path = p["recording"] or str(bundled_sample("bag"))
         topics = parse_sensor_map(p["topics"], "parameter topics") or None
         axes = parse_sensor_map(p["axes"], "parameter axes") or None
@@ -278,6 +289,8 @@ class ReplayNode(Node):
             self._anchor_row = 0
 
     def _publish_row(self) -> None:
+        if not self.context.ok():  # SIGINT/SIGTERM shut the context down: stop quietly
+            return
         i = self._row
         stamp_ns = int(self._stamps_ns[i]) + self._shift_ns + self._pass * self._pass_ns
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)

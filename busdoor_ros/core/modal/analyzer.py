@@ -37,7 +37,8 @@ class StreamCounters:
     missing: int = 0  # samples missing in those gaps
     out_of_order: int = 0  # stamps older than the newest seen (dropped)
     duplicates: int = 0  # stamps equal to the newest seen (dropped)
-    nan: int = 0  # non-finite values (treated as missing)
+    nan: int = 0  # grid slots without a finite value (NaN input, a spike's neighbours)
+    spikes: int = 0  # |a| beyond spike_level_ms2 (treated as missing)
     clipped: int = 0  # |a| at or above the configured full scale
 
 
@@ -173,6 +174,10 @@ class Analyzer:
             if stamps.size == 0:
                 return
         ch.last_raw_ns = int(stamps[-1])
+        spike = np.abs(np.nan_to_num(values)) > self.cfg.spike_level_ms2
+        if spike.any():  # not a measurement: missing like NaN, before it rings in the cubic
+            c.spikes += int(np.count_nonzero(spike))
+            values = np.where(spike, np.nan, values)
         if self._origin_ns is None:
             self._origin_ns = int(stamps[0])
         if ch.resampler is None:

@@ -14,6 +14,7 @@ from busdoor_ros.core.dsp import Spectrum, half_power_band, parabolic_peak, smoo
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.modal.sdof import TWO_PI, transmissibility
+from busdoor_ros.core.recording import G_MS2
 
 # Quality flags, from best to worst. 'suspect': the fitted model fails its goodness-of-fit test
 # on the window, so the estimate and its interval may be biased.
@@ -53,6 +54,11 @@ class AnalyzerConfig:
     # least FLAT_TOP_RUNS separate runs) or |a| at the sensor's full scale when it is known.
     clip_level_ms2: float = 0.0  # the sensor's full scale, m/s^2 (0 = unknown: flat tops only)
     max_clip_fraction: float = 0.001
+    # |a| beyond spike_level_ms2 cannot come from a door accelerometer on a bus (a glitch,
+    # e.g. a 500 g one-sample spike): the sample is treated as missing (counted), so its
+    # broadband energy does not drown the spectrum ("no excitation") or the fit. 16 g: four
+    # times the widest door sensor range we know of, far beyond any door's motion.
+    spike_level_ms2: float = 16.0 * G_MS2
     max_stuck_fraction: float = 0.5  # share of zero sample-to-sample steps of a dead sensor
     min_snr: float = 3.0  # search-band power / noise floor below this: no excitation
     max_zeta: float = 0.3  # fitted damping above this: no resonance (door held?)
@@ -92,6 +98,9 @@ class AnalyzerConfig:
         check(self.decimate >= 1, "decimate", "must be >= 1")
         check(0 <= self.max_gap_fraction < 1, "max_gap_fraction", "must be in [0, 1)")
         check(self.clip_level_ms2 >= 0, "clip_level_ms2", "must be >= 0 (0 = unknown)")
+        check(
+            self.spike_level_ms2 > self.clip_level_ms2, "spike_level_ms2", "must exceed clip level"
+        )
         check(self.input_model in ("continuous", "foh"), "input_model", "continuous or foh")
         check(0 < self.gof_alpha < 1, "gof_alpha", "must be in (0, 1)")
         check(self.gof_min_stat >= 1, "gof_min_stat", "must be >= 1 (its value under the model)")
