@@ -9,10 +9,16 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: demo test bench lint clean
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
+INTERFACES := $(wildcard interfaces/busdoor_interfaces/* interfaces/busdoor_interfaces/msg/*.msg)
+
+# The venv, then busdoor_interfaces built into it with colcon (tools/build_interfaces.py: the
+# rosidl wheels, the two fixes of the pip path and a .pth making it importable), then us.
+$(STAMP): requirements.txt requirements-dev.txt requirements-interfaces.txt setup.py package.xml \
+		tools/build_interfaces.py $(INTERFACES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements-dev.txt
+	$(PY) tools/build_interfaces.py
 	$(PY) -m pip install --quiet --no-deps --editable .
 	touch $@
 
