@@ -7,8 +7,10 @@ topics carry them stamped with the data's time, and they match the simulator's g
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from busdoor_ros.core.bags import read_recording
@@ -26,6 +28,7 @@ def _sample_truth(bundled_sample):
 
 
 def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
+    from busdoor_interfaces.msg import ModalEstimate, Spectrum
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -40,7 +43,10 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
         )
     )
     listener = ros_graph.add(Node("analyzer_listener", context=ctx))
-    got = {"f0": [], "zeta": [], "diag": []}
+    got = {"f0": [], "zeta": [], "diag": [], "estimate": [], "spectra": []}
+    listener.create_subscription(ModalEstimate, "/busdoor/left/estimate", got["estimate"].append,
+                                 100)
+    listener.create_subscription(Spectrum, "/busdoor/left/spectra", got["spectra"].append, 100)
     listener.create_subscription(Vector3Stamped, "/busdoor/left/f0", got["f0"].append, 100)
     listener.create_subscription(Vector3Stamped, "/busdoor/left/zeta", got["zeta"].append, 100)
     from diagnostic_msgs.msg import DiagnosticArray
@@ -82,8 +88,29 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
     for result in node:
         assert all(c.gaps == 0 and c.duplicates == 0 for c in result.counters.values())
 
-    # Published topics: stamped with data time, x = value inside [y, z].
+    # The typed estimate: one per window, stamped with data time; no number without an estimate.
     good = [r for r in node if r.estimates["left"].has_estimate]
+    assert len(got["estimate"]) == len(node)
+    for msg, result in zip(got["estimate"], node, strict=True):
+        est = result.estimates["left"]
+        assert msg.header.stamp.sec == int(result.t_end_s) and msg.header.frame_id == "busdoor_left"
+        assert (msg.sensor, msg.quality, msg.reason) == ("left", est.quality, est.reason)
+        if not est.has_estimate:
+            assert math.isnan(msg.f0_hz) and math.isnan(msg.zeta) and msg.reason
+            continue
+        assert msg.f0_hz_ci95[0] < msg.f0_hz < msg.f0_hz_ci95[1]
+        assert msg.zeta_ci95[0] < msg.zeta < msg.zeta_ci95[1]
+        assert (msg.f0_hz, msg.zeta) == (est.f0_hz, est.zeta)
+        delay = getattr(est, "delay_s", None)  # the analyzer's delay estimate, where it has one
+        assert math.isnan(msg.delay_s) if delay is None else msg.delay_s == delay
+    spectra = got["spectra"][-1]
+    n_bins = len(spectra.freq_hz)
+    assert n_bins > 10 and len(spectra.psd_m2s4_per_hz) == n_bins
+    assert len(spectra.transmissibility_abs) == n_bins
+    peak_hz = spectra.freq_hz[int(np.argmax(spectra.transmissibility_abs))]
+    assert abs(peak_hz - good[-1].estimates["left"].f0_hz) < 0.5  # resonance of the door
+
+    # Deprecated Vector3Stamped topics, kept for one release: x = value inside [y, z].
     assert len(got["f0"]) == len(good) and len(got["zeta"]) == len(good)
     last = got["f0"][-1]
     assert last.header.stamp.sec == int(good[-1].t_end_s) and last.header.frame_id == "busdoor_left"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from busdoor_interfaces.msg import GapDiagnosis
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
@@ -28,7 +29,8 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     seen = []
     listener = ros_graph.add(rclpy_node("listener", ros_graph.context))
     listener.create_subscription(String, "/busdoor/gap/effect", lambda m: seen.append(m.data), 10)
-    values, statuses = [], []
+    values, statuses, typed = [], [], []
+    listener.create_subscription(GapDiagnosis, "/busdoor/gap/diagnosis", typed.append, 10)
     listener.create_subscription(Float64, "/busdoor/gap/value", lambda m: values.append(m.data), 10)
     listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
         st for st in m.status if st.name == "busdoor gap"), 10)
@@ -49,6 +51,14 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     assert {"effect", "gap_before", "gap_after"} <= keys
     assert any(k.startswith("where band") for k in keys)
     assert values[-1] == pytest.approx(diag.gap_before)
+    assert ros_graph.spin_until(lambda: typed, timeout_s=5.0)
+    msg = typed[-1]  # the typed diagnosis: the same numbers, stamped with the node clock
+    assert msg.effect == "tonal_force" and msg.effects[0] == "tonal_force"
+    assert (msg.gap_before, msg.gap_after) == (diag.gap_before, diag.gap_after)
+    assert min(msg.effect_gaps) == msg.effect_gaps[0] < msg.gap_before
+    assert msg.band_hz[0] < 21.0 < msg.band_hz[1]  # the tone at 21 Hz holds most of the gap
+    assert 0.0 < msg.band_share <= 1.0 and msg.header.stamp.sec > 0
+    assert msg.window_s == pytest.approx(16.5, abs=3.5)
     assert "tonal_force" in gap.report()
 
 

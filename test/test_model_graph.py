@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Vector3Stamped
+from busdoor_interfaces.msg import ModalEstimate, ModelInfo
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,6 +32,9 @@ class Listener(Node):
         super().__init__("model_listener", start_parameter_services=False, **kwargs)
         self.imu: list[Imu] = []
         self.modal: list[dict] = []
+        self.info: list[ModelInfo] = []
+        self.create_subscription(ModelInfo, "/busdoor/model/left/info", self.info.append,
+                                 LATCHED_QOS)
         self.create_subscription(Imu, model_imu_topic("left"), self.imu.append, ANALYSIS_QOS)
         self.create_subscription(
             String, MODAL_TOPIC, lambda m: self.modal.append(json.loads(m.data)), LATCHED_QOS
@@ -98,6 +101,16 @@ def test_forced_by_the_thesis_force_and_modal_topic(ros_graph):
     props = modal_properties(build("sdof"))
     assert modal["f0_hz"][0] == pytest.approx(props.f0_hz[0], rel=1e-12)
     assert modal["zeta"][0] == pytest.approx(props.zeta[0], rel=1e-12)
+    # the typed model info: the thesis SDOF, k = m (2 pi f0)^2, zeta = c / (2 sqrt(k m))
+    assert ros_graph.spin_until(lambda: listener.info, timeout_s=5.0)
+    info = listener.info[-1]
+    params = dict(zip(info.param_names, info.param_values, strict=True))
+    assert (info.model, info.mode, info.sensor, info.twin) == ("sdof", "forced", "left", False)
+    assert params == {"m": 80.0, "k": pytest.approx(344531.52, rel=1e-8), "c": 670.0}
+    assert info.f0_hz[0] == pytest.approx(math.sqrt(params["k"] / 80.0) / (2 * math.pi), rel=1e-12)
+    assert info.zeta[0] == pytest.approx(670.0 / (2 * math.sqrt(params["k"] * 80.0)), rel=1e-12)
+    assert info.classical_damping and math.isnan(info.twin_f0_hz)
+    assert info.header.stamp.sec > 0  # the node clock, not 1970
 
 
 def test_parameters_refused_with_reason_and_applied_live(ros_graph):
@@ -156,19 +169,19 @@ def test_digital_twin_follows_the_analyzer(ros_graph):
     listener = ros_graph.add(Listener(context=ros_graph.context))
     node = model_node(ros_graph, base_topic=imu_topic("portal"), follow_analyzer=True)
     talker = ros_graph.add(Node("fake_analyzer", context=ros_graph.context))
-    pubs = {
-        w: talker.create_publisher(Vector3Stamped, f"/busdoor/left/{w}", 10) for w in ("f0", "zeta")
-    }
-    assert ros_graph.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 5.0)
-    for what, value in (("f0", 9.8), ("zeta", 0.05)):
-        msg = Vector3Stamped()
-        msg.vector.x = value
-        pubs[what].publish(msg)
+    pub = talker.create_publisher(ModalEstimate, "/busdoor/left/estimate", 10)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    pub.publish(ModalEstimate(f0_hz=math.nan, zeta=math.nan, reason="warming up"))  # ignored
+    pub.publish(ModalEstimate(f0_hz=9.8, zeta=0.05, quality="good"))
     assert ros_graph.spin_until(lambda: listener.modal and listener.modal[-1]["twin"], 5.0)
     modal = listener.modal[-1]
     assert modal["f0_hz"][0] == pytest.approx(9.8, rel=1e-12)
     assert modal["zeta"][0] == pytest.approx(0.05, rel=1e-12)
     assert node._model.params["m"] == 80.0
+    assert ros_graph.spin_until(lambda: listener.info and listener.info[-1].twin, 5.0)
+    info = listener.info[-1]
+    assert (info.twin_f0_hz, info.twin_zeta) == (9.8, 0.05)
+    assert info.f0_hz[0] == pytest.approx(9.8, rel=1e-12)
 
 
 @pytest.mark.parametrize("kind,coord", [("2dof", "2"), ("2d", "y"), ("2d2dof", "1y")])

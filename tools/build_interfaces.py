@@ -53,7 +53,8 @@ def fix_exported_includes(prefix: Path) -> list[Path]:
 
 
 def site_packages(install: Path) -> Path:
-    return install / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    version = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    return install / "lib" / version / "site-packages"
 
 
 def pth_text(install: Path) -> str:

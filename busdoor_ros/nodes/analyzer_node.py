@@ -3,6 +3,10 @@
 Subscribes /busdoor/<sensor>/imu (sensor_msgs/Imu, m/s^2) and feeds busdoor_ros.core.modal's
 Analyzer, the same object `busdoor analyze` uses. Per door sensor it publishes, stamped with the
 window's end in data time:
+  /busdoor/<door>/estimate    busdoor_interfaces/ModalEstimate  f0, zeta, delay, excitation with
+                              their 95 % intervals, quality and reason (NaN where none)
+  /busdoor/<door>/spectra     busdoor_interfaces/Spectrum  freq [Hz], PSD, |transmissibility|
+and, deprecated (kept for one release):
   /busdoor/<door>/f0          geometry_msgs/Vector3Stamped  x = f0 [Hz], y/z = 95 % interval
   /busdoor/<door>/zeta        geometry_msgs/Vector3Stamped  x = damping ratio [-], y/z = 95 %
   /busdoor/<door>/excitation  geometry_msgs/Vector3Stamped  x = excitation [Hz], y/z = -3 dB band
@@ -19,6 +23,7 @@ import collections
 import time
 
 import numpy as np
+from busdoor_interfaces.msg import ModalEstimate, Spectrum
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
@@ -40,7 +45,7 @@ from busdoor_ros.core.modal import (
     summary_table,
 )
 from busdoor_ros.core.modal.window import FAULT
-from busdoor_ros.nodes import common
+from busdoor_ros.nodes import common, estimates
 
 BATCH_SAMPLES = 64  # messages per sensor handed to the core at once (results do not depend on it)
 LEVELS = {
@@ -125,7 +130,11 @@ class AnalyzerNode(Node):
                 ),
                 "spectrum": self.create_publisher(
                     Float64MultiArray, f"/busdoor/{door}/spectrum", 10
+                ),  # f0 .. spectrum: deprecated, dropped in the next release (docs/analyzer.md)
+                "estimate": self.create_publisher(
+                    ModalEstimate, common.topic(door, "estimate"), 10
                 ),
+                "spectra": self.create_publisher(Spectrum, common.topic(door, "spectra"), 10),
             }
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for sensor in self.cfg.sensors:
@@ -249,6 +258,8 @@ class AnalyzerNode(Node):
                 )
             if est.spectrum is not None:
                 pubs["spectrum"].publish(_spectrum(est.spectrum))
+                pubs["spectra"].publish(estimates.spectrum(stamp, frame, door, est.spectrum))
+            pubs["estimate"].publish(estimates.modal_estimate(stamp, frame, est))
             level = diagnostic_level(est, baseline, band_rel)
             if level == "WARN" and est.has_estimate:
                 text = f"f0 {est.f0_hz:.3f} Hz outside {baseline:g} Hz +- {100 * band_rel:g} %"

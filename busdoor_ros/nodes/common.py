@@ -42,6 +42,11 @@ def model_imu_topic(sensor: str) -> str:
     return f"/busdoor/model/{sensor}/imu"
 
 
+def topic(*parts: str) -> str:
+    """The name of a busdoor topic: topic('left', 'estimate') -> /busdoor/left/estimate."""
+    return "/busdoor/" + "/".join(parts)
+
+
 def time_from_ns(stamp_ns: int) -> Time:
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)

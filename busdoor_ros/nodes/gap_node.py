@@ -6,6 +6,9 @@ the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker 
 RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
 thread, so the subscriptions never stall. Publishes
 
+  /busdoor/gap/diagnosis  busdoor_interfaces/GapDiagnosis  stamped: verdict, effect, every
+                          candidate's gap, gaps before / after, floor, unexplained share, band
+and, deprecated (kept for one release):
   /busdoor/gap/value      std_msgs/Float64          held-out gap of the baseline (0 = perfect)
   /busdoor/gap/after      std_msgs/Float64          ... with the best-ranked effect added
   /busdoor/gap/effect     std_msgs/String           the chosen effect name ('none' if none)
@@ -25,6 +28,7 @@ from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from busdoor_interfaces.msg import GapDiagnosis
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
@@ -40,7 +44,7 @@ from std_msgs.msg import Float64, String
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
-from busdoor_ros.nodes import common
+from busdoor_ros.nodes import common, estimates
 
 HARDWARE_ID = "busdoor_gap"
 
@@ -91,6 +95,10 @@ class GapNode(Node):
         for s in self.sensors:
             self.create_subscription(Imu, common.imu_topic(s),
                                      lambda msg, s=s: self._on_imu(s, msg), common.ANALYSIS_QOS)
+        self._pub_diagnosis = self.create_publisher(
+            GapDiagnosis, common.topic("gap", "diagnosis"), 10
+        )
+        # value .. band: deprecated, dropped in the next release (docs/gap.md)
         self._pub_value = self.create_publisher(Float64, "/busdoor/gap/value", 10)
         self._pub_after = self.create_publisher(Float64, "/busdoor/gap/after", 10)
         self._pub_effect = self.create_publisher(String, "/busdoor/gap/effect", 10)
@@ -211,6 +219,9 @@ class GapNode(Node):
         else:
             self.last, self.error = diag, None
             self.runs += 1
+            self._pub_diagnosis.publish(estimates.gap_diagnosis(
+                self.get_clock().now().to_msg(), common.frame_id("portal"), diag
+            ))
             self._pub_value.publish(Float64(data=float(diag.gap_before)))
             self._pub_after.publish(Float64(data=float(diag.gap_after)))
             self._pub_effect.publish(String(data=diag.effect))

@@ -5,9 +5,10 @@ Forced mode (base_topic ''): a timer at fs_hz drives the model with the force F 
 portal sample's y acceleration drives the model, and the answer carries the input's stamp.
 Either way the predicted absolute door acceleration goes out as sensor_msgs/Imu on
 /busdoor/model/<output_sensor>/imu (y = the model's output coordinate, x = z = 0), and the
-modal properties as JSON on /busdoor/model/modal (std_msgs/String, transient_local).
-With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta
-(/busdoor/<analyzer_sensor>/f0 and /zeta, geometry_msgs/Vector3Stamped, x = value).
+modal properties on /busdoor/model/<output_sensor>/info (busdoor_interfaces/ModelInfo,
+transient_local; the JSON on /busdoor/model/modal, std_msgs/String, is deprecated and kept for
+one release). With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta
+(/busdoor/<analyzer_sensor>/estimate, busdoor_interfaces/ModalEstimate; NaN is ignored).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import math
 import struct
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped
+from busdoor_interfaces.msg import ModalEstimate, ModelInfo
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
@@ -49,7 +50,9 @@ from busdoor_ros.nodes.common import (
     make_imu,
     model_imu_topic,
     run,
+    topic,
 )
+from busdoor_ros.nodes.estimates import model_info
 
 MODAL_TOPIC = "/busdoor/model/modal"
 _STAMP, _Y = struct.Struct("<iI"), struct.Struct("<d")
@@ -194,13 +197,17 @@ class ModelNode(Node):
         if sensor not in SENSORS:
             raise ParameterError(f"model_node: output_sensor {sensor!r} not one of {SENSORS}")
         self.frame = frame_id(sensor)
+        self.sensor = sensor
         # The prediction goes out as CDR bytes patched in place (stamp, y): per sample a few us
         # instead of building and serializing an Imu (rclpy's publish takes serialized bytes).
         self._cdr = bytearray(serialize_message(make_imu(0, (0.0, 0.0, 0.0), self.frame)))
         n_frame = struct.unpack_from("<I", self._cdr, 12)[0]
         self._y_offset = 4 + ((12 + n_frame + 7) & ~7) + 200 + 8  # linear_acceleration.y
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
-        self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)
+        self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)  # deprecated
+        self.info_pub = self.create_publisher(
+            ModelInfo, topic("model", sensor, "info"), LATCHED_QOS
+        )
         self._rebuild(reset=True)
 
         base_topic = self.get_parameter("base_topic").value
@@ -214,14 +221,10 @@ class ModelNode(Node):
                 f"{kind} model forced ({self._forcing().kind}) at {self.fs_hz} Hz"
             )
         analyzer = self.get_parameter("analyzer_sensor").value
-        # analyzer_node publishes /busdoor/<door>/f0 and /zeta, x = value (docs/analyzer.md)
-        for topic, what in (("f0", "f0_hz"), ("zeta", "zeta")):
-            self.create_subscription(
-                Vector3Stamped,
-                f"/busdoor/{analyzer}/{topic}",
-                lambda msg, what=what: self._on_analyzer(what, msg.vector.x),
-                ANALYSIS_QOS,
-            )
+        # analyzer_node's typed estimate of that door (NaN when it has none)
+        self.create_subscription(
+            ModalEstimate, topic(analyzer, "estimate"), self._on_estimate, ANALYSIS_QOS
+        )
 
     # ------------------------------------------------------------ parameters -> model
 
@@ -347,8 +350,17 @@ class ModelNode(Node):
             **modal_properties(self._model).as_dict(),
         }
         self.modal_pub.publish(String(data=json.dumps(info)))
+        stamp = self.get_clock().now().to_msg()
+        self.info_pub.publish(model_info(
+            stamp, self.sensor, self._model, modal_properties(self._model), info["mode"], self._twin
+        ))
 
     # ------------------------------------------------------------ digital twin
+
+    def _on_estimate(self, msg: ModalEstimate) -> None:
+        if math.isfinite(msg.f0_hz) and math.isfinite(msg.zeta):
+            self._on_analyzer("f0_hz", msg.f0_hz)
+            self._on_analyzer("zeta", msg.zeta)
 
     def _on_analyzer(self, what: str, value: float) -> None:
         if not math.isfinite(value) or value <= 0 and what == "f0_hz":

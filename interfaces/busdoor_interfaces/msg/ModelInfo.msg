@@ -1,6 +1,7 @@
-# Modal properties of the model a model_node simulates (model_node, model/info, latched).
+# Modal properties of the model a model_node simulates (model_node, model/<sensor>/info, latched).
 
 std_msgs/Header header         # stamp: the node clock when the model was (re)built
+string sensor                  # the door sensor whose response the model predicts
 string model                   # sdof | 2dof | 2d | 2d2dof | matrix
 string mode                    # base (base-excited by an Imu topic) | forced
 string[] param_names           # physical parameters, e.g. m, k, c
