@@ -23,11 +23,16 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json")
+                                           + glob("config/*.xml"))),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}", ["LICENSE"]),
     ]
     + [(f"share/{PACKAGE}/{folder}", files) for folder, files in bundled_files("bags")],
     # ROS dependencies live in package.xml (apt/rosdep) or requirements.txt (PyPI).
     install_requires=["setuptools"],
+    # colcon test runs pytest only when the package asks for it here (else: 0 tests, success)
+    extras_require={"test": ["pytest"]},
     zip_safe=True,
     maintainer="busdoor_ros developers",
     maintainer_email="busdoor@example.com",

@@ -41,14 +41,14 @@ def rss_mb() -> float:
 
 def params_file(path: Path, csv: Path, bags: Path) -> None:
     path.write_text(f"""
-replay_node:
+/**/replay_node:
   ros__parameters: {{recording: "{csv}", rate_factor: 0.0, wait_for_subscribers_s: 10.0}}
-analyzer_node:
+/**/analyzer_node:
   ros__parameters: {{sensors: [portal, left, right], reference_sensor: portal, window_s: 60.0,
                      hop_s: 5.0}}
-model_node:
+/**/model_node:
   ros__parameters: {{model: sdof, base_topic: /busdoor/portal/imu, output_sensor: left}}
-recorder_node:
+/**/recorder_node:
   ros__parameters: {{directory: "{bags}", split_duration_s: 600.0, reliable: true}}
 """)
 

@@ -12,6 +12,7 @@ section, so the same file serves `ros2 run ... --ros-args --params-file`), plus 
         executor: events             # events | single_threaded | multi_threaded
         threads: 4                   # multi_threaded only: threads (0 = one per CPU)
         exit_when_done: false        # replay source: shut down once the replay has finished
+        namespace: /busdoor          # every node's namespace: topics resolve below it
 
 A node listed but not installed in this build is skipped with a warning. SIGINT and SIGTERM
 shut the executor down; every node is then destroyed in reverse order of creation, which
@@ -22,8 +23,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -46,7 +49,28 @@ DEFAULTS = {
     "executor": "events",
     "threads": 4,
     "exit_when_done": False,
+    "namespace": "/busdoor",
 }
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a plan: its kind (= executable and key of NODE_CLASSES), name, namespace."""
+
+    kind: str
+    name: str
+    namespace: str
+
+
+def node_specs(plan: dict) -> list[NodeSpec]:
+    """The nodes a plan runs, in order of creation: the source(s), then plan['nodes']. Graph
+    builds these in one process, launch/busdoor.launch.py as one process each."""
+    namespace = plan["namespace"]
+    if plan["source"] == "replay":
+        sources = [NodeSpec("replay_node", "replay_node", namespace)]
+    else:
+        sources = [NodeSpec("driver_node", name, namespace) for name in plan["drivers"]]
+    return sources + [NodeSpec(kind, kind, namespace) for kind in plan["nodes"]]
 
 
 def default_config() -> Path:
@@ -68,8 +92,9 @@ def default_config() -> Path:
     raise ParameterError(f"no graph.yaml in {[str(c) for c in candidates]}; pass --config")
 
 
-def load_plan(config: Path, source: str | None = None) -> dict:
-    """The busdoor_graph section of `config`, defaults filled in and checked."""
+def load_plan(config: Path, source: str | None = None, namespace: str | None = None) -> dict:
+    """The busdoor_graph section of `config`, defaults filled in and checked; `source` and
+    `namespace` override the file's."""
     try:
         document = yaml.safe_load(config.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
@@ -81,6 +106,11 @@ def load_plan(config: Path, source: str | None = None) -> dict:
     plan = {**DEFAULTS, **section}
     if source:
         plan["source"] = source
+    if namespace is not None:
+        plan["namespace"] = namespace
+    if not re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+|/", plan["namespace"] or ""):
+        raise ParameterError(f"{config}: {GRAPH_SECTION}.namespace {plan['namespace']!r} is not "
+                             "an absolute ROS namespace such as /busdoor or /bus7")
     if plan["source"] not in ("replay", "driver"):
         raise ParameterError(f"{config}: {GRAPH_SECTION}.source must be replay or driver")
     from busdoor_ros.nodes.common import EXECUTORS
@@ -116,23 +146,21 @@ class Graph:
         self.skipped: list[str] = []
         self.source = None
         try:
-            if plan["source"] == "replay":
-                self.source = self._add("replay_node")
-            else:
-                for name in plan["drivers"]:
-                    self._add("driver_node", node_name=name)
-            for kind in plan["nodes"]:
-                self._add(kind)
+            for spec in node_specs(plan):
+                node = self._add(spec)
+                if spec.kind == "replay_node":
+                    self.source = node
         except BaseException:
             self.close()
             raise
 
-    def _add(self, kind: str, **kwargs):
-        cls = _node_class(kind)
+    def _add(self, spec: NodeSpec):
+        cls = _node_class(spec.kind)
         if cls is None:
-            self.skipped.append(kind)
+            self.skipped.append(spec.kind)
             return None
-        node = cls(context=self.context, **kwargs)
+        names = {"node_name": spec.name} if spec.name != spec.kind else {}
+        node = cls(context=self.context, namespace=spec.namespace, **names)
         self.executor.add_node(node)
         self.nodes.append(node)
         return node

@@ -1,6 +1,6 @@
 # analyzer_node parameters (ros2 run busdoor_ros analyzer_node --ros-args --params-file config/analyzer.yaml)
 # Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, stale_timeout_s change live.
-analyzer_node:
+/**/analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]    # /busdoor/<sensor>/imu
     reference_sensor: portal          # input of the transmissibility fit; '' = output-only

@@ -1,5 +1,5 @@
 # gap_node: the sim-to-real gap on a rolling window (docs/gap.md).
-gap_node:
+/**/gap_node:
   ros__parameters:
     sensors: ["portal", "left", "right"]  # portal first, then the door leaves (read-only)
     window_s: 60.0         # rolling window, s

@@ -12,8 +12,10 @@ busdoor_graph:            # what runs (read by the graph runner only)
                           # | multi_threaded (0.44 x, can stall): bench/bench_soak.py --executor
     threads: 4            # multi_threaded only: threads, 0 = one per CPU
     exit_when_done: false # replay: shut down (recorder flushed) once the replay has finished
+    namespace: /busdoor   # of every node: topics resolve below it (one namespace per bus or
+                          # door pair); `-r __ns:=/bus7` on the command line overrides it
 
-replay_node:
+/**/replay_node:
   ros__parameters:
     recording: ""         # '' = bundled sample; a CSV, rosbag2 dir, .mcap, .db3 or ROS 1 .bag
     rate_factor: 1.0      # x real time; 0 = as fast as the subscribers take it
@@ -22,7 +24,7 @@ replay_node:
 # On the bus: one logger printing `time_s, portal x,y,z, left x,y,z, right x,y,z` in g.
 # One port per sensor instead: drivers: [driver_portal, driver_left, driver_right] and one
 # section each with its own port and sensors: [portal] etc.
-driver_node:
+/**/driver_node:
   ros__parameters:
     port: /dev/busdoor-accel   # the udev symlink (deploy/99-busdoor-serial.rules)
     baud: 115200
@@ -34,7 +36,7 @@ driver_node:
     silence_s: 1.0
     reconnect_s: 0.5
 
-analyzer_node:
+/**/analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]
     reference_sensor: portal
@@ -42,14 +44,14 @@ analyzer_node:
     hop_s: 1.0
     baseline_f0_hz: 10.44
 
-model_node:
+/**/model_node:
   ros__parameters:
     model: sdof
     base_topic: /busdoor/portal/imu
     output_sensor: left
     fs_hz: 256.0
 
-recorder_node:
+/**/recorder_node:
   ros__parameters:
     directory: ~/busdoor_bags   # the service sets /var/lib/busdoor/bags
     topics: [/busdoor/portal/imu, /busdoor/left/imu, /busdoor/right/imu]

@@ -2,7 +2,7 @@
 # Default: the SDOF of ch. 5 (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m) forced by
 # F cos(omega t) with F = 25 N, omega = 10.73 rad/s. Set base_topic to /busdoor/portal/imu to
 # excite it with the measured portal instead (then F/omega/forcing are unused).
-model_node:
+/**/model_node:
   ros__parameters:
     model: sdof            # sdof | 2dof | 2d | 2d2dof | matrix  (read-only: restart to change)
     m: 80.0                # kg

@@ -38,15 +38,15 @@ def test_whole_graph_loses_nothing_and_finds_the_eigenfrequencies(tmp_path):
     write_csv(sim.recording, tmp_path / "drive.csv")
     params = tmp_path / "graph.yaml"
     params.write_text(f"""
-replay_node:
+/**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "drive.csv"}", rate_factor: 0.0}}
-analyzer_node:
+/**/analyzer_node:
   ros__parameters: {{window_s: 30.0, hop_s: 5.0}}
-model_node:
+/**/model_node:
   ros__parameters: {{base_topic: /busdoor/portal/imu, output_sensor: left}}
-gap_node:
+/**/gap_node:
   ros__parameters: {{window_s: 30.0, min_window_s: 30.0}}
-recorder_node:
+/**/recorder_node:
   ros__parameters: {{directory: "{tmp_path / "bags"}", reliable: true}}
 """)
     context = Context()

@@ -214,9 +214,9 @@ def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig, executor)
     config.write_text(f"""
 busdoor_graph:
   ros__parameters: {{source: replay, nodes: [recorder_node], executor: {executor}, threads: 2}}
-replay_node:
+/**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 4.0}}
-recorder_node:
+/**/recorder_node:
   ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true}}
 """)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
