@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import time
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -283,3 +286,62 @@ def test_write_bag_refuses_bad_input(tmp_path):
     early = Recording(np.array([-1.0, 0.0]), {"left": np.zeros((2, 3))}, "g")
     with pytest.raises(BagError, match=">= 0"):
         write_bag(early, tmp_path / "b")
+
+
+# ---------------------------------------------------------------- metadata, start time
+
+
+def _bag_info(bag) -> dict:
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def test_bag_metadata_names_jazzy_and_the_offered_qos(tmp_path):
+    write_bag(small_recording(), tmp_path / "bag")
+    info = _bag_info(tmp_path / "bag")
+    assert info["ros_distro"] == "jazzy"
+    for topic in info["topics_with_message_count"]:
+        (qos,) = topic["topic_metadata"]["offered_qos_profiles"]
+        assert (qos["reliability"], qos["history"], qos["depth"]) == ("reliable", "keep_last",
+                                                                        10000)
+    with AnyReader([tmp_path / "bag"]) as reader:  # and rosbags reads the profiles back
+        for conn in reader.connections:
+            (qos,) = conn.ext.offered_qos_profiles
+            assert qos.reliability.name == "RELIABLE"
+
+
+def test_csv2bag_starts_at_the_csv_modification_time_and_round_trips(tmp_path):
+    src = tmp_path / "thesis.csv"
+    src.write_text(THESIS_CSV)
+    mtime_s = 1_772_366_400  # 2026-03-01T12:00:00Z
+    os.utime(src, (mtime_s, mtime_s))
+    assert busdoor(["csv2bag", str(src), str(tmp_path / "bag")]) == 0
+    info = _bag_info(tmp_path / "bag")
+    assert info["starting_time"]["nanoseconds_since_epoch"] == mtime_s * 10**9
+    back = tmp_path / "back.csv"
+    assert busdoor(["bag2csv", str(tmp_path / "bag"), str(back)]) == 0
+    np.testing.assert_array_equal(read_csv(back).time_s, read_csv(src).time_s)  # exact
+
+
+@pytest.mark.parametrize(("option", "start_ns"), [
+    ("2025-01-02T03:04:05Z", 1_735_787_045 * 10**9),
+    ("2025-01-02T03:04:05", 1_735_787_045 * 10**9),  # no zone: UTC
+    ("1735787045.5", 1_735_787_045_500_000_000),
+    ("keep", None),  # the CSV's own time
+])
+def test_csv2bag_start_time_option(tmp_path, option, start_ns):
+    src = tmp_path / "thesis.csv"
+    src.write_text(THESIS_CSV)
+    assert busdoor(["csv2bag", str(src), str(tmp_path / "bag"), "--start-time", option]) == 0
+    first_ns = stamps_ns(read_csv(src).time_s[:1])[0]
+    expected = first_ns if start_ns is None else start_ns
+    assert _bag_info(tmp_path / "bag")["starting_time"]["nanoseconds_since_epoch"] == expected
+
+
+def test_csv2bag_start_time_now_and_a_bad_value(tmp_path):
+    src = tmp_path / "thesis.csv"
+    src.write_text(THESIS_CSV)
+    before = time.time_ns()
+    assert busdoor(["csv2bag", str(src), str(tmp_path / "bag"), "--start-time", "now"]) == 0
+    start = _bag_info(tmp_path / "bag")["starting_time"]["nanoseconds_since_epoch"]
+    assert before <= start <= time.time_ns()
+    assert busdoor(["csv2bag", str(src), str(tmp_path / "b2"), "--start-time", "soon"]) == 2

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+import yaml
 
 from busdoor_ros.core.bags import _imu_serializer, frame_id, imu_topic, read_recording
 from busdoor_ros.core.errors import ParameterError
@@ -169,6 +170,12 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
     recorder.close()
     splits = _closed(bags)
     assert len(splits) == 3  # 1.2 + 1.2 + 0.6 s
+    for split in splits:  # what ros2 bag play needs to offer the topics again
+        info = yaml.safe_load((split / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert info["ros_distro"] == "jazzy"
+        for topic in info["topics_with_message_count"]:
+            (offered,) = topic["topic_metadata"]["offered_qos_profiles"]  # one publisher: replay
+            assert offered["reliability"] == "reliable"  # replay_node's REPLAY_QOS
     recs = [read_recording(p) for p in splits]
     for s in SENSORS:
         got = np.concatenate([r.accel_ms2(s) for r in recs])

@@ -3,9 +3,16 @@
 from __future__ import annotations
 
 import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
 
+import numpy as np
+
+from busdoor_ros.core.bag_meta import csv_time_origin_ns
 from busdoor_ros.core.bags import STORAGES, read_bag, write_bag
-from busdoor_ros.core.recording import Recording, read_csv, write_csv
+from busdoor_ros.core.errors import RecordingError
+from busdoor_ros.core.recording import Recording, read_csv, stamps_ns, write_csv
 
 
 def register(subparsers) -> None:
@@ -13,7 +20,7 @@ def register(subparsers) -> None:
         "csv2bag",
         help="CSV recording -> rosbag2 of sensor_msgs/Imu (m/s^2), one topic per sensor",
         description="Write /busdoor/<sensor>/imu for every sensor of the CSV; stamps are the "
-        "CSV's time. OUT must not exist.",
+        "CSV's time from --start-time on. OUT must not exist.",
     )
     p.add_argument("csv", metavar="IN.csv")
     p.add_argument("bag", metavar="OUT", help="rosbag2 directory to create")
@@ -23,6 +30,12 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--lenient", action="store_true", help="skip bad rows instead of failing; report counts"
+    )
+    p.add_argument(
+        "--start-time", metavar="T", default=None,
+        help="stamp of the CSV's first row: seconds since the epoch, an ISO 8601 date-time, "
+        "'keep' (the CSV's own time) or 'now'; default: the CSV's modification time (bags "
+        "do not start in 1970). A CSV whose time is already epoch time keeps it.",
     )
     p.set_defaults(run=csv2bag)
 
@@ -43,13 +56,43 @@ def register(subparsers) -> None:
 def csv2bag(args) -> int:
     rec = read_csv(args.csv, args.units, lenient=args.lenient)
     report_skipped(rec)
-    write_bag(rec, args.bag, storage=args.storage)
-    print(f"{args.bag}: {rec.n_samples} samples x {len(rec.sensors)} Imu topics ({args.storage})")
+    origin_ns = start_time_ns(args.start_time, Path(args.csv), float(rec.time_s[0]))
+    write_bag(rec, args.bag, storage=args.storage, time_origin_ns=origin_ns)
+    start = datetime.fromtimestamp((origin_ns + stamps_ns(rec.time_s[:1])[0]) / 1e9, timezone.utc)
+    print(f"{args.bag}: {rec.n_samples} samples x {len(rec.sensors)} Imu topics ({args.storage}),"
+          f" starting {start.isoformat(timespec='seconds')}")
     return 0
 
 
+EPOCH_TIME_S = 1e9  # a CSV whose time starts after 2001-09-09 carries epoch time already
+
+
+def start_time_ns(option: str | None, csv: Path, first_s: float) -> int:
+    """ns added to the CSV's time: see csv2bag --start-time."""
+    if option == "keep" or (option is None and first_s >= EPOCH_TIME_S):
+        return 0
+    if option is None:
+        start_s = csv.stat().st_mtime
+    elif option == "now":
+        start_s = time.time()
+    else:
+        try:
+            start_s = float(option)
+        except ValueError:
+            try:
+                moment = datetime.fromisoformat(option)
+            except ValueError:
+                raise RecordingError(
+                    f"--start-time {option!r}: not seconds, an ISO 8601 time, 'keep' or 'now'"
+                ) from None
+            if moment.tzinfo is None:
+                moment = moment.replace(tzinfo=timezone.utc)
+            start_s = moment.timestamp()
+    return int(round(start_s * 1e9)) - int(stamps_ns(np.array([first_s]))[0])
+
+
 def bag2csv(args) -> int:
-    rec = read_bag(args.bag)
+    rec = read_bag(args.bag, time_origin_ns=csv_time_origin_ns(Path(args.bag)))
     report_skipped(rec)
     write_csv(rec, args.csv, units=args.units)
     print(f"{args.csv}: {rec.n_samples} samples of {', '.join(rec.sensors)} in {args.units}")

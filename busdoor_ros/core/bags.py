@@ -111,17 +111,25 @@ def read_recording(path: str | Path, units: str | None = None, lenient: bool = F
 # ---------------------------------------------------------------- writing
 
 
-def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
-    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
+def write_bag(rec: Recording, path: str | Path, storage: str = "mcap",
+              time_origin_ns: int = 0) -> None:
+    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`.
+
+    Stamps are time_origin_ns + the recording's time (recorded in the metadata, so that
+    read_bag(..., time_origin_ns=csv_time_origin_ns(path)) gives the recording's time back
+    exactly); each topic is offered with replay_node's QoS; ros_distro is jazzy.
+    """
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
+
+    from busdoor_ros.core.bag_meta import REPLAY_QOS, TIME_ORIGIN_KEY, rosbags_qos, stamp_distro
 
     path = Path(path)
     if storage not in STORAGES:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
     if path.exists():
         raise BagError(f"{path}: exists already, not overwriting")
-    stamps = stamps_ns(rec.time_s)
+    stamps = stamps_ns(rec.time_s) + int(time_origin_ns)
     if stamps.size and stamps[0] < 0:
         raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -129,16 +137,21 @@ def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
     if storage == "mcap":  # zstd chunks: the sample shrinks ~5x and every mcap reader takes it
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    if time_origin_ns:
+        writer.set_custom_data(TIME_ORIGIN_KEY, str(int(time_origin_ns)))
     serializers = {s: _imu_serializer(store, frame_id(s)) for s in rec.sensors}
     values = {s: rec.accel_ms2(s) for s in rec.sensors}
+    offered = [rosbags_qos(REPLAY_QOS)]
     with writer:
         conns = {
-            s: writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store)
+            s: writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store,
+                                     offered_qos_profiles=offered)
             for s in rec.sensors
         }
         for i, stamp in enumerate(stamps.tolist()):  # time order, as a recorder writes
             for s in rec.sensors:
                 writer.write(conns[s], stamp, serializers[s](stamp, values[s][i]))
+    stamp_distro(path)
 
 
 def _imu_serializer(store, frame: str):
@@ -173,8 +186,9 @@ def _imu_serializer(store, frame: str):
 # ---------------------------------------------------------------- reading
 
 
-def read_bag(path: str | Path) -> Recording:
-    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2."""
+def read_bag(path: str | Path, time_origin_ns: int = 0) -> Recording:
+    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2;
+    time = stamp - time_origin_ns (in integer ns, so csv2bag's origin comes off exactly)."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -192,7 +206,7 @@ def read_bag(path: str | Path) -> Recording:
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return _align(path, streams)
+    return _align(path, streams, time_origin_ns)
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -257,7 +271,8 @@ def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
     return sec * 1_000_000_000 + nanosec, x, y, z
 
 
-def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Recording:
+def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]],
+           time_origin_ns: int = 0) -> Recording:
     """Keep the stamps every topic has, once each, in time order; count what is dropped."""
     skipped: dict[str, int] = {}
     unique = {}
@@ -287,4 +302,5 @@ def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Rec
     known = [s for s in SENSORS if s in accel_by_sensor]
     order = known + sorted(set(accel_by_sensor) - set(known))
     accel = {s: accel_by_sensor[s] for s in order}
-    return Recording(time_s_from_ns(common), accel, "m/s^2", str(path), skipped)
+    return Recording(time_s_from_ns(common - int(time_origin_ns)), accel, "m/s^2", str(path),
+                     skipped)

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from busdoor_ros.core.bag_meta import rosbags_qos, stamp_distro
 from busdoor_ros.core.errors import BagError, ParameterError
 
 if sys.version_info >= (3, 14):
@@ -81,6 +82,8 @@ class BagRecorder:
         self.split_duration_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
         self.split_size_bytes = None if split_size_mb is None else int(split_size_mb * 1e6)
         self.max_splits, self.max_total_mb = max_splits, max_total_mb
+        # topic -> QoS dicts (core.bag_meta) its publishers offered; written with the topic
+        self.offered_qos: dict[str, list[dict]] = {}
         self.fsync = fsync
         self.stats = RecorderStats()
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -105,8 +108,9 @@ class BagRecorder:
             self._open_split(stamp_ns)
         conn = self._conns.get(topic)
         if conn is None:
+            offered = [rosbags_qos(q) for q in self.offered_qos.get(topic, [])]
             conn = self._conns[topic] = self._writer.add_connection(
-                topic, msgtype, typestore=self._store
+                topic, msgtype, typestore=self._store, offered_qos_profiles=offered
             )
         self._writer.write(conn, stamp_ns, data)
         self._split_bytes += len(data)
@@ -161,6 +165,7 @@ class BagRecorder:
 
     def _finish(self, partial: Path) -> None:
         """Make a written split durable and move it out of .partial/."""
+        stamp_distro(partial)
         if self.fsync:
             for path in partial.iterdir():
                 _fsync_path(path)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import faulthandler
 import struct
 import sys
 
@@ -14,7 +13,6 @@ from rclpy.executors import (
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
@@ -36,6 +34,16 @@ REPLAY_QOS = QoSProfile(
 ANALYSIS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.BEST_EFFORT
 )
+
+
+def qos_dict(profile: QoSProfile) -> dict:
+    """An rclpy QoS profile as core.bag_meta's plain dict (what a bag records as offered)."""
+    return {
+        "reliability": profile.reliability.name.lower(),
+        "durability": profile.durability.name.lower(),
+        "history": profile.history.name.lower(),
+        "depth": int(profile.depth),
+    }
 
 
 def model_imu_topic(sensor: str) -> str:
@@ -114,13 +122,18 @@ def make_executor(kind: str = "events", context=None, threads: int = 0):
 
 
 def _events_executor(context):
-    """rclpy.experimental.EventsExecutor(), whose faulthandler.enable() on sys.stderr fails
-    where that has no file descriptor (captured output, pytest): here on the process's own."""
-    if sys.__stderr__ is not None:
-        faulthandler.enable(file=sys.__stderr__)  # a crash in C++ still shows a Python trace
-    executor = rclpy_implementation.EventsExecutor(context)
-    context.on_shutdown(executor.wake)
-    return executor
+    """rclpy.experimental.EventsExecutor, whose faulthandler.enable() writes to sys.stderr and
+    fails where that has no file descriptor (captured output, pytest): the process's own
+    stderr stands in for the call, so a crash in C++ still shows a Python trace there."""
+    from rclpy.experimental import EventsExecutor
+
+    captured = sys.stderr
+    try:
+        if sys.__stderr__ is not None:
+            sys.stderr = sys.__stderr__
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = captured
 
 
 def run(node_class, args=None) -> None:

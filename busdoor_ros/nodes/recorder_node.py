@@ -20,7 +20,7 @@ from sensor_msgs.msg import Imu
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, run
+from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, qos_dict, run
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 
@@ -79,8 +79,9 @@ class RecorderNode(Node):
         self.last_error = ""
         group = MutuallyExclusiveCallbackGroup()
         for topic in p["topics"]:
+            resolved = self.resolve_topic_name(topic)  # the bag names topics absolutely
             self.create_subscription(
-                Imu, topic, self._writer_for(topic), qos, raw=True, callback_group=group
+                Imu, resolved, self._writer_for(resolved), qos, raw=True, callback_group=group
             )
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
@@ -88,6 +89,11 @@ class RecorderNode(Node):
     def _writer_for(self, topic: str):
         def write(data: bytes) -> None:
             try:
+                if topic not in self.recorder.offered_qos:  # rosbag2 keeps what was offered
+                    self.recorder.offered_qos[topic] = [
+                        qos_dict(info.qos_profile)
+                        for info in self.get_publishers_info_by_topic(topic)
+                    ]
                 with self.lock:
                     self.recorder.write(topic, IMU_MSGTYPE, header_stamp_ns(data), data)
             except Exception as exc:  # a full disk must not take the graph down
