@@ -47,14 +47,14 @@ busdoor_graph:            # what runs (read by the graph runner only)
 /**/model_node:
   ros__parameters:
     model: sdof
-    base_topic: /busdoor/portal/imu
+    base_topic: portal/imu      # relative: the portal of this namespace (bus)
     output_sensor: left
     fs_hz: 256.0
 
 /**/recorder_node:
   ros__parameters:
     directory: ~/busdoor_bags   # the service sets /var/lib/busdoor/bags
-    topics: [/busdoor/portal/imu, /busdoor/left/imu, /busdoor/right/imu]
+    topics: [portal/imu, left/imu, right/imu]  # relative; the bags name them absolutely
     split_duration_s: 600.0     # 10 min of data per split
     split_size_mb: 0.0          # 0 = no size limit
     max_splits: 0

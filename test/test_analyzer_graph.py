@@ -208,7 +208,7 @@ def test_config_file_loads_into_the_node(ros_graph):
     from busdoor_ros.nodes.analyzer_node import PARAMETERS, AnalyzerNode
 
     path = REPO / "config" / "analyzer.yaml"
-    params = parameter_dict_from_yaml_file(str(path), target_nodes=["analyzer_node"])
+    params = parameter_dict_from_yaml_file(str(path), target_nodes=["/**/analyzer_node"])
     assert set(params) == set(PARAMETERS)  # every parameter documented in the file
     overrides = [Parameter.from_parameter_msg(p) for p in params.values()]
     node = ros_graph.add(AnalyzerNode(context=ros_graph.context, parameter_overrides=overrides))

@@ -26,6 +26,7 @@ from sensor_msgs.msg import Imu
 from busdoor_ros.core.recording import G_MS2
 from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
+    NAMESPACE,
     frame_id,
     imu_accel,
     imu_topic,
@@ -136,7 +137,7 @@ class PtyLogger(threading.Thread):
 
 class Listener(Node):
     def __init__(self, sensor: str, **kwargs) -> None:
-        super().__init__("listener", **kwargs)
+        super().__init__("listener", namespace=NAMESPACE, **kwargs)
         self.samples: list[tuple[int, tuple, str]] = []
         self.diagnostics: list[dict] = []
         self.create_subscription(Imu, imu_topic(sensor), self._on_imu, ANALYSIS_QOS)

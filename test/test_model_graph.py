@@ -20,7 +20,13 @@ from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models import build, modal_properties, simulate
 from busdoor_ros.core.models.closed_forms import Forcing
 from busdoor_ros.core.recording import read_csv, stamps_ns
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, model_imu_topic, ns_from_time
+from busdoor_ros.nodes.common import (
+    ANALYSIS_QOS,
+    NAMESPACE,
+    imu_topic,
+    model_imu_topic,
+    ns_from_time,
+)
 from busdoor_ros.nodes.model_node import LATCHED_QOS, MODAL_TOPIC, ModelNode
 from busdoor_ros.nodes.replay_node import ReplayNode
 
@@ -29,7 +35,8 @@ STOP_S = 3.0  # 768 portal samples: enough for the door's transient, quick on 2 
 
 class Listener(Node):
     def __init__(self, **kwargs) -> None:
-        super().__init__("model_listener", start_parameter_services=False, **kwargs)
+        super().__init__("model_listener", start_parameter_services=False, namespace=NAMESPACE,
+                         **kwargs)
         self.imu: list[Imu] = []
         self.modal: list[dict] = []
         self.info: list[ModelInfo] = []
@@ -168,7 +175,7 @@ def test_bad_start_parameters_are_refused(ros_graph):
 def test_digital_twin_follows_the_analyzer(ros_graph):
     listener = ros_graph.add(Listener(context=ros_graph.context))
     node = model_node(ros_graph, base_topic=imu_topic("portal"), follow_analyzer=True)
-    talker = ros_graph.add(Node("fake_analyzer", context=ros_graph.context))
+    talker = ros_graph.add(Node("fake_analyzer", context=ros_graph.context))  # root namespace
     pub = talker.create_publisher(ModalEstimate, "/busdoor/left/estimate", 10)
     assert ros_graph.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
     pub.publish(ModalEstimate(f0_hz=math.nan, zeta=math.nan, reason="warming up"))  # ignored

@@ -13,7 +13,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.recording import SENSORS, read_csv, stamps_ns
-from busdoor_ros.nodes.common import imu_topic, ns_from_time
+from busdoor_ros.nodes.common import NAMESPACE, imu_topic, ns_from_time
 from busdoor_ros.nodes.replay_node import ReplayNode
 
 
@@ -22,7 +22,7 @@ class Listener(Node):
 
     def __init__(self, sensors=SENSORS, **kwargs) -> None:
         kwargs.setdefault("start_parameter_services", False)  # fewer waitables per turn
-        super().__init__("listener", **kwargs)
+        super().__init__("listener", namespace=NAMESPACE, **kwargs)
         self.got = {s: [] for s in sensors}
         self.diagnostics: list[DiagnosticArray] = []
         for s in sensors:
@@ -69,7 +69,7 @@ def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
     ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=5)
     ros_graph.spin_for(0.1)  # nothing extra arrives afterwards
     assert node.error is None
-    assert node.counts == {imu_topic(s): expected.n_samples for s in SENSORS}
+    assert node.counts == {f"/busdoor/{s}/imu": expected.n_samples for s in SENSORS}
     assert_exact(listener, expected)
     status = listener.diagnostics[-1].status[0]
     assert status.level == DiagnosticStatus.OK
@@ -100,7 +100,7 @@ def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
     )
     n = rec.n_samples
     assert ros_graph.spin_until(lambda: len(listener.got["left"]) >= 3 * n, timeout_s=10)
-    assert not node.done and list(node.counts) == [imu_topic("left")]
+    assert not node.done and list(node.counts) == ["/busdoor/left/imu"]
     stamps = listener.stamps("left")[: 3 * n]
     assert np.all(np.diff(stamps) > 0)  # each pass continues after the last one
     own = stamps_ns(rec.time_s)
@@ -175,7 +175,8 @@ def test_demo_prints_what_arrived_per_topic(tmp_path, bundled_sample, capsys):
     assert busdoor(["demo", "--recording", str(short)]) == 0
     out = capsys.readouterr().out
     for s in SENSORS:
-        row = next(line.split() for line in out.splitlines() if line.startswith(imu_topic(s)))
+        topic = f"/busdoor/{s}/imu"
+        row = next(line.split() for line in out.splitlines() if line.startswith(topic))
         assert int(row[1]) == rec.n_samples
         assert float(row[2]) == pytest.approx(rec.fs_hz)
         assert float(row[3]) == pytest.approx(np.sqrt(np.mean(rec.axis_ms2(s, "y") ** 2)), abs=1e-4)

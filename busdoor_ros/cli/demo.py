@@ -115,13 +115,15 @@ def _imu_summary_class():
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
 
-    from busdoor_ros.nodes.common import ANALYSIS_QOS, ns_from_time
+    from busdoor_ros.nodes.common import ANALYSIS_QOS, ns_from_time, with_namespace
 
     class _ImuSummary(Node):
         """Per topic: messages, rate from the stamps, RMS of y (m/s^2)."""
 
         def __init__(self, name: str, topics: dict[str, str], **kwargs) -> None:
-            super().__init__(name, **kwargs)
+            super().__init__(name, **with_namespace(kwargs))
+            topics = {self.resolve_topic_name(t): self.resolve_topic_name(s)
+                      for t, s in topics.items()}  # as the replay counts them: absolute
             self.sources = topics  # topic -> replayed topic whose count it must reach
             self.stats = {topic: [0, None, None, 0.0] for topic in topics}
             for topic in topics:

@@ -105,7 +105,7 @@ HISTORY_LEN = 120  # results kept in memory: 2 min at the default hop
 
 class AnalyzerNode(Node):
     def __init__(self, **kwargs) -> None:
-        super().__init__("analyzer_node", **kwargs)
+        super().__init__("analyzer_node", **common.with_namespace(kwargs))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         for name, (default, text, read_only, rng) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(default, text, read_only, rng))
@@ -123,13 +123,13 @@ class AnalyzerNode(Node):
         self._pub = {}
         for door in self.cfg.doors:
             self._pub[door] = {
-                "f0": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/f0", 10),
-                "zeta": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/zeta", 10),
+                "f0": self.create_publisher(Vector3Stamped, common.topic(door, "f0"), 10),
+                "zeta": self.create_publisher(Vector3Stamped, common.topic(door, "zeta"), 10),
                 "excitation": self.create_publisher(
-                    Vector3Stamped, f"/busdoor/{door}/excitation", 10
+                    Vector3Stamped, common.topic(door, "excitation"), 10
                 ),
                 "spectrum": self.create_publisher(
-                    Float64MultiArray, f"/busdoor/{door}/spectrum", 10
+                    Float64MultiArray, common.topic(door, "spectrum"), 10
                 ),  # f0 .. spectrum: deprecated, dropped in the next release (docs/analyzer.md)
                 "estimate": self.create_publisher(
                     ModalEstimate, common.topic(door, "estimate"), 10

@@ -22,7 +22,11 @@ from rclpy.qos import (
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.bags import frame_id, imu_topic  # noqa: F401 (the names bags are written with)
+from busdoor_ros.core.bags import frame_id  # noqa: F401 (the frames bags are written with)
+
+# Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
+# `-r __ns:=/bus7` (or graph.yaml's namespace) moves every topic of a node; /diagnostics stays.
+NAMESPACE = "/busdoor"
 
 # REP 2003: live drivers publish with sensor data QoS (best effort, shallow).
 SENSOR_QOS = qos_profile_sensor_data
@@ -46,13 +50,23 @@ def qos_dict(profile: QoSProfile) -> dict:
     }
 
 
-def model_imu_topic(sensor: str) -> str:
-    return f"/busdoor/model/{sensor}/imu"
+def with_namespace(node_kwargs: dict) -> dict:
+    """A node's keyword arguments with the default namespace unless the caller gave one."""
+    return {"namespace": NAMESPACE, **node_kwargs}
 
 
 def topic(*parts: str) -> str:
-    """The name of a busdoor topic: topic('left', 'estimate') -> /busdoor/left/estimate."""
-    return "/busdoor/" + "/".join(parts)
+    """A busdoor topic name, relative to the node's namespace: topic('left', 'estimate') ->
+    'left/estimate' (/busdoor/left/estimate by default). Every node names its topics here."""
+    return "/".join(parts)
+
+
+def imu_topic(sensor: str) -> str:
+    return topic(sensor, "imu")
+
+
+def model_imu_topic(sensor: str) -> str:
+    return topic("model", sensor, "imu")
 
 
 def time_from_ns(stamp_ns: int) -> Time:

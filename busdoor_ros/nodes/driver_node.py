@@ -35,7 +35,14 @@ from busdoor_ros.core.serial_lines import (
     Sample,
     Stamper,
 )
-from busdoor_ros.nodes.common import SENSOR_QOS, frame_id, imu_topic, make_imu, run
+from busdoor_ros.nodes.common import (
+    SENSOR_QOS,
+    frame_id,
+    imu_topic,
+    make_imu,
+    run,
+    with_namespace,
+)
 
 BAUDS = {
     9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400, 57600: termios.B57600,
@@ -78,7 +85,7 @@ class DriverNode(Node):
     """Reads one serial port carrying one or more sensors; publishes /busdoor/<sensor>/imu."""
 
     def __init__(self, node_name: str = "driver_node", **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, **with_namespace(kwargs))
         p = self._declare_parameters()
         self.port, self.baud = p["port"], p["baud"]
         try:

@@ -57,7 +57,7 @@ class GapNode(Node):
     """Rolling-window gap diagnosis; `last` holds the latest Diagnosis, `runs` counts them."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("gap_node", **kwargs)
+        super().__init__("gap_node", **common.with_namespace(kwargs))
         ro = {"read_only": True}
         self.declare_parameter("sensors", ["portal", "left", "right"], ParameterDescriptor(
             description="portal first, then the door leaves (topics /busdoor/<sensor>/imu)", **ro))
@@ -99,10 +99,10 @@ class GapNode(Node):
             GapDiagnosis, common.topic("gap", "diagnosis"), 10
         )
         # value .. band: deprecated, dropped in the next release (docs/gap.md)
-        self._pub_value = self.create_publisher(Float64, "/busdoor/gap/value", 10)
-        self._pub_after = self.create_publisher(Float64, "/busdoor/gap/after", 10)
-        self._pub_effect = self.create_publisher(String, "/busdoor/gap/effect", 10)
-        self._pub_band = self.create_publisher(Vector3Stamped, "/busdoor/gap/band", 10)
+        self._pub_value = self.create_publisher(Float64, common.topic("gap", "value"), 10)
+        self._pub_after = self.create_publisher(Float64, common.topic("gap", "after"), 10)
+        self._pub_effect = self.create_publisher(String, common.topic("gap", "effect"), 10)
+        self._pub_band = self.create_publisher(Vector3Stamped, common.topic("gap", "band"), 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(0.2, self._tick)
 

@@ -51,10 +51,11 @@ from busdoor_ros.nodes.common import (
     model_imu_topic,
     run,
     topic,
+    with_namespace,
 )
 from busdoor_ros.nodes.estimates import model_info
 
-MODAL_TOPIC = "/busdoor/model/modal"
+MODAL_TOPIC = topic("model", "modal")  # relative: /busdoor/model/modal by default
 _STAMP, _Y = struct.Struct("<iI"), struct.Struct("<d")
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -78,7 +79,7 @@ def _described(description: str) -> ParameterDescriptor:
 
 class ModelNode(Node):
     def __init__(self, **kwargs) -> None:
-        super().__init__("model_node", **kwargs)
+        super().__init__("model_node", **with_namespace(kwargs))
         self._stream: Stream | None = None
         self._model = None
         self._twin: tuple[float, float] | None = None  # (f0_hz, zeta) applied by the twin

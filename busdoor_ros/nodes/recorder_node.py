@@ -20,7 +20,7 @@ from sensor_msgs.msg import Imu
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, qos_dict, run
+from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, qos_dict, run, with_namespace
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 
@@ -36,7 +36,7 @@ def _descriptor(text: str, lo=None, hi=None, integer=False) -> ParameterDescript
 
 class RecorderNode(Node):
     def __init__(self, node_name: str = "recorder_node", **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, **with_namespace(kwargs))
         specs = {
             "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
             "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),

@@ -47,7 +47,7 @@ class ReplayNode(Node):
     """
 
     def __init__(self, *, exit_when_done: bool = False, **kwargs) -> None:
-        super().__init__("replay_node", **kwargs)
+        super().__init__("replay_node", **common.with_namespace(kwargs))
         self._exit_when_done = exit_when_done
         self.done = False
         self.error: str | None = None
@@ -197,7 +197,7 @@ class ReplayNode(Node):
         self._imu_pubs = {
             s: self.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in sensors
         }
-        self.counts = {common.imu_topic(s): 0 for s in sensors}
+        self.counts = {pub.topic_name: 0 for pub in self._imu_pubs.values()}  # resolved names
         # one message per sensor, refilled per row: publish() serialises at once, and building
         # a fresh Imu costs more than the rest of the publish path
         self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), common.frame_id(s)) for s in sensors}
