@@ -33,7 +33,7 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     listener.create_subscription(GapDiagnosis, "/busdoor/gap/diagnosis", typed.append, 10)
     listener.create_subscription(Float64, "/busdoor/gap/value", lambda m: values.append(m.data), 10)
     listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
-        st for st in m.status if st.name == "busdoor gap"), 10)
+        st for st in m.status if st.name == "busdoor/gap_node: gap"), 10)
     replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=[
         Parameter("recording", value=str(csv)),
         Parameter("rate_factor", value=0.0),
@@ -44,8 +44,12 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     diag = gap.last
     assert diag.effect == "tonal_force" and diag.gap_after < 0.5 * diag.gap_before
     assert diag.chosen.params["freq_hz"] == pytest.approx(21.0, abs=0.02)
-    assert ros_graph.spin_until(lambda: statuses and values, timeout_s=5.0)
-    warn = [st for st in statuses if st.level == DiagnosticStatus.WARN]
+    def warnings():
+        return [st for st in statuses if st.level == DiagnosticStatus.WARN]
+
+    # the status goes out with the 1 Hz diagnostics task, at most a second after the diagnosis
+    assert ros_graph.spin_until(lambda: warnings() and values, timeout_s=5.0)
+    warn = warnings()
     assert warn and "tonal_force" in warn[-1].message
     keys = {kv.key for kv in warn[-1].values}
     assert {"effect", "gap_before", "gap_after"} <= keys

@@ -72,7 +72,11 @@ def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
     assert node.counts == {f"/busdoor/{s}/imu": expected.n_samples for s in SENSORS}
     assert_exact(listener, expected)
     status = listener.diagnostics[-1].status[0]
-    assert status.level == DiagnosticStatus.OK
+    assert status.level == DiagnosticStatus.OK and "done" in status.message
+    assert {s.name for s in listener.diagnostics[-1].status} == {
+        f"busdoor/replay_node: {s}" for s in SENSORS}
+    assert {s.hardware_id for s in listener.diagnostics[-1].status} == {
+        f"busdoor_{s}" for s in SENSORS}
 
 
 def test_rate_one_slice_from_bag_keeps_time(ros_graph, bundled_sample):

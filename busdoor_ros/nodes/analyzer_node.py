@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 from busdoor_interfaces.msg import ModalEstimate, Spectrum
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -46,14 +46,9 @@ from busdoor_ros.core.modal import (
 )
 from busdoor_ros.core.modal.window import FAULT
 from busdoor_ros.nodes import common, estimates
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 BATCH_SAMPLES = 64  # messages per sensor handed to the core at once (results do not depend on it)
-LEVELS = {
-    "OK": DiagnosticStatus.OK,
-    "WARN": DiagnosticStatus.WARN,
-    "ERROR": DiagnosticStatus.ERROR,
-    "STALE": DiagnosticStatus.STALE,
-}
 
 # name -> (default, description, read_only, range (lo, hi) or None)
 PARAMETERS = {
@@ -136,7 +131,9 @@ class AnalyzerNode(Node):
                 ),
                 "spectra": self.create_publisher(Spectrum, common.topic(door, "spectra"), 10),
             }
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = Diagnostics(self)  # 1 Hz wall clock: '<ns>/analyzer_node: <sensor>'
+        for sensor in self.cfg.sensors:
+            self._set_status(sensor, "STALE", f"no data on {common.imu_topic(sensor)} yet", {})
         for sensor in self.cfg.sensors:
             # raw=True: the stamp and acceleration are read straight from the CDR bytes, which
             # costs ~1 us instead of ~50 us for a full Imu message with its covariance arrays.
@@ -246,7 +243,6 @@ class AnalyzerNode(Node):
         stamp = common.time_from_ns(int(round(result.t_end_s * 1e9)))
         baseline = self.get_parameter("baseline_f0_hz").value
         band_rel = self.get_parameter("f0_warn_band_rel").value
-        statuses = []
         for door, est in result.estimates.items():
             pubs, frame = self._pub[door], common.frame_id(door)
             if est.has_estimate:
@@ -269,32 +265,26 @@ class AnalyzerNode(Node):
                 text = f"no estimate: {est.reason}"
             values = {k: v for k, v in est.as_dict().items() if k != "sensor"}
             values.update(vars(result.counters[door]))
-            statuses.append(_status(door, level, text, values))
+            self._set_status(door, level, text, values)
         ref = self.cfg.reference
         if ref:
             quality, reason = result.inputs.get(ref, ("", ""))
             level = "ERROR" if quality == FAULT else "OK"
-            statuses.append(_status(ref, level, reason or "input OK", vars(result.counters[ref])))
-        self._send(stamp, statuses)
+            self._set_status(ref, level, reason or "input OK", vars(result.counters[ref]))
 
     def _check_stale(self) -> None:
         now = time.monotonic()
         timeout = self.get_parameter("stale_timeout_s").value
-        statuses = []
         for sensor, last in self._last_rx_s.items():
+            topic = common.imu_topic(sensor)
             if last is None or now - last > timeout:
                 since = "never" if last is None else f"for {now - last:.1f} s"
-                statuses.append(
-                    _status(sensor, "STALE", f"no data on {common.imu_topic(sensor)} ({since})", {})
-                )
-        if statuses:
-            self._send(self.get_clock().now().to_msg(), statuses)
+                self._set_status(sensor, "STALE", f"no data on {topic} ({since})", {})
+            elif self.diagnostics.statuses[sensor].level == DiagnosticStatus.STALE:
+                self._set_status(sensor, "OK", f"receiving {topic}; no window yet", {})
 
-    def _send(self, stamp, statuses) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = stamp
-        msg.status = statuses
-        self._diagnostics.publish(msg)
+    def _set_status(self, sensor: str, level: str, message: str, values: dict) -> None:
+        self.diagnostics.set(sensor, level, message, common.frame_id(sensor), values)
 
 
 def _descriptor(default, text, read_only, rng) -> ParameterDescriptor:
@@ -326,24 +316,6 @@ def _spectrum(spec) -> Float64MultiArray:
     ]
     msg.data = np.concatenate([spec.freq_hz, spec.psd, gain]).tolist()
     return msg
-
-
-def _status(sensor: str, level: str, message: str, values: dict) -> DiagnosticStatus:
-    status = DiagnosticStatus()
-    status.level = LEVELS[level]
-    status.name = f"busdoor analyzer: {sensor}"
-    status.hardware_id = common.frame_id(sensor)
-    status.message = message
-    status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
-    return status
-
-
-def _text(value) -> str:
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_text(v) for v in value) + "]"
-    return "" if value is None else str(value)
 
 
 def demo_factory(setup):

@@ -15,7 +15,6 @@ import termios
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
@@ -43,6 +42,7 @@ from busdoor_ros.nodes.common import (
     run,
     with_namespace,
 )
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 BAUDS = {
     9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400, 57600: termios.B57600,
@@ -100,7 +100,6 @@ class DriverNode(Node):
         self.sensors = self.parser.sensors
         self._msgs = [make_imu(0, (0.0, 0.0, 0.0), frame_id(s)) for s in self.sensors]
         self.imu_pubs = [self.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in self.sensors]
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.lock = threading.Lock()
@@ -115,7 +114,8 @@ class DriverNode(Node):
         self._thread = threading.Thread(
             target=self._reader, name=f"{node_name}-serial", daemon=True
         )
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        # '<ns>/<node name>: <sensor>' per sensor of the port, every diagnostics_period_s
+        self.diagnostics = Diagnostics(self, p["diagnostics_period_s"], self._update_diagnostics)
         self._thread.start()
 
     # ------------------------------------------------------------ parameters
@@ -299,21 +299,19 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------ diagnostics
 
-    def _publish_diagnostics(self) -> None:
+    def _update_diagnostics(self) -> None:
         first, last, n = self._window
         self._window = [None, None, 0]
         rate_hz = (n - 1) / ((last - first) * 1e-9) if n > 1 and last > first else 0.0
-        status = DiagnosticStatus(name=f"{self.get_name()}: serial {self.port}",
-                                  hardware_id=self.port)  # fmt: skip
         age_s = time.monotonic() - self.last_rx
         if not self.connected:
-            status.level = DiagnosticStatus.ERROR
-            status.message = f"disconnected: {self.last_error}"
+            level, message = "ERROR", f"disconnected: {self.last_error}"
         elif self.silent:
-            status.level, status.message = DiagnosticStatus.WARN, f"silent for {age_s:.1f} s"
+            level, message = "WARN", f"{self.port}: silent for {age_s:.1f} s"
         else:
-            status.level, status.message = DiagnosticStatus.OK, f"streaming {rate_hz:.1f} Hz"
+            level, message = "OK", f"{self.port}: streaming {rate_hz:.1f} Hz"
         values = {
+            "port": self.port,
             "connected": self.connected,
             "rate_hz": round(rate_hz, 3),
             "last_rx_age_s": round(age_s, 3),
@@ -321,10 +319,8 @@ class DriverNode(Node):
             "device_reboots": self.stamper.reboots,
             **self.counts,
         }
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        for sensor in self.sensors:  # one port, one status per sensor it carries
+            self.diagnostics.set(sensor, level, message, frame_id(sensor), values)
 
     def destroy_node(self) -> None:
         self._stop.set()

@@ -14,8 +14,9 @@ and, deprecated (kept for one release):
   /busdoor/gap/effect     std_msgs/String           the chosen effect name ('none' if none)
   /busdoor/gap/band       geometry_msgs/Vector3Stamped  x, y = the band (Hz) holding most of
                                                      the gap, z = its share
-  /diagnostics            diagnostic_msgs/DiagnosticArray  'busdoor gap': OK (none), WARN (an
-                                                     effect named), ERROR (diagnosis failed);
+  /diagnostics            diagnostic_msgs/DiagnosticArray  '<ns>/gap_node: gap' at 1 Hz: OK
+                                                     (none), WARN (an effect named), ERROR
+                                                     (diagnosis failed);
                                                      key/values: effect, gaps, where entries
 """
 
@@ -29,7 +30,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from busdoor_interfaces.msg import GapDiagnosis
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -45,8 +45,10 @@ from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 HARDWARE_ID = "busdoor_gap"
+TASK = "gap"
 
 
 def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
@@ -103,7 +105,9 @@ class GapNode(Node):
         self._pub_after = self.create_publisher(Float64, common.topic("gap", "after"), 10)
         self._pub_effect = self.create_publisher(String, common.topic("gap", "effect"), 10)
         self._pub_band = self.create_publisher(Vector3Stamped, common.topic("gap", "band"), 10)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = Diagnostics(self)  # 1 Hz wall clock: '<ns>/gap_node: gap'
+        self.diagnostics.set(TASK, "OK", "no diagnosis yet: waiting for min_window_s of data",
+                             HARDWARE_ID)
         self.create_timer(0.2, self._tick)
 
     # -- parameters
@@ -210,12 +214,10 @@ class GapNode(Node):
 
     def _publish(self, diag, error: str | None) -> None:
         self._published_run = self._running_since
-        status = DiagnosticStatus(name="busdoor gap", hardware_id=HARDWARE_ID)
         if error is not None:
             self.error = error
             self.get_logger().error(f"gap diagnosis failed: {error}")
-            status.level = DiagnosticStatus.ERROR
-            status.message = error
+            self.diagnostics.set(TASK, "ERROR", error, HARDWARE_ID)
         else:
             self.last, self.error = diag, None
             self.runs += 1
@@ -233,9 +235,8 @@ class GapNode(Node):
                 band.vector.x, band.vector.y = (float(v) for v in bands[0]["range"])
                 band.vector.z = float(bands[0]["share"])
                 self._pub_band.publish(band)
-            status.level = DiagnosticStatus.OK if diag.effect == "none" else DiagnosticStatus.WARN
-            status.message = (f"effect {diag.effect}: gap {diag.gap_before:.3g} -> "
-                              f"{diag.gap_after:.3g}")
+            level = "OK" if diag.effect == "none" else "WARN"
+            message = f"effect {diag.effect}: gap {diag.gap_before:.3g} -> {diag.gap_after:.3g}"
             values = [("effect", diag.effect), ("gap_before", f"{diag.gap_before:.6g}"),
                       ("gap_after", f"{diag.gap_after:.6g}"),
                       ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
@@ -244,10 +245,7 @@ class GapNode(Node):
             for w in diag.where:
                 values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
             values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]
-            status.values = [KeyValue(key=k, value=v) for k, v in values]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+            self.diagnostics.set(TASK, level, message, HARDWARE_ID, dict(values))
 
 
 def _fmt(w: dict) -> str:

@@ -53,6 +53,7 @@ from busdoor_ros.nodes.common import (
     topic,
     with_namespace,
 )
+from busdoor_ros.nodes.diagnostics import Diagnostics
 from busdoor_ros.nodes.estimates import model_info
 
 MODAL_TOPIC = topic("model", "modal")  # relative: /busdoor/model/modal by default
@@ -210,6 +211,8 @@ class ModelNode(Node):
             ModelInfo, topic("model", sensor, "info"), LATCHED_QOS
         )
         self._rebuild(reset=True)
+        # '<ns>/model_node: model' at 1 Hz wall clock: the model, what it took and published
+        self.diagnostics = Diagnostics(self, update=self._update_diagnostics)
 
         base_topic = self.get_parameter("base_topic").value
         if base_topic:
@@ -355,6 +358,17 @@ class ModelNode(Node):
         self.info_pub.publish(model_info(
             stamp, self.sensor, self._model, modal_properties(self._model), info["mode"], self._twin
         ))
+
+    def _update_diagnostics(self) -> None:
+        level = "WARN" if self.gaps else "OK"
+        message = f"{self.kind} model, {self._k} samples" + (
+            f", {self.gaps} input gaps" if self.gaps else "")
+        base = self.get_parameter("base_topic").value
+        values = {"model": self.kind, "mode": "base" if base else "forced", "base_topic": base,
+                  "published": self.published, "input_gaps": self.gaps,
+                  "twin_f0_hz": self._twin[0] if self._twin else None,
+                  "twin_zeta": self._twin[1] if self._twin else None}
+        self.diagnostics.set("model", level, message, self.frame, values)
 
     # ------------------------------------------------------------ digital twin
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import shutil
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
@@ -21,6 +20,7 @@ from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
 from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, qos_dict, run, with_namespace
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 
@@ -83,8 +83,8 @@ class RecorderNode(Node):
             self.create_subscription(
                 Imu, resolved, self._writer_for(resolved), qos, raw=True, callback_group=group
             )
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        # '<ns>/<node name>: bags' every diagnostics_period_s
+        self.diagnostics = Diagnostics(self, p["diagnostics_period_s"], self._update_diagnostics)
 
     def _writer_for(self, topic: str):
         def write(data: bytes) -> None:
@@ -103,14 +103,13 @@ class RecorderNode(Node):
 
         return write
 
-    def _publish_diagnostics(self) -> None:
+    def _update_diagnostics(self) -> None:
         stats = self.recorder.stats
         free_mb = shutil.disk_usage(self.recorder.directory).free / 1e6
-        status = DiagnosticStatus(name=f"{self.get_name()}: bags", hardware_id="recorder")
         if self.errors:
-            status.level, status.message = DiagnosticStatus.ERROR, self.last_error
+            level, message = "ERROR", self.last_error
         else:
-            status.level, status.message = DiagnosticStatus.OK, f"recording {stats.current}"
+            level, message = "OK", f"recording {stats.current}"
         values = {
             "directory": self.recorder.directory,
             "current_split": stats.current,
@@ -121,10 +120,7 @@ class RecorderNode(Node):
             "errors": self.errors,
             "disk_free_mb": round(free_mb, 1),
         }
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diagnostics.set("bags", level, message, "recorder", values)
 
     def close(self) -> None:
         """Close the open split (idempotent)."""

@@ -16,7 +16,6 @@ import functools
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -34,6 +33,7 @@ from busdoor_ros.core.bags import bundled_sample, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.recording import stamps_ns
 from busdoor_ros.nodes import common
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 STAMPS = ("keep", "now")
 _WAIT_POLL_S = 0.01
@@ -54,7 +54,8 @@ class ReplayNode(Node):
         self.counts: dict[str, int] = {}
         self._timer = None
         self._declare()
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # 1 Hz wall clock: '<ns>/replay_node: <sensor>' per sensor ('replay' before loading)
+        self.diagnostics = Diagnostics(self, update=self._update_diagnostics)
         try:
             self._check(self._parameters_now())
             self._load()
@@ -297,22 +298,30 @@ class ReplayNode(Node):
 
     def _farewell(self) -> None:
         self._drop_timer()
-        self._publish_diagnostics()
+        self.diagnostics.publish()  # the final status at once (the process may end now)
         if self._exit_when_done:
             for pub in getattr(self, "_imu_pubs", {}).values():
                 pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
             self.context.try_shutdown()
 
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_name()}: replay", hardware_id="busdoor")
-        if self.error:
-            status.level, status.message = DiagnosticStatus.ERROR, self.error
-        else:
-            status.level, status.message = DiagnosticStatus.OK, f"replay of {self.path} done"
-        status.values = [KeyValue(key=t, value=str(n)) for t, n in self.counts.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(msg)
+    def _update_diagnostics(self) -> None:
+        pubs = getattr(self, "_imu_pubs", {})
+        if self.error or not pubs:
+            self.diagnostics.set("replay", "ERROR" if self.error else "OK",
+                                 self.error or "loading", "busdoor")
+            return
+        rows = len(self._stamps_ns)
+        for sensor, pub in pubs.items():
+            sent = self.counts[pub.topic_name]
+            if self.done:
+                message = f"replay of {self.path} done"
+            elif not self._rows_started:
+                message = f"waiting for subscribers on {pub.topic_name}"
+            else:
+                message = f"replaying {self.path}: row {self._row} of {rows}"
+            self.diagnostics.set(sensor, "OK", message, common.frame_id(sensor),
+                                 {"topic": pub.topic_name, "published": sent, "rows": rows,
+                                  "loop": self.get_parameter("loop").value})
 
 
 def main(args=None) -> None:
