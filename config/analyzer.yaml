@@ -22,3 +22,4 @@
     baseline_f0_hz: 10.44             # healthy f0 (thesis ch. 5.1); 0 = no drift check
     f0_warn_band_rel: 0.05            # WARN when |f0 - baseline| > 5 % of baseline
     stale_timeout_s: 3.0              # STALE after this long without messages [s]
+    frame_prefix: busdoor_            # estimates' frame_id: <frame_prefix><door> (REP 145)

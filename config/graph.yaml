@@ -35,6 +35,8 @@ busdoor_graph:            # what runs (read by the graph runner only)
     rate_hz: 256.0
     silence_s: 1.0
     reconnect_s: 0.5
+    frame_prefix: busdoor_ # header.frame_id = busdoor_<sensor> (REP 145; config/frames.yaml)
+    accel_stddev_ms2: 0.0  # sensor noise std dev [m/s^2] -> covariance diagonal; 0 = unknown
 
 /**/analyzer_node:
   ros__parameters:

@@ -94,6 +94,20 @@ def test_rate_one_slice_from_bag_keeps_time(ros_graph, bundled_sample):
     assert elapsed_s >= 0.9 * expected.duration_s
 
 
+def test_frame_ids_and_acceleration_noise_are_parameters(ros_graph, bundled_sample):
+    """REP 145: frame_id <frame_prefix><sensor>; covariance diagonal = stddev^2, the rest 0."""
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(bundled_sample.csv), stop_s=0.05, rate_factor=0.0,
+                  frame_prefix="bus7_", accel_stddev_ms2=0.05)
+    assert ros_graph.spin_until(lambda: node.done and listener.count() >= 3, timeout_s=20)
+    for sensor in SENSORS:
+        msg = listener.got[sensor][-1]
+        assert msg.header.frame_id == f"bus7_{sensor}"
+        cov = np.asarray(msg.linear_acceleration_covariance).reshape(3, 3)
+        np.testing.assert_allclose(cov, np.eye(3) * 0.05**2, rtol=1e-12, atol=0.0)
+        assert msg.orientation_covariance[0] == -1.0 and msg.angular_velocity_covariance[0] == -1.0
+
+
 def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
     rec = read_csv(bundled_sample.csv).select(None, 0.1)  # 26 samples
     listener = ros_graph.add(Listener(sensors=("left",), context=ros_graph.context))

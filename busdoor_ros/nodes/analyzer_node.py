@@ -27,9 +27,6 @@ from busdoor_interfaces.msg import ModalEstimate, Spectrum
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -86,6 +83,8 @@ PARAMETERS = {
         (0.0, 1000.0),
     ),
     "f0_warn_band_rel": (0.05, "WARN when |f0 - baseline| > this x baseline", False, (0.0, 1.0)),
+    "frame_prefix": (common.FRAME_PREFIX, "estimates' frame_id = <frame_prefix><door> (REP 145)",
+                     True, None),
     "stale_timeout_s": (
         3.0,
         "STALE after this long without messages [s] (wall time)",
@@ -102,8 +101,7 @@ class AnalyzerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("analyzer_node", **common.with_namespace(kwargs))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        for name, (default, text, read_only, rng) in PARAMETERS.items():
-            self.declare_parameter(name, default, _descriptor(default, text, read_only, rng))
+        common.declare_parameters(self, PARAMETERS)
         self.cfg = self._config()
         self.analyzer = Analyzer(self.cfg)
         # the latest results for in-process readers (demo, tests); each holds its spectra
@@ -244,7 +242,7 @@ class AnalyzerNode(Node):
         baseline = self.get_parameter("baseline_f0_hz").value
         band_rel = self.get_parameter("f0_warn_band_rel").value
         for door, est in result.estimates.items():
-            pubs, frame = self._pub[door], common.frame_id(door)
+            pubs, frame = self._pub[door], self._frame(door)
             if est.has_estimate:
                 pubs["f0"].publish(_vector(stamp, frame, est.f0_hz, est.f0_hz_ci95))
                 pubs["zeta"].publish(_vector(stamp, frame, est.zeta, est.zeta_ci95))
@@ -284,16 +282,10 @@ class AnalyzerNode(Node):
                 self._set_status(sensor, "OK", f"receiving {topic}; no window yet", {})
 
     def _set_status(self, sensor: str, level: str, message: str, values: dict) -> None:
-        self.diagnostics.set(sensor, level, message, common.frame_id(sensor), values)
+        self.diagnostics.set(sensor, level, message, self._frame(sensor), values)
 
-
-def _descriptor(default, text, read_only, rng) -> ParameterDescriptor:
-    desc = ParameterDescriptor(description=text, read_only=read_only)
-    if rng is not None and isinstance(default, float):
-        desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
-    elif rng is not None and isinstance(default, int):
-        desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
-    return desc
+    def _frame(self, sensor: str) -> str:
+        return common.frame_id(sensor, self.get_parameter("frame_prefix").value)
 
 
 def _vector(stamp, frame: str, value: float, ci) -> Vector3Stamped:

@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
@@ -22,7 +24,7 @@ from rclpy.qos import (
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.bags import frame_id  # noqa: F401 (the frames bags are written with)
+from busdoor_ros.core.bags import frame_id as _bag_frame_id
 
 # Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
 # `-r __ns:=/bus7` (or graph.yaml's namespace) moves every topic of a node; /diagnostics stays.
@@ -48,6 +50,53 @@ def qos_dict(profile: QoSProfile) -> dict:
         "history": profile.history.name.lower(),
         "depth": int(profile.depth),
     }
+
+
+FRAME_PREFIX = _bag_frame_id("")  # busdoor_: frame ids are <frame_prefix><sensor>, as in bags
+
+# Parameters: every node declares a table name -> (default, description, read_only, range),
+# range None, (low, high) or, for integers, (low, high, step); a default that is a
+# Parameter.Type declares the parameter without a value (left unset unless given).
+# REP 145 parameters of the nodes that publish sensor_msgs/Imu:
+IMU_PARAMETERS = {
+    "frame_prefix": (FRAME_PREFIX, "header.frame_id = <frame_prefix><sensor> (REP 145; "
+                     "config/frames.yaml has their static transforms)", True, None),
+    "accel_stddev_ms2": (0.0, "linear-acceleration noise std dev [m/s^2]: the covariance "
+                         "diagonal is its square; 0 = unknown (all zeros, REP 145)", True,
+                         (0.0, 1000.0)),
+}
+
+
+def descriptor(default, text: str, read_only: bool = False, rng=None) -> ParameterDescriptor:
+    """A ParameterDescriptor with the range of a float or int parameter."""
+    desc = ParameterDescriptor(description=text, read_only=read_only)
+    if rng is not None and isinstance(default, float):
+        desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
+    elif rng is not None and isinstance(default, int) and not isinstance(default, bool):
+        step = rng[2] if len(rng) > 2 else 0
+        desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=step)]
+    return desc
+
+
+def declare_parameters(node, table: dict) -> dict:
+    """Declare every parameter of `table` on `node`; returns name -> value (None if unset)."""
+    for name, (default, text, read_only, rng) in table.items():
+        node.declare_parameter(name, default, descriptor(default, text, read_only, rng))
+    return parameter_values(node, table)
+
+
+def parameter_values(node, names) -> dict:
+    values = {}
+    for name in names:
+        try:
+            values[name] = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            values[name] = None
+    return values
+
+
+def frame_id(sensor: str, prefix: str = FRAME_PREFIX) -> str:
+    return f"{prefix}{sensor}"
 
 
 def with_namespace(node_kwargs: dict) -> dict:
@@ -78,9 +127,14 @@ def ns_from_time(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def make_imu(stamp_ns: int, accel_ms2, frame: str) -> Imu:
-    """An Imu carrying only linear acceleration (m/s^2); orientation and rates marked absent."""
+def make_imu(stamp_ns: int, accel_ms2, frame: str, accel_stddev_ms2: float = 0.0) -> Imu:
+    """An Imu carrying only linear acceleration (m/s^2); orientation and rates marked absent
+    (REP 145: covariance[0] = -1); the acceleration covariance diagonal is the noise variance
+    (all zeros when accel_stddev_ms2 is 0: unknown)."""
     msg = Imu()
+    variance = float(accel_stddev_ms2) ** 2
+    msg.linear_acceleration_covariance[0] = msg.linear_acceleration_covariance[4] = variance
+    msg.linear_acceleration_covariance[8] = variance
     msg.header.stamp = time_from_ns(stamp_ns)
     msg.header.frame_id = frame
     msg.orientation_covariance[0] = -1.0

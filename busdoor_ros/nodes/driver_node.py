@@ -16,8 +16,6 @@ import threading
 import time
 
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -35,7 +33,9 @@ from busdoor_ros.core.serial_lines import (
     Stamper,
 )
 from busdoor_ros.nodes.common import (
+    IMU_PARAMETERS,
     SENSOR_QOS,
+    declare_parameters,
     frame_id,
     imu_topic,
     make_imu,
@@ -74,11 +74,20 @@ def open_port(path: str, baud: int) -> int:
     return fd
 
 
-def _descriptor(text: str, *, read_only: bool = False, lo=None, hi=None):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "port": ("/dev/ttyUSB0", "serial device path (the udev symlink)", True, None),
+    "baud": (115200, f"baud rate, one of {sorted(BAUDS)}", True, None),
+    "sensors": (["left"], "sensor names of the x,y,z groups on a line, in order", True, None),
+    "time_field": ("us", "first field is device time in 'us', 'ms', 's'; or 'none'", True, None),
+    "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", False, None),
+    "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", False, (1e-6, 1e6)),
+    "rate_hz": (256.0, "nominal sample rate (stamps when lines carry no time)", True,
+                (0.1, 1e5)),
+    "silence_s": (1.0, "no byte for this long = silence (WARN)", False, (0.01, 3600.0)),
+    "reconnect_s": (0.5, "retry period while the port is gone", False, (0.01, 60.0)),
+    "diagnostics_period_s": (1.0, "period of /diagnostics", True, (0.05, 60.0)),
+    **IMU_PARAMETERS,
+}
 
 
 class DriverNode(Node):
@@ -98,7 +107,8 @@ class DriverNode(Node):
         self.silence_s, self.reconnect_s = p["silence_s"], p["reconnect_s"]
         self.splitter = LineSplitter()
         self.sensors = self.parser.sensors
-        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), frame_id(s)) for s in self.sensors]
+        self.frames = [frame_id(s, p["frame_prefix"]) for s in self.sensors]
+        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), f, p["accel_stddev_ms2"]) for f in self.frames]
         self.imu_pubs = [self.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in self.sensors]
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -121,28 +131,7 @@ class DriverNode(Node):
     # ------------------------------------------------------------ parameters
 
     def _declare_parameters(self) -> dict:
-        ro = True
-        specs = {  # name: (default, description, read_only, (lo, hi) or None)
-            "port": ("/dev/ttyUSB0", "serial device path (the udev symlink)", ro, None),
-            "baud": (115200, f"baud rate, one of {sorted(BAUDS)}", ro, None),
-            "sensors": (["left"], "sensor names of the x,y,z groups on a line, in order", ro, None),
-            "time_field": ("us", "first field is device time in 'us', 'ms', 's'; or 'none'", ro,
-                           None),
-            "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", False, None),
-            "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", False,
-                          (1e-6, 1e6)),
-            "rate_hz": (256.0, "nominal sample rate (stamps when lines carry no time)", ro,
-                        (0.1, 1e5)),
-            "silence_s": (1.0, "no byte for this long = silence (WARN)", False, (0.01, 3600.0)),
-            "reconnect_s": (0.5, "retry period while the port is gone", False, (0.01, 60.0)),
-            "diagnostics_period_s": (1.0, "period of /diagnostics", ro, (0.05, 60.0)),
-        }  # fmt: skip
-        for name, (default, text, read_only, bounds) in specs.items():
-            lo, hi = bounds or (None, None)
-            self.declare_parameter(
-                name, default, _descriptor(text, read_only=read_only, lo=lo, hi=hi)
-            )
-        values = {name: self.get_parameter(name).value for name in specs}
+        values = declare_parameters(self, PARAMETERS)
         if values["baud"] not in BAUDS:
             raise ValueError(f"{self.get_name()}: baud {values['baud']} not one of {sorted(BAUDS)}")
         return values
@@ -319,8 +308,8 @@ class DriverNode(Node):
             "device_reboots": self.stamper.reboots,
             **self.counts,
         }
-        for sensor in self.sensors:  # one port, one status per sensor it carries
-            self.diagnostics.set(sensor, level, message, frame_id(sensor), values)
+        for sensor, frame in zip(self.sensors, self.frames, strict=True):  # one per sensor
+            self.diagnostics.set(sensor, level, message, frame, values)
 
     def destroy_node(self) -> None:
         self._stop.set()

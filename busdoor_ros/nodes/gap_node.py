@@ -32,9 +32,6 @@ import numpy as np
 from busdoor_interfaces.msg import GapDiagnosis
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -51,8 +48,18 @@ HARDWARE_ID = "busdoor_gap"
 TASK = "gap"
 
 
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi)]
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "sensors": (["portal", "left", "right"], "portal first, then the door leaves (topics "
+                "<sensor>/imu)", True, None),
+    "window_s": (60.0, "length of the rolling window in s", False, (15.0, 3600.0)),
+    "min_window_s": (30.0, "first diagnosis once this many s of data are in the window", False,
+                     (15.0, 3600.0)),
+    "update_period_s": (10.0, "wall time between diagnoses in s", False, (0.1, 3600.0)),
+    "n_blocks": (6, "interleaved train / held-out blocks per window (even number)", False,
+                 (2, 40, 2)),
+    "margin_rel": (Settings.margin_rel, "relative held-out improvement an effect must reach to "
+                   "be named", False, (0.0, 0.99)),
+}
 
 
 class GapNode(Node):
@@ -60,24 +67,7 @@ class GapNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("gap_node", **common.with_namespace(kwargs))
-        ro = {"read_only": True}
-        self.declare_parameter("sensors", ["portal", "left", "right"], ParameterDescriptor(
-            description="portal first, then the door leaves (topics /busdoor/<sensor>/imu)", **ro))
-        self.declare_parameter("window_s", 60.0, ParameterDescriptor(
-            description="length of the rolling window in s", floating_point_range=_float_range(
-                15.0, 3600.0)))
-        self.declare_parameter("min_window_s", 30.0, ParameterDescriptor(
-            description="first diagnosis once this many s of data are in the window",
-            floating_point_range=_float_range(15.0, 3600.0)))
-        self.declare_parameter("update_period_s", 10.0, ParameterDescriptor(
-            description="wall time between diagnoses in s",
-            floating_point_range=_float_range(0.1, 3600.0)))
-        self.declare_parameter("n_blocks", 6, ParameterDescriptor(
-            description="interleaved train / held-out blocks per window (even number)",
-            integer_range=[IntegerRange(from_value=2, to_value=40, step=2)]))
-        self.declare_parameter("margin_rel", Settings.margin_rel, ParameterDescriptor(
-            description="relative held-out improvement an effect must reach to be named",
-            floating_point_range=_float_range(0.0, 0.99)))
+        common.declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._check(self._params())
         self.sensors = tuple(self.get_parameter("sensors").value)

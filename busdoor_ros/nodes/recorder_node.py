@@ -10,7 +10,6 @@ from __future__ import annotations
 import shutil
 import threading
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -19,42 +18,38 @@ from sensor_msgs.msg import Imu
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, qos_dict, run, with_namespace
+from busdoor_ros.nodes.common import (
+    ANALYSIS_QOS,
+    declare_parameters,
+    imu_topic,
+    qos_dict,
+    run,
+    with_namespace,
+)
 from busdoor_ros.nodes.diagnostics import Diagnostics
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 
 
-def _descriptor(text: str, lo=None, hi=None, integer=False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=True)  # the recorder is set up once
-    if integer:
-        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
+PARAMETERS = {  # name: (default, description, read_only, range); set up once: all read-only
+    "directory": ("~/busdoor_bags", "where the splits go", True, None),
+    "prefix": ("busdoor", "split names: <prefix>_<index>_<UTC start>", True, None),
+    "topics": ([imu_topic(s) for s in SENSORS], "sensor_msgs/Imu topics (relative: this "
+               "namespace's)", True, None),
+    "split_duration_s": (60.0, "data seconds per split, 0 = no limit", True, (0.0, 86400.0)),
+    "split_size_mb": (0.0, "message MB per split, 0 = no limit", True, (0.0, 1e5)),
+    "max_splits": (0, "closed splits kept (oldest deleted), 0 = all", True, (0, 10**6)),
+    "max_total_mb": (0.0, "disk MB kept (oldest deleted), 0 = no limit", True, (0.0, 1e7)),
+    "reliable": (False, "reliable subscription (for a reliable replay); best effort takes live "
+                 "drivers and replay alike", True, None),
+    "diagnostics_period_s": (1.0, "period of /diagnostics", True, (0.05, 60.0)),
+}
 
 
 class RecorderNode(Node):
     def __init__(self, node_name: str = "recorder_node", **kwargs) -> None:
         super().__init__(node_name, **with_namespace(kwargs))
-        specs = {
-            "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
-            "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),
-            "topics": ([imu_topic(s) for s in SENSORS], _descriptor("sensor_msgs/Imu topics")),
-            "split_duration_s": (60.0, _descriptor("data seconds per split, 0 = no limit",
-                                                   0.0, 86400.0)),
-            "split_size_mb": (0.0, _descriptor("message MB per split, 0 = no limit", 0.0, 1e5)),
-            "max_splits": (0, _descriptor("closed splits kept (oldest deleted), 0 = all",
-                                          0, 10**6, integer=True)),
-            "max_total_mb": (0.0, _descriptor("disk MB kept (oldest deleted), 0 = no limit",
-                                              0.0, 1e7)),
-            "reliable": (False, _descriptor("reliable subscription (for a reliable replay); "
-                                            "best effort takes live drivers and replay alike")),
-            "diagnostics_period_s": (1.0, _descriptor("period of /diagnostics", 0.05, 60.0)),
-        }  # fmt: skip
-        for name, (default, descriptor) in specs.items():
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in specs}
+        p = declare_parameters(self, PARAMETERS)
         try:
             self.recorder = BagRecorder(
                 p["directory"],

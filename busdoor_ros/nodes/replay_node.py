@@ -17,14 +17,10 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
@@ -38,6 +34,30 @@ from busdoor_ros.nodes.diagnostics import Diagnostics
 STAMPS = ("keep", "now")
 _WAIT_POLL_S = 0.01
 _DISCOVERY_S = 0.5  # lets /diagnostics subscribers match before an error from __init__ goes out
+
+
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "recording": ("", "CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
+                  True, None),
+    "units": ("", "units of a CSV's values, 'g' or 'm/s^2'; '' = from its header (thesis "
+              "layout: g). Bags are m/s^2.", True, None),
+    "lenient": (False, "skip bad CSV rows (counted in the log) instead of failing", True, None),
+    "rate_factor": (1.0, "replay speed x real time; 0 = as fast as subscribers take it", False,
+                    (0.0, 1000.0)),
+    "stamps": ("keep", "header stamps: 'keep' the recording's time, or shift it to 'now'",
+               True, None),
+    "loop": (False, "start over at the end (never done)", False, None),
+    "start_s": (0.0, "start this many s after the recording's first sample", True, (0.0, 1e9)),
+    "stop_s": (-1.0, "stop this many s after the first sample (exclusive); < 0 = at the end",
+               True, None),
+    "sensors": (Parameter.Type.STRING_ARRAY, "sensors to publish; empty = every sensor of the "
+                "recording", True, None),
+    "wait_for_subscribers_s": (5.0, "wait up to this long (wall time) for min_subscribers on "
+                               "every topic", True, (0.0, 3600.0)),
+    "min_subscribers": (1, "subscribers each topic needs before the replay starts", True,
+                        (0, 1000)),
+    **common.IMU_PARAMETERS,
+}
 
 
 class ReplayNode(Node):
@@ -71,84 +91,11 @@ class ReplayNode(Node):
     # ---------------------------------------------------------------- parameters
 
     def _declare(self) -> None:
-        ro = {"read_only": True}
-        self.declare_parameter(
-            "recording", "", ParameterDescriptor(
-                description="CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "units", "", ParameterDescriptor(
-                description="units of a CSV's values, 'g' or 'm/s^2'; '' = from its header "
-                "(thesis layout: g). Bags are m/s^2.",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "lenient", False, ParameterDescriptor(
-                description="skip bad CSV rows (counted in the log) instead of failing", **ro
-            )
-        )
-        self.declare_parameter(
-            "rate_factor", 1.0, ParameterDescriptor(
-                description="replay speed x real time; 0 = as fast as subscribers take it",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)],
-            )
-        )
-        self.declare_parameter(
-            "stamps", "keep", ParameterDescriptor(
-                description="header stamps: 'keep' the recording's time, or shift it to 'now'",
-                additional_constraints="keep | now",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "loop", False, ParameterDescriptor(description="start over at the end (never done)")
-        )
-        self.declare_parameter(
-            "start_s", 0.0, ParameterDescriptor(
-                description="start this many s after the recording's first sample",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)],
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "stop_s", -1.0, ParameterDescriptor(
-                description="stop this many s after the first sample (exclusive); < 0 = at the end",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "sensors", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-                description="sensors to publish; empty = every sensor of the recording", **ro
-            )
-        )
-        self.declare_parameter(
-            "wait_for_subscribers_s", 5.0, ParameterDescriptor(
-                description="wait up to this long (wall time) for min_subscribers on every topic",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "min_subscribers", 1, ParameterDescriptor(
-                description="subscribers each topic needs before the replay starts",
-                integer_range=[IntegerRange(from_value=0, to_value=1000)],
-                **ro,
-            )
-        )
+        common.declare_parameters(self, PARAMETERS)
 
     def _parameters_now(self) -> dict:
-        names = ("recording", "units", "lenient", "rate_factor", "stamps", "loop", "start_s",
-                 "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
-        values = {}
-        for n in names:
-            try:
-                values[n] = self.get_parameter(n).value
-            except ParameterUninitializedException:  # 'sensors' left unset: every sensor
-                values[n] = []
-        values["sensors"] = list(values["sensors"])
+        values = common.parameter_values(self, PARAMETERS)
+        values["sensors"] = list(values["sensors"] or [])  # unset: every sensor
         return values
 
     @staticmethod
@@ -201,7 +148,10 @@ class ReplayNode(Node):
         self.counts = {pub.topic_name: 0 for pub in self._imu_pubs.values()}  # resolved names
         # one message per sensor, refilled per row: publish() serialises at once, and building
         # a fresh Imu costs more than the rest of the publish path
-        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), common.frame_id(s)) for s in sensors}
+        prefix, stddev = p["frame_prefix"], p["accel_stddev_ms2"]
+        self.frames = {s: common.frame_id(s, prefix) for s in sensors}
+        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), self.frames[s], stddev)
+                      for s in sensors}
         self._rows_started = False
         self.get_logger().info(
             f"replaying {path}: {rec.n_samples} samples x {len(sensors)} sensors "
@@ -319,7 +269,7 @@ class ReplayNode(Node):
                 message = f"waiting for subscribers on {pub.topic_name}"
             else:
                 message = f"replaying {self.path}: row {self._row} of {rows}"
-            self.diagnostics.set(sensor, "OK", message, common.frame_id(sensor),
+            self.diagnostics.set(sensor, "OK", message, self.frames[sensor],
                                  {"topic": pub.topic_name, "published": sent, "rows": rows,
                                   "loop": self.get_parameter("loop").value})
 
