@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import os
 import re
-import struct
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from busdoor_ros.core.errors import BagError, RecordingError
+from busdoor_ros.core.imu_cdr import stamp_accel
 from busdoor_ros.core.recording import (
     SENSORS,
     Recording,
@@ -250,25 +250,7 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
     return streams
 
 
-_STAMP_LE, _XYZ_LE = struct.Struct("<iII"), struct.Struct("<3d")
-
-
-def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
-    """(stamp ns, x, y, z) straight from a little-endian CDR Imu, 5x faster than deserialising.
-
-    Layout after the 4-byte encapsulation header: stamp sec, nanosec, frame_id (uint32 length
-    with NUL, chars), pad to 8, then orientation (4 f8), its covariance (9), angular velocity
-    (3), its covariance (9), linear acceleration (3), its covariance (9). None (use the full
-    deserialiser) for any other encoding or size.
-    """
-    if len(raw) < 16 or raw[1] != 1:  # encapsulation 0x0001 = CDR little-endian
-        return None
-    sec, nanosec, n_chars = _STAMP_LE.unpack_from(raw, 4)
-    start = (12 + n_chars + 7) & ~7
-    if len(raw) != 4 + start + 296:
-        return None
-    x, y, z = _XYZ_LE.unpack_from(raw, 4 + start + 200)
-    return sec * 1_000_000_000 + nanosec, x, y, z
+_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
 
 
 def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]],

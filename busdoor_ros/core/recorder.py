@@ -23,6 +23,7 @@ from pathlib import Path
 
 from busdoor_ros.core.bag_meta import rosbags_qos, stamp_distro
 from busdoor_ros.core.errors import BagError, ParameterError
+from busdoor_ros.core.imu_cdr import header_stamp_ns  # noqa: F401 (the recorder's log time)
 
 if sys.version_info >= (3, 14):
     from compression import zstd
@@ -32,13 +33,6 @@ else:  # what rosbags itself uses for mcap chunks
 PARTIAL_DIR = ".partial"
 _NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d{5,})_\d{8}T\d{6}Z$")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def header_stamp_ns(cdr: bytes) -> int:
-    """std_msgs/Header stamp of a serialized message whose first field is a header (Imu)."""
-    endian = "<" if cdr[1] == 1 else ">"  # CDR encapsulation: 0x0001 little, 0x0000 big endian
-    sec, nanosec = struct.unpack_from(f"{endian}iI", cdr, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 @dataclass

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import struct
 import sys
 
 import numpy as np
@@ -24,6 +23,7 @@ from rclpy.qos import (
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
+from busdoor_ros.core import imu_cdr
 from busdoor_ros.core.bags import frame_id as _bag_frame_id
 
 # Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
@@ -153,17 +153,13 @@ def imu_accel(msg: Imu) -> np.ndarray:
 
 
 def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
-    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu.
-
-    Serialized little-endian CDR (what Fast DDS delivers) is read in place: stamp at byte 4,
-    frame_id's length at 12, then, 8-aligned from byte 4, orientation (4), its covariance (9),
-    angular velocity (3) and its covariance (9) doubles before the linear acceleration.
-    Anything else is deserialized the ordinary way.
-    """
-    if isinstance(msg, bytes | bytearray | memoryview) and bytes(msg[:2]) == b"\x00\x01":
-        sec, nanosec, n_frame = struct.unpack_from("<iII", msg, 4)
-        offset = (12 + n_frame + 7) & ~7
-        return (sec * 1_000_000_000 + nanosec, *struct.unpack_from("<3d", msg, 4 + offset + 200))
+    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu: serialized
+    little-endian CDR (what Fast DDS delivers) is read in place (core.imu_cdr), anything else
+    deserialized the ordinary way."""
+    if isinstance(msg, bytes | bytearray | memoryview):
+        fields = imu_cdr.stamp_accel(msg)
+        if fields is not None:
+            return fields
     if not isinstance(msg, Imu):
         msg = deserialize_message(bytes(msg), Imu)
     a = msg.linear_acceleration

@@ -32,6 +32,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.imu_cdr import accel_offset
 from busdoor_ros.core.models import Stream, discretize, modal_properties, retune
 from busdoor_ros.core.models.builders import (
     DEFAULTS,
@@ -203,8 +204,7 @@ class ModelNode(Node):
         # The prediction goes out as CDR bytes patched in place (stamp, y): per sample a few us
         # instead of building and serializing an Imu (rclpy's publish takes serialized bytes).
         self._cdr = bytearray(serialize_message(make_imu(0, (0.0, 0.0, 0.0), self.frame)))
-        n_frame = struct.unpack_from("<I", self._cdr, 12)[0]
-        self._y_offset = 4 + ((12 + n_frame + 7) & ~7) + 200 + 8  # linear_acceleration.y
+        self._y_offset = accel_offset(self._cdr) + 8  # linear_acceleration.y (core.imu_cdr)
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
         self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)  # deprecated
         self.info_pub = self.create_publisher(
