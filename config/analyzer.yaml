@@ -1,6 +1,6 @@
 # analyzer_node parameters (ros2 run busdoor_ros analyzer_node --ros-args --params-file config/analyzer.yaml)
 # Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, delay_warn_s, stale_timeout_s change live.
-analyzer_node:
+/**/analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]    # /busdoor/<sensor>/imu
     reference_sensor: portal          # input of the transmissibility fit; '' = output-only
@@ -23,3 +23,4 @@ analyzer_node:
     f0_warn_band_rel: 0.05            # WARN when |f0 - baseline| > 5 % of baseline
     delay_warn_s: 0.002               # WARN when a door sensor lags or leads the portal by more [s]
     stale_timeout_s: 3.0              # STALE after this long without messages [s]
+    frame_prefix: busdoor_            # estimates' frame_id: <frame_prefix><door> (REP 145)

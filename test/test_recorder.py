@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+import yaml
 
 from busdoor_ros.core.bags import _imu_serializer, frame_id, imu_topic, read_recording
 from busdoor_ros.core.errors import ParameterError
@@ -169,6 +170,12 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
     recorder.close()
     splits = _closed(bags)
     assert len(splits) == 3  # 1.2 + 1.2 + 0.6 s
+    for split in splits:  # what ros2 bag play needs to offer the topics again
+        info = yaml.safe_load((split / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert info["ros_distro"] == "jazzy"
+        for topic in info["topics_with_message_count"]:
+            (offered,) = topic["topic_metadata"]["offered_qos_profiles"]  # one publisher: replay
+            assert offered["reliability"] == "reliable"  # replay_node's REPLAY_QOS
     recs = [read_recording(p) for p in splits]
     for s in SENSORS:
         got = np.concatenate([r.accel_ms2(s) for r in recs])
@@ -214,9 +221,9 @@ def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig, executor)
     config.write_text(f"""
 busdoor_graph:
   ros__parameters: {{source: replay, nodes: [recorder_node], executor: {executor}, threads: 2}}
-replay_node:
+/**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 4.0}}
-recorder_node:
+/**/recorder_node:
   ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true}}
 """)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}

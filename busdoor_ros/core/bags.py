@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import re
-import struct
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BagError, RecordingError
+from busdoor_ros.core.imu_cdr import stamp_accel
 from busdoor_ros.core.recording import (
     SENSORS,
     Recording,
@@ -126,15 +126,25 @@ def read_recording(
 # ---------------------------------------------------------------- writing
 
 
-def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
-    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
-    stamps = stamps_ns(rec.time_s)
+def write_bag(
+    rec: Recording, path: str | Path, storage: str = "mcap", time_origin_ns: int = 0
+) -> None:
+    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`.
+
+    Stamps are time_origin_ns + the recording's time (recorded in the metadata, so that
+    read_bag(..., time_origin_ns=csv_time_origin_ns(path)) gives the recording's time back
+    exactly); each topic is offered with replay_node's QoS; ros_distro is jazzy.
+    """
+    stamps = stamps_ns(rec.time_s) + int(time_origin_ns)
     if stamps.size and stamps[0] < 0:
         raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
-    write_imu_streams({s: (stamps, rec.accel_ms2(s)) for s in rec.sensors}, path, storage)
+    streams = {s: (stamps, rec.accel_ms2(s)) for s in rec.sensors}
+    write_imu_streams(streams, path, storage, time_origin_ns)
 
 
-def write_imu_streams(streams: dict[str, tuple], path: str | Path, storage: str = "mcap") -> None:
+def write_imu_streams(
+    streams: dict[str, tuple], path: str | Path, storage: str = "mcap", time_origin_ns: int = 0
+) -> None:
     """sensor -> (stamps_ns (n,), accel_ms2 (n, 3)), each sensor on its own clock, as a new
     rosbag2 directory: one Imu topic per sensor, messages in stamp order as a recorder of
     several drivers writes them (stamp = log time). A complete bag or none."""
@@ -148,13 +158,15 @@ def write_imu_streams(streams: dict[str, tuple], path: str | Path, storage: str 
     if any(np.asarray(st).size and np.min(st) < 0 for st, _ in streams.values()):
         raise BagError(f"{path}: stamps must be >= 0")
     with atomic_output(path, directory=True) as tmp:
-        _write_streams_to(streams, tmp, storage)
+        _write_streams_to(streams, tmp, storage, time_origin_ns)
         _rename_storage(tmp, path)
 
 
-def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str) -> None:
+def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str, time_origin_ns):
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
+
+    from busdoor_ros.core.bag_meta import REPLAY_QOS, TIME_ORIGIN_KEY, rosbags_qos, stamp_distro
 
     sensors = list(streams)
     stamps = [np.asarray(streams[s][0], dtype=np.int64) for s in sensors]
@@ -163,17 +175,26 @@ def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str) -> No
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
     if storage == "mcap":  # zstd chunks: the sample shrinks ~5x and every mcap reader takes it
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    if time_origin_ns:
+        writer.set_custom_data(TIME_ORIGIN_KEY, str(int(time_origin_ns)))
     serializers = [_imu_serializer(store, frame_id(s)) for s in sensors]
     values = [np.asarray(streams[s][1], dtype=np.float64) for s in sensors]
+    offered = [rosbags_qos(REPLAY_QOS)]
     # time order across topics; sensor order breaks ties (shared stamps: portal, left, right)
     which = np.concatenate([np.full(st.size, k) for k, st in enumerate(stamps)])
     row = np.concatenate([np.arange(st.size) for st in stamps])
     order = np.lexsort((which, np.concatenate(stamps)))
     with writer:
-        conns = [writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store) for s in sensors]
+        conns = [
+            writer.add_connection(
+                imu_topic(s), IMU_MSGTYPE, typestore=store, offered_qos_profiles=offered
+            )
+            for s in sensors
+        ]
         for k, i in zip(which[order].tolist(), row[order].tolist(), strict=True):
             stamp = int(stamps[k][i])
             writer.write(conns[k], stamp, serializers[k](stamp, values[k][i]))
+    stamp_distro(path)
 
 
 def _rename_storage(tmp: Path, final: Path) -> None:
@@ -219,10 +240,14 @@ def _imu_serializer(store, frame: str):
 
 
 def read_bag(
-    path: str | Path, topics: dict[str, str] | None = None, lenient: bool = False
+    path: str | Path,
+    topics: dict[str, str] | None = None,
+    lenient: bool = False,
+    time_origin_ns: int = 0,
 ) -> Recording:
     """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2, or
-    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid.
+    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid;
+    time = stamp - time_origin_ns (in integer ns, so csv2bag's origin comes off exactly).
 
     Checked (check_bag_samples): values finite and physical, a plausible rate, no gap; lenient
     keeps the longest gap-free stretch and counts the rest instead of refusing."""
@@ -245,7 +270,7 @@ def read_bag(
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return check_bag_samples(_align(path, streams, topics), lenient)
+    return check_bag_samples(_align(path, streams, topics, time_origin_ns), lenient)
 
 
 MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
@@ -339,28 +364,13 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
     return streams
 
 
-_STAMP_LE, _XYZ_LE = struct.Struct("<iII"), struct.Struct("<3d")
+_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
 
 
-def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
-    """(stamp ns, x, y, z) straight from a little-endian CDR Imu, 5x faster than deserialising.
-
-    Layout after the 4-byte encapsulation header: stamp sec, nanosec, frame_id (uint32 length
-    with NUL, chars), pad to 8, then orientation (4 f8), its covariance (9), angular velocity
-    (3), its covariance (9), linear acceleration (3), its covariance (9). None (use the full
-    deserialiser) for any other encoding or size.
-    """
-    if len(raw) < 16 or raw[1] != 1:  # encapsulation 0x0001 = CDR little-endian
-        return None
-    sec, nanosec, n_chars = _STAMP_LE.unpack_from(raw, 4)
-    start = (12 + n_chars + 7) & ~7
-    if len(raw) != 4 + start + 296:
-        return None
-    x, y, z = _XYZ_LE.unpack_from(raw, 4 + start + 200)
-    return sec * 1_000_000_000 + nanosec, x, y, z
+_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
 
 
-def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]], topics=None):
+def _align(path: Path, streams, topics=None, time_origin_ns: int = 0) -> Recording:
     """One sensor per topic (the topic map's, else /busdoor/<sensor>/imu), put on one time
     grid by core.align (exact when the topics share stamps); what is dropped is counted."""
     by_sensor = {}
@@ -375,7 +385,8 @@ def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]], topics
     known = [s for s in SENSORS if s in aligned.values]
     order = known + sorted(set(aligned.values) - set(known))
     accel = {s: aligned.values[s] for s in order}
-    rec = Recording(time_s_from_ns(aligned.time_ns), accel, "m/s^2", str(path), aligned.skipped)
+    time_s = time_s_from_ns(aligned.time_ns - int(time_origin_ns))
+    rec = Recording(time_s, accel, "m/s^2", str(path), aligned.skipped)
     rec.alignment = {s: asdict(aligned.reports[s]) for s in order}
     return rec
 

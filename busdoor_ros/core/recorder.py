@@ -32,7 +32,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from busdoor_ros.core.bag_meta import rosbags_qos, stamp_distro
 from busdoor_ros.core.errors import BagError, ParameterError
+from busdoor_ros.core.imu_cdr import header_stamp_ns  # noqa: F401 (the recorder's log time)
 
 if sys.version_info >= (3, 14):
     from compression import zstd
@@ -47,13 +49,6 @@ _RETRY_NS = 1_000_000_000  # after a disk-full failure, data seconds before the 
 _SALVAGE = ".salvage"
 _NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d{5,})_\d{8}T\d{6}Z$")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def header_stamp_ns(cdr: bytes) -> int:
-    """std_msgs/Header stamp of a serialized message whose first field is a header (Imu)."""
-    endian = "<" if cdr[1] == 1 else ">"  # CDR encapsulation: 0x0001 little, 0x0000 big endian
-    sec, nanosec = struct.unpack_from(f"{endian}iI", cdr, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 @dataclass
@@ -101,6 +96,8 @@ class BagRecorder:
         self.split_duration_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
         self.split_size_bytes = None if split_size_mb is None else int(split_size_mb * 1e6)
         self.max_splits, self.max_total_mb = max_splits, max_total_mb
+        # topic -> QoS dicts (core.bag_meta) its publishers offered; written with the topic
+        self.offered_qos: dict[str, list[dict]] = {}
         self.fsync = fsync
         self.stats = RecorderStats()
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -170,8 +167,9 @@ class BagRecorder:
                 self._open_split(stamp_ns)
             conn = self._conns.get(topic)
             if conn is None:
+                offered = [rosbags_qos(q) for q in self.offered_qos.get(topic, [])]
                 conn = self._conns[topic] = self._writer.add_connection(
-                    topic, msgtype, typestore=self._store
+                    topic, msgtype, typestore=self._store, offered_qos_profiles=offered
                 )
             self._writer.write(conn, stamp_ns, data)
             self._split_bytes += len(data)
@@ -260,6 +258,7 @@ class BagRecorder:
     def _finish(self, partial: Path, name: str | None = None) -> None:
         """Make a written split durable and move it out of .partial/ (under `name`, default its
         own; a fresh index if a split of that name exists already)."""
+        stamp_distro(partial)
         if self.fsync:
             for path in partial.iterdir():
                 _fsync_path(path)

@@ -15,10 +15,7 @@ import termios
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -35,7 +32,17 @@ from busdoor_ros.core.serial_lines import (
     Sample,
     Stamper,
 )
-from busdoor_ros.nodes.common import SENSOR_QOS, frame_id, imu_topic, make_imu, run
+from busdoor_ros.nodes.common import (
+    IMU_PARAMETERS,
+    SENSOR_QOS,
+    declare_parameters,
+    frame_id,
+    imu_topic,
+    make_imu,
+    run,
+    with_namespace,
+)
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 BAUDS = {
     9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400, 57600: termios.B57600,
@@ -67,18 +74,30 @@ def open_port(path: str, baud: int) -> int:
     return fd
 
 
-def _descriptor(text: str, *, read_only: bool = False, lo=None, hi=None):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "port": ("/dev/ttyUSB0", "serial device path (the udev symlink)", True, None),
+    "baud": (115200, f"baud rate, one of {sorted(BAUDS)}", True, None),
+    "sensors": (["left"], "sensor names of the x,y,z groups on a line, in order", True, None),
+    "time_field": ("us", "first field is device time in 'us', 'ms', 's'; or 'none'", True, None),
+    "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", True, None),
+    "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", True, (1e-6, 1e6)),
+    "rate_hz": (256.0, "nominal sample rate (stamps when lines carry no time)", True,
+                (0.1, 1e5)),
+    "silence_s": (1.0, "no byte for this long = silence (WARN)", False, (0.01, 3600.0)),
+    "reconnect_s": (0.5, "retry period while the port is gone", False, (0.01, 60.0)),
+    "diagnostics_period_s": (1.0, "period of /diagnostics", True, (0.05, 60.0)),
+    **IMU_PARAMETERS,
+}
+MEANING = ("units", "range_max")  # change what a sample means: read-only unless allowed
+ALLOW_RECONFIGURE = (False, "let units and range_max change at run time (default: read-only)",
+                     True, None)  # fmt: skip
 
 
 class DriverNode(Node):
     """Reads one serial port carrying one or more sensors; publishes /busdoor/<sensor>/imu."""
 
     def __init__(self, node_name: str = "driver_node", **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, **with_namespace(kwargs))
         p = self._declare_parameters()
         self.port, self.baud = p["port"], p["baud"]
         try:
@@ -91,9 +110,9 @@ class DriverNode(Node):
         self.silence_s, self.reconnect_s = p["silence_s"], p["reconnect_s"]
         self.splitter = LineSplitter()
         self.sensors = self.parser.sensors
-        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), frame_id(s)) for s in self.sensors]
+        self.frames = [frame_id(s, p["frame_prefix"]) for s in self.sensors]
+        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), f, p["accel_stddev_ms2"]) for f in self.frames]
         self.imu_pubs = [self.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in self.sensors]
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.lock = threading.Lock()
@@ -110,40 +129,22 @@ class DriverNode(Node):
         self._thread = threading.Thread(
             target=self._reader, name=f"{node_name}-serial", daemon=True
         )
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        # '<ns>/<node name>: <sensor>' per sensor of the port, every diagnostics_period_s
+        self.diagnostics = Diagnostics(self, p["diagnostics_period_s"], self._update_diagnostics)
         self._thread.start()
 
     # ------------------------------------------------------------ parameters
 
     def _declare_parameters(self) -> dict:
-        ro = True
         # What a sample means (units, full scale) is fixed at start unless the operator opts in:
         # on a shared DDS network any host could otherwise rescale or drop every sample.
-        self.declare_parameter("allow_reconfigure", False, _descriptor(
-            "let units and range_max change at run time (default: read-only)", read_only=True))
-        meaning_ro = not self.get_parameter("allow_reconfigure").value
-        specs = {  # name: (default, description, read_only, (lo, hi) or None)
-            "port": ("/dev/ttyUSB0", "serial device path (the udev symlink)", ro, None),
-            "baud": (115200, f"baud rate, one of {sorted(BAUDS)}", ro, None),
-            "sensors": (["left"], "sensor names of the x,y,z groups on a line, in order", ro, None),
-            "time_field": ("us", "first field is device time in 'us', 'ms', 's'; or 'none'", ro,
-                           None),
-            "units": ("g", "units of the values on the line: 'g' or 'm/s^2'", meaning_ro,
-                      None),
-            "range_max": (16.0, "sensor full scale in `units`; beyond it = fault", meaning_ro,
-                          (1e-6, 1e6)),
-            "rate_hz": (256.0, "nominal sample rate (stamps when lines carry no time)", ro,
-                        (0.1, 1e5)),
-            "silence_s": (1.0, "no byte for this long = silence (WARN)", False, (0.01, 3600.0)),
-            "reconnect_s": (0.5, "retry period while the port is gone", False, (0.01, 60.0)),
-            "diagnostics_period_s": (1.0, "period of /diagnostics", ro, (0.05, 60.0)),
-        }  # fmt: skip
-        for name, (default, text, read_only, bounds) in specs.items():
-            lo, hi = bounds or (None, None)
-            self.declare_parameter(
-                name, default, _descriptor(text, read_only=read_only, lo=lo, hi=hi)
-            )
-        values = {name: self.get_parameter(name).value for name in specs}
+        reconfigure = declare_parameters(self, {"allow_reconfigure": ALLOW_RECONFIGURE})
+        meaning_ro = not reconfigure["allow_reconfigure"]
+        table = {
+            name: (default, text, meaning_ro if name in MEANING else ro, rng)
+            for name, (default, text, ro, rng) in PARAMETERS.items()
+        }
+        values = declare_parameters(self, table)
         if values["baud"] not in BAUDS:
             raise ValueError(f"{self.get_name()}: baud {values['baud']} not one of {sorted(BAUDS)}")
         return values
@@ -301,18 +302,17 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------ diagnostics
 
-    def _publish_diagnostics(self) -> None:
+    def _update_diagnostics(self) -> None:
         first, last, n = self._window
         now = time.monotonic()
         elapsed_s, self._window_start = now - self._window_start, now
         self._window = [None, None, 0]
         rate_hz = (n - 1) / ((last - first) * 1e-9) if n > 1 and last > first else 0.0
         flow_hz = n / elapsed_s if elapsed_s > 0 else 0.0  # samples per host second
-        status = DiagnosticStatus(name=f"{self.get_name()}: serial {self.port}",
-                                  hardware_id=self.port)  # fmt: skip
         age_s = now - self.last_rx
-        status.level, status.message = self._health(rate_hz, flow_hz, age_s)
+        level, message = self._health(rate_hz, flow_hz, age_s)
         values = {
+            "port": self.port,
             "connected": self.connected,
             "rate_hz": round(rate_hz, 3),
             "samples_per_s": round(flow_hz, 3),
@@ -323,25 +323,23 @@ class DriverNode(Node):
             "device_clock_steps": self.stamper.clock_steps,
             **self.counts,
         }
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        for sensor, frame in zip(self.sensors, self.frames, strict=True):  # one per sensor
+            self.diagnostics.set(sensor, level, message, frame, values)
 
-    def _health(self, rate_hz: float, flow_hz: float, age_s: float) -> tuple[bytes, str]:
+    def _health(self, rate_hz: float, flow_hz: float, age_s: float) -> tuple[str, str]:
         """Level and message: ERROR unless samples flow at >= half the expected rate, WARN
         unless both the flow (per host second) and the stamp rate are within 10 % of it."""
         expected = self.rate_hz
         if not self.connected:
-            return DiagnosticStatus.ERROR, f"disconnected: {self.last_error}"
+            return "ERROR", f"disconnected: {self.last_error}"
         if self.silent:
-            return DiagnosticStatus.WARN, f"silent for {age_s:.1f} s"
+            return "WARN", f"{self.port}: silent for {age_s:.1f} s"
         text = f"{flow_hz:.1f} samples/s, stamps at {rate_hz:.1f} Hz, expected {expected:g} Hz"
         if flow_hz < 0.5 * expected:
-            return DiagnosticStatus.ERROR, f"not streaming: {text}"
+            return "ERROR", f"{self.port}: not streaming: {text}"
         if abs(flow_hz / expected - 1) > 0.1 or abs(rate_hz / expected - 1) > 0.1:
-            return DiagnosticStatus.WARN, f"off rate: {text}"
-        return DiagnosticStatus.OK, f"streaming {rate_hz:.1f} Hz"
+            return "WARN", f"{self.port}: off rate: {text}"
+        return "OK", f"{self.port}: streaming {rate_hz:.1f} Hz"
 
     def destroy_node(self) -> None:
         self._stop.set()

@@ -7,13 +7,17 @@ the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker 
 RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
 thread, so the subscriptions never stall. Publishes
 
+  /busdoor/gap/diagnosis  busdoor_interfaces/GapDiagnosis  stamped: verdict, effect, every
+                          candidate's gap, gaps before / after, floor, unexplained share, band
+and, deprecated (kept for one release):
   /busdoor/gap/value      std_msgs/Float64          held-out gap of the baseline (0 = perfect)
   /busdoor/gap/after      std_msgs/Float64          ... with the best-ranked effect added
   /busdoor/gap/effect     std_msgs/String           the chosen effect name ('none' if none)
   /busdoor/gap/band       geometry_msgs/Vector3Stamped  x, y = the band (Hz) holding most of
                                                      the gap, z = its share
-  /diagnostics            diagnostic_msgs/DiagnosticArray  'busdoor gap': OK (none), WARN (an
-                                                     effect named), ERROR (diagnosis failed);
+  /diagnostics            diagnostic_msgs/DiagnosticArray  '<ns>/gap_node: gap' at 1 Hz: OK
+                                                     (none), WARN (an effect named), ERROR
+                                                     (diagnosis failed);
                                                      key/values: effect, gaps, where entries
 """
 
@@ -26,12 +30,9 @@ from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from busdoor_interfaces.msg import GapDiagnosis
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -42,38 +43,33 @@ from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
-from busdoor_ros.nodes import common
+from busdoor_ros.nodes import common, estimates
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 HARDWARE_ID = "busdoor_gap"
+TASK = "gap"
 
 
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi)]
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "sensors": (["portal", "left", "right"], "portal first, then the door leaves (topics "
+                "<sensor>/imu)", True, None),
+    "window_s": (60.0, "length of the rolling window in s", False, (15.0, 3600.0)),
+    "min_window_s": (30.0, "first diagnosis once this many s of data are in the window", False,
+                     (15.0, 3600.0)),
+    "update_period_s": (10.0, "wall time between diagnoses in s", False, (0.1, 3600.0)),
+    "n_blocks": (6, "interleaved train / held-out blocks per window (even number)", False,
+                 (2, 40, 2)),
+    "margin_rel": (Settings.margin_rel, "relative held-out improvement an effect must reach to "
+                   "be named", False, (0.0, 0.99)),
+}
 
 
 class GapNode(Node):
     """Rolling-window gap diagnosis; `last` holds the latest Diagnosis, `runs` counts them."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("gap_node", **kwargs)
-        ro = {"read_only": True}
-        self.declare_parameter("sensors", ["portal", "left", "right"], ParameterDescriptor(
-            description="portal first, then the door leaves (topics /busdoor/<sensor>/imu)", **ro))
-        self.declare_parameter("window_s", 60.0, ParameterDescriptor(
-            description="length of the rolling window in s", floating_point_range=_float_range(
-                15.0, 3600.0)))
-        self.declare_parameter("min_window_s", 30.0, ParameterDescriptor(
-            description="first diagnosis once this many s of data are in the window",
-            floating_point_range=_float_range(15.0, 3600.0)))
-        self.declare_parameter("update_period_s", 10.0, ParameterDescriptor(
-            description="wall time between diagnoses in s",
-            floating_point_range=_float_range(0.1, 3600.0)))
-        self.declare_parameter("n_blocks", 6, ParameterDescriptor(
-            description="interleaved train / held-out blocks per window (even number)",
-            integer_range=[IntegerRange(from_value=2, to_value=40, step=2)]))
-        self.declare_parameter("margin_rel", Settings.margin_rel, ParameterDescriptor(
-            description="relative held-out improvement an effect must reach to be named",
-            floating_point_range=_float_range(0.0, 0.99)))
+        super().__init__("gap_node", **common.with_namespace(kwargs))
+        common.declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._check(self._params())
         self.sensors = tuple(self.get_parameter("sensors").value)
@@ -93,11 +89,17 @@ class GapNode(Node):
         for s in self.sensors:
             self.create_subscription(Imu, common.imu_topic(s),
                                      lambda msg, s=s: self._on_imu(s, msg), common.ANALYSIS_QOS)
-        self._pub_value = self.create_publisher(Float64, "/busdoor/gap/value", 10)
-        self._pub_after = self.create_publisher(Float64, "/busdoor/gap/after", 10)
-        self._pub_effect = self.create_publisher(String, "/busdoor/gap/effect", 10)
-        self._pub_band = self.create_publisher(Vector3Stamped, "/busdoor/gap/band", 10)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._pub_diagnosis = self.create_publisher(
+            GapDiagnosis, common.topic("gap", "diagnosis"), 10
+        )
+        # value .. band: deprecated, dropped in the next release (docs/gap.md)
+        self._pub_value = self.create_publisher(Float64, common.topic("gap", "value"), 10)
+        self._pub_after = self.create_publisher(Float64, common.topic("gap", "after"), 10)
+        self._pub_effect = self.create_publisher(String, common.topic("gap", "effect"), 10)
+        self._pub_band = self.create_publisher(Vector3Stamped, common.topic("gap", "band"), 10)
+        self.diagnostics = Diagnostics(self)  # 1 Hz wall clock: '<ns>/gap_node: gap'
+        self.diagnostics.set(TASK, "OK", "no diagnosis yet: waiting for min_window_s of data",
+                             HARDWARE_ID)
         self.create_timer(0.2, self._tick)
         self.get_logger().info(
             f"diagnosing {', '.join(self.sensors)} on {self.get_parameter('window_s').value:g} s "
@@ -211,15 +213,16 @@ class GapNode(Node):
 
     def _publish(self, diag, error: str | None) -> None:
         self._published_run = self._running_since
-        status = DiagnosticStatus(name="busdoor gap", hardware_id=HARDWARE_ID)
         if error is not None:
             self.error = error
             self.get_logger().error(f"gap diagnosis failed: {error}")
-            status.level = DiagnosticStatus.ERROR
-            status.message = error
+            self.diagnostics.set(TASK, "ERROR", error, HARDWARE_ID)
         else:
             self.last, self.error = diag, None
             self.runs += 1
+            self._pub_diagnosis.publish(estimates.gap_diagnosis(
+                self.get_clock().now().to_msg(), common.frame_id("portal"), diag
+            ))
             self._pub_value.publish(Float64(data=float(diag.gap_before)))
             self._pub_after.publish(Float64(data=float(diag.gap_after)))
             self._pub_effect.publish(String(data=diag.effect))
@@ -231,9 +234,8 @@ class GapNode(Node):
                 band.vector.x, band.vector.y = (float(v) for v in bands[0]["range"])
                 band.vector.z = float(bands[0]["share"])
                 self._pub_band.publish(band)
-            status.level = DiagnosticStatus.OK if diag.effect == "none" else DiagnosticStatus.WARN
-            status.message = (f"effect {diag.effect}: gap {diag.gap_before:.3g} -> "
-                              f"{diag.gap_after:.3g}")
+            level = "OK" if diag.effect == "none" else "WARN"
+            message = f"effect {diag.effect}: gap {diag.gap_before:.3g} -> {diag.gap_after:.3g}"
             values = [("effect", diag.effect), ("gap_before", f"{diag.gap_before:.6g}"),
                       ("gap_after", f"{diag.gap_after:.6g}"),
                       ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
@@ -242,10 +244,7 @@ class GapNode(Node):
             for w in diag.where:
                 values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
             values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]
-            status.values = [KeyValue(key=k, value=v) for k, v in values]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+            self.diagnostics.set(TASK, level, message, HARDWARE_ID, dict(values))
 
 
 def _fmt(w: dict) -> str:

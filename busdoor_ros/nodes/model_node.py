@@ -5,9 +5,10 @@ Forced mode (base_topic ''): a timer at fs_hz drives the model with the force F 
 portal sample's y acceleration drives the model, and the answer carries the input's stamp.
 Either way the predicted absolute door acceleration goes out as sensor_msgs/Imu on
 /busdoor/model/<output_sensor>/imu (y = the model's output coordinate, x = z = 0), and the
-modal properties as JSON on /busdoor/model/modal (std_msgs/String, transient_local).
-With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta
-(/busdoor/<analyzer_sensor>/f0 and /zeta, geometry_msgs/Vector3Stamped, x = value).
+modal properties on /busdoor/model/<output_sensor>/info (busdoor_interfaces/ModelInfo,
+transient_local; the JSON on /busdoor/model/modal, std_msgs/String, is deprecated and kept for
+one release). With follow_analyzer, the model's dominant mode tracks the analyzer's f0 and zeta
+(/busdoor/<analyzer_sensor>/estimate, busdoor_interfaces/ModalEstimate; NaN is ignored).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import math
 import struct
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped
+from busdoor_interfaces.msg import ModalEstimate, ModelInfo
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
@@ -31,6 +32,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.imu_cdr import accel_offset
 from busdoor_ros.core.models import Stream, discretize, modal_properties, retune
 from busdoor_ros.core.models.builders import (
     DEFAULTS,
@@ -49,9 +51,13 @@ from busdoor_ros.nodes.common import (
     make_imu,
     model_imu_topic,
     run,
+    topic,
+    with_namespace,
 )
+from busdoor_ros.nodes.diagnostics import Diagnostics
+from busdoor_ros.nodes.estimates import model_info
 
-MODAL_TOPIC = "/busdoor/model/modal"
+MODAL_TOPIC = topic("model", "modal")  # relative: /busdoor/model/modal by default
 _STAMP, _Y = struct.Struct("<iI"), struct.Struct("<d")
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -75,7 +81,7 @@ def _described(description: str) -> ParameterDescriptor:
 
 class ModelNode(Node):
     def __init__(self, **kwargs) -> None:
-        super().__init__("model_node", **kwargs)
+        super().__init__("model_node", **with_namespace(kwargs))
         self._stream: Stream | None = None
         self._model = None
         self._twin: tuple[float, float] | None = None  # (f0_hz, zeta) applied by the twin
@@ -194,14 +200,19 @@ class ModelNode(Node):
         if sensor not in SENSORS:
             raise ParameterError(f"model_node: output_sensor {sensor!r} not one of {SENSORS}")
         self.frame = frame_id(sensor)
+        self.sensor = sensor
         # The prediction goes out as CDR bytes patched in place (stamp, y): per sample a few us
         # instead of building and serializing an Imu (rclpy's publish takes serialized bytes).
         self._cdr = bytearray(serialize_message(make_imu(0, (0.0, 0.0, 0.0), self.frame)))
-        n_frame = struct.unpack_from("<I", self._cdr, 12)[0]
-        self._y_offset = 4 + ((12 + n_frame + 7) & ~7) + 200 + 8  # linear_acceleration.y
+        self._y_offset = accel_offset(self._cdr) + 8  # linear_acceleration.y (core.imu_cdr)
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
-        self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)
+        self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)  # deprecated
+        self.info_pub = self.create_publisher(
+            ModelInfo, topic("model", sensor, "info"), LATCHED_QOS
+        )
         self._rebuild(reset=True)
+        # '<ns>/model_node: model' at 1 Hz wall clock: the model, what it took and published
+        self.diagnostics = Diagnostics(self, update=self._update_diagnostics)
 
         base_topic = self.get_parameter("base_topic").value
         if base_topic:
@@ -214,14 +225,10 @@ class ModelNode(Node):
                 f"{kind} model forced ({self._forcing().kind}) at {self.fs_hz} Hz"
             )
         analyzer = self.get_parameter("analyzer_sensor").value
-        # analyzer_node publishes /busdoor/<door>/f0 and /zeta, x = value (docs/analyzer.md)
-        for topic, what in (("f0", "f0_hz"), ("zeta", "zeta")):
-            self.create_subscription(
-                Vector3Stamped,
-                f"/busdoor/{analyzer}/{topic}",
-                lambda msg, what=what: self._on_analyzer(what, msg.vector.x),
-                ANALYSIS_QOS,
-            )
+        # analyzer_node's typed estimate of that door (NaN when it has none)
+        self.create_subscription(
+            ModalEstimate, topic(analyzer, "estimate"), self._on_estimate, ANALYSIS_QOS
+        )
 
     # ------------------------------------------------------------ parameters -> model
 
@@ -347,8 +354,28 @@ class ModelNode(Node):
             **modal_properties(self._model).as_dict(),
         }
         self.modal_pub.publish(String(data=json.dumps(info)))
+        stamp = self.get_clock().now().to_msg()
+        self.info_pub.publish(model_info(
+            stamp, self.sensor, self._model, modal_properties(self._model), info["mode"], self._twin
+        ))
+
+    def _update_diagnostics(self) -> None:
+        level = "WARN" if self.gaps else "OK"
+        message = f"{self.kind} model, {self._k} samples" + (
+            f", {self.gaps} input gaps" if self.gaps else "")
+        base = self.get_parameter("base_topic").value
+        values = {"model": self.kind, "mode": "base" if base else "forced", "base_topic": base,
+                  "published": self.published, "input_gaps": self.gaps,
+                  "twin_f0_hz": self._twin[0] if self._twin else None,
+                  "twin_zeta": self._twin[1] if self._twin else None}
+        self.diagnostics.set("model", level, message, self.frame, values)
 
     # ------------------------------------------------------------ digital twin
+
+    def _on_estimate(self, msg: ModalEstimate) -> None:
+        if math.isfinite(msg.f0_hz) and math.isfinite(msg.zeta):
+            self._on_analyzer("f0_hz", msg.f0_hz)
+            self._on_analyzer("zeta", msg.zeta)
 
     def _on_analyzer(self, what: str, value: float) -> None:
         if not math.isfinite(value) or value <= 0 and what == "f0_hz":

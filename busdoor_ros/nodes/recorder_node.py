@@ -10,10 +10,7 @@ from __future__ import annotations
 import shutil
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -23,47 +20,41 @@ from busdoor_ros.core.errors import BusdoorError
 from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
-from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, run
+from busdoor_ros.nodes.common import (
+    ANALYSIS_QOS,
+    declare_parameters,
+    imu_topic,
+    qos_dict,
+    run,
+    with_namespace,
+)
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 
 
-def _descriptor(text: str, lo=None, hi=None, integer=False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=True)  # the recorder is set up once
-    if integer:
-        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
+PARAMETERS = {  # name: (default, description, read_only, range); set up once: all read-only
+    "directory": ("~/busdoor_bags", "where the splits go", True, None),
+    "allowed_roots": (Parameter.Type.STRING_ARRAY, "directory must lie inside one of these "
+                      "(resolved); unset = anywhere", True, None),
+    "prefix": ("busdoor", "split names: <prefix>_<index>_<UTC start>", True, None),
+    "topics": ([imu_topic(s) for s in SENSORS], "sensor_msgs/Imu topics (relative: this "
+               "namespace's)", True, None),
+    "split_duration_s": (60.0, "data seconds per split, 0 = no limit", True, (0.0, 86400.0)),
+    "split_size_mb": (0.0, "message MB per split, 0 = no limit", True, (0.0, 1e5)),
+    "max_splits": (0, "closed splits kept (oldest deleted), 0 = all", True, (0, 10**6)),
+    "max_total_mb": (0.0, "disk MB kept (oldest deleted), 0 = no limit", True, (0.0, 1e7)),
+    "reliable": (False, "reliable subscription (for a reliable replay); best effort takes live "
+                 "drivers and replay alike", True, None),
+    "diagnostics_period_s": (1.0, "period of /diagnostics", True, (0.05, 60.0)),
+}
 
 
 class RecorderNode(Node):
     def __init__(self, node_name: str = "recorder_node", **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
-        specs = {
-            "directory": ("~/busdoor_bags", _descriptor("where the splits go")),
-            "allowed_roots": (Parameter.Type.STRING_ARRAY, _descriptor(
-                "directory must lie inside one of these (resolved); unset = anywhere")),
-            "prefix": ("busdoor", _descriptor("split names: <prefix>_<index>_<UTC start>")),
-            "topics": ([imu_topic(s) for s in SENSORS], _descriptor("sensor_msgs/Imu topics")),
-            "split_duration_s": (60.0, _descriptor("data seconds per split, 0 = no limit",
-                                                   0.0, 86400.0)),
-            "split_size_mb": (0.0, _descriptor("message MB per split, 0 = no limit", 0.0, 1e5)),
-            "max_splits": (0, _descriptor("closed splits kept (oldest deleted), 0 = all",
-                                          0, 10**6, integer=True)),
-            "max_total_mb": (0.0, _descriptor("disk MB kept (oldest deleted), 0 = no limit",
-                                              0.0, 1e7)),
-            "reliable": (False, _descriptor("reliable subscription (for a reliable replay); "
-                                            "best effort takes live drivers and replay alike")),
-            "diagnostics_period_s": (1.0, _descriptor("period of /diagnostics", 0.05, 60.0)),
-        }  # fmt: skip
-        for name, (default, descriptor) in specs.items():
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in specs if name != "allowed_roots"}
-        try:
-            roots = list(self.get_parameter("allowed_roots").value)
-        except ParameterUninitializedException:
-            roots = []
+        super().__init__(node_name, **with_namespace(kwargs))
+        p = declare_parameters(self, PARAMETERS)
+        roots = list(p["allowed_roots"] or [])
         try:
             check_inside_roots(p["directory"], roots, "directory")
             self.recorder = BagRecorder(
@@ -90,15 +81,21 @@ class RecorderNode(Node):
         self._lost_reported = 0
         group = MutuallyExclusiveCallbackGroup()
         for topic in p["topics"]:
+            resolved = self.resolve_topic_name(topic)  # the bag names topics absolutely
             self.create_subscription(
-                Imu, topic, self._writer_for(topic), qos, raw=True, callback_group=group
+                Imu, resolved, self._writer_for(resolved), qos, raw=True, callback_group=group
             )
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
+        # '<ns>/<node name>: bags' every diagnostics_period_s
+        self.diagnostics = Diagnostics(self, p["diagnostics_period_s"], self._update_diagnostics)
 
     def _writer_for(self, topic: str):
         def write(data: bytes) -> None:
             try:
+                if topic not in self.recorder.offered_qos:  # rosbag2 keeps what was offered
+                    self.recorder.offered_qos[topic] = [
+                        qos_dict(info.qos_profile)
+                        for info in self.get_publishers_info_by_topic(topic)
+                    ]
                 with self.lock:
                     self.recorder.write(topic, IMU_MSGTYPE, header_stamp_ns(data), data)
             except Exception as exc:  # a full disk must not take the graph down
@@ -108,20 +105,18 @@ class RecorderNode(Node):
 
         return write
 
-    def _publish_diagnostics(self) -> None:
+    def _update_diagnostics(self) -> None:
         stats = self.recorder.stats
         free_mb = shutil.disk_usage(self.recorder.directory).free / 1e6
-        status = DiagnosticStatus(name=f"{self.get_name()}: bags", hardware_id="recorder")
         if self.errors:
-            status.level, status.message = DiagnosticStatus.ERROR, self.last_error
+            level, message = "ERROR", self.last_error
         elif stats.lost_messages > self._lost_reported:
-            status.level = DiagnosticStatus.ERROR
-            status.message = f"disk full: {stats.lost_messages} messages lost so far"
+            level, message = "ERROR", f"disk full: {stats.lost_messages} messages lost so far"
         elif stats.unsalvaged_splits:
-            status.level = DiagnosticStatus.WARN
-            status.message = f"{stats.unsalvaged_splits} crashed split(s) not salvaged: disk full"
+            level = "WARN"
+            message = f"{stats.unsalvaged_splits} crashed split(s) not salvaged: disk full"
         else:
-            status.level, status.message = DiagnosticStatus.OK, f"recording {stats.current}"
+            level, message = "OK", f"recording {stats.current}"
         values = {
             "directory": self.recorder.directory,
             "current_split": stats.current,
@@ -135,11 +130,8 @@ class RecorderNode(Node):
             "errors": self.errors,
             "disk_free_mb": round(free_mb, 1),
         }
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         self._lost_reported = stats.lost_messages
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diagnostics.set("bags", level, message, "recorder", values)
 
     def close(self) -> None:
         """Close the open split (idempotent)."""
