@@ -172,3 +172,39 @@ def test_analyze_cli_reads_a_foreign_bag_and_reports_the_delay(tmp_path):
     write_imu_streams({s: streams[names[s]] for s in names}, bag2)  # our topic names
     assert main(["model", "simulate", "--model", "sdof", "--forcing", "base", "--base",
                  str(bag2), "--csv", str(door)]) == 0  # fmt: skip
+
+
+def test_analyzer_takes_a_200_hz_portal_beside_256_hz_doors_chunk_by_chunk():
+    """Live, through the analyzer's own grid: the portal at 200 Hz on its own clock, the doors
+    at 256 Hz, pushed in uneven chunks; the grid is the doors' (the fastest), f0 and zeta are
+    the simulator's and the delay is zero."""
+    import scipy.interpolate
+    import scipy.signal
+
+    from busdoor_ros.core.modal import Analyzer
+
+    sim = simulate(Scenario(duration_s=34.0), seed=4)
+    rec = sim.recording
+    fine = scipy.signal.resample_poly(rec.accel_ms2("portal"), 8, 1, axis=0)
+    spline = scipy.interpolate.CubicSpline(np.arange(fine.shape[0]) / (8 * FS), fine, axis=0)
+    t_portal = 1.0 + 0.0007 + np.arange(int(32 * 200)) / 200.0
+    streams = {"portal": (stamps_ns(t_portal), spline(t_portal))}
+    keep = (rec.time_s >= 1.0) & (rec.time_s < 33.0)
+    for leaf in ("left", "right"):
+        streams[leaf] = (stamps_ns(rec.time_s[keep]), rec.accel_ms2(leaf)[keep])
+    cfg = AnalyzerConfig(window_s=30.0, min_window_s=30.0, hop_s=30.0, input_model="foh")
+    analyzer = Analyzer(cfg)
+    rng = np.random.default_rng(0)
+    pos = dict.fromkeys(streams, 0)
+    while any(pos[s] < streams[s][0].size for s in streams):
+        for s, (ns, accel) in streams.items():
+            n = int(rng.integers(1, 300))
+            analyzer.push(s, ns[pos[s] : pos[s] + n], accel[pos[s] : pos[s] + n])
+            pos[s] += n
+    assert analyzer.fs_hz == pytest.approx(FS)
+    result = analyzer.flush()
+    for leaf, est in result.estimates.items():
+        assert est.quality == "good", est.reason
+        assert abs(est.delay_s) < 3e-4
+        assert est.f0_hz == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
+        assert est.zeta == pytest.approx(sim.truth.zeta[leaf], rel=0.1)

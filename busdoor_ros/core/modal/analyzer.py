@@ -93,6 +93,8 @@ class Analyzer:
         values = accel[:, self._axis] if accel.ndim == 2 else np.atleast_1d(accel)
         if values.shape != stamps.shape:
             raise ParameterError(f"analyzer: {sensor}: {stamps.size} stamps, {values.size} values")
+        if stamps.size == 0:
+            return
         ch.counters.received += stamps.size
         if self.dt_ns is None:
             ch.probe_ns.append(stamps)
