@@ -33,7 +33,11 @@ setup(
     # ROS dependencies live in package.xml (apt/rosdep) or requirements.txt (PyPI).
     install_requires=["setuptools"],
     # colcon test runs pytest only when the package asks for it here (else: 0 tests, success)
-    extras_require={"test": ["pytest"]},
+    extras_require={
+        "test": ["pytest"],
+        # busdoor fleet (office machines): the engine, the store, the progress bar
+        "fleet": ["dask[distributed]>=2024.8", "duckdb>=1.1", "tqdm>=4.66"],
+    },
     zip_safe=True,
     maintainer="busdoor_ros developers",
     maintainer_email="busdoor@example.com",

@@ -64,12 +64,12 @@ def test_independent_clocks_live_through_analyzer_and_gap_node(ros_graph):
     gap = ros_graph.add(GapNode(context=ctx, parameter_overrides=[
         Parameter("window_s", value=20.0), Parameter("min_window_s", value=15.0),
         Parameter("update_period_s", value=0.5), Parameter("n_blocks", value=4)]))  # fmt: skip
-    node = ros_graph.add(Node("clocks_test", context=ctx))
+    node = ros_graph.add(Node("clocks_test", context=ctx, namespace=common.NAMESPACE))
     pubs = {s: node.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in CLOCKS}
     statuses, gap_values = [], []
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
-        st for st in m.status if st.name.startswith("busdoor analyzer")), 100)  # fmt: skip
-    node.create_subscription(Float64, "/busdoor/gap/value", lambda m: gap_values.append(m), 10)
+        st for st in m.status if "analyzer_node" in st.name), 100)  # fmt: skip
+    node.create_subscription(Float64, "gap/value", lambda m: gap_values.append(m), 10)
     assert ros_graph.spin_until(
         lambda: all(p.get_subscription_count() >= 2 for p in pubs.values()), timeout_s=10.0
     )

@@ -126,7 +126,8 @@ def test_bad_input_is_a_clear_error():
     door_only = Recording(t, {"left": np.zeros((t.size, 3))}, "g", "x.csv")
     with pytest.raises(RecordingError, match="portal"):
         diagnose(door_only)
-    short = Recording(t[:256 * 5], {s: np.zeros((256 * 5, 3)) for s in ("portal", "left")}, "g")
+    noise = np.random.default_rng(0).standard_normal((2, 256 * 5, 3)) * 0.01  # live, not dead
+    short = Recording(t[:256 * 5], {"portal": noise[0], "left": noise[1]}, "g")
     with pytest.raises(RecordingError, match="too short"):
         diagnose(short)
     with pytest.raises(ParameterError, match="baseline"):

@@ -30,6 +30,9 @@ MODULE_KEYS = {
     "backports": "python3-rosbags-pip",  # backports.zstd before 3.14: rosbags' own dependency
 }
 NEWER_STDLIB = {"compression"}  # compression.zstd, python >= 3.14
+# `busdoor fleet` runs in the office, not on the bus: its engine and store are the pip extra
+# 'fleet' (rosdistro has no key for dask), imported only by busdoor_ros/core/fleet.
+FLEET_ONLY = {"distributed", "duckdb", "tqdm"}
 
 
 def node_executables():
@@ -48,13 +51,16 @@ def depends(package_xml: Path) -> set[str]:
 
 def imported_modules(folder: Path) -> set[str]:
     """Top-level modules of every absolute import in the .py files below `folder`."""
+    return set().union(*(imported_modules_of(path) for path in folder.rglob("*.py")))
+
+
+def imported_modules_of(path: Path) -> set[str]:
     found = set()
-    for path in folder.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                found |= {alias.name.split(".")[0] for alias in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                found.add(node.module.split(".")[0])
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            found.add(node.module.split(".")[0])
     return found
 
 
@@ -81,9 +87,18 @@ def test_every_package_xml_key_resolves_for_jazzy():
 
 
 def test_every_import_is_a_declared_dependency():
-    """A module the code imports and the standard library lacks is in package.xml."""
+    """A module the code imports and the standard library lacks is in package.xml, or is the
+    fleet extra's and imported by the fleet package alone."""
     third_party = imported_modules(ROOT / "busdoor_ros") | imported_modules(ROOT / "launch")
     third_party -= set(sys.stdlib_module_names) | NEWER_STDLIB | {"busdoor_ros"}
+    outside_fleet = set()
+    for path in (ROOT / "busdoor_ros").rglob("*.py"):
+        if "fleet" not in path.relative_to(ROOT).parts:
+            outside_fleet |= imported_modules_of(path)
+    assert not FLEET_ONLY & outside_fleet, "the fleet extra is imported outside core/fleet"
+    setup = (ROOT / "setup.py").read_text()
+    assert all(f'"{m}' in setup or f'"dask[{m}]' in setup for m in FLEET_ONLY), "extras_require"
+    third_party -= FLEET_ONLY
     unmapped = third_party - set(MODULE_KEYS)
     assert not unmapped, f"imports with no rosdep key in MODULE_KEYS: {sorted(unmapped)}"
     declared = depends(ROOT / "package.xml")

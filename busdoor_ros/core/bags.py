@@ -300,7 +300,7 @@ def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
             f"{RATE_RANGE_HZ[0]:g}-{RATE_RANGE_HZ[1]:g} Hz: stamps in the wrong unit "
             "(microseconds written as nanoseconds?)"
         )
-    gaps = np.flatnonzero(steps > GAP_STEPS * median)
+    gaps = np.flatnonzero(np.rint(steps / median) > GAP_STEPS)  # in steps: epoch-time floats
     if gaps.size == 0:
         return rec
     if not lenient:

@@ -148,8 +148,10 @@ class Diagnosis:
 def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
     """Drop dead, stuck or spiking door sensors (named); refuse when the portal or every door
     is bad: a diagnosis of a dead sensor would be a perfect fit of nothing."""
-    problems = sensor_problems(rec)
     where = rec.source or "recording"
+    if PORTAL not in rec.sensors:  # the more basic fault comes first
+        raise RecordingError(f"{where}: no 'portal' sensor; the gap needs the base motion")
+    problems = sensor_problems(rec)
     if PORTAL in problems:
         raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
     doors = [s for s in rec.sensors if s != PORTAL]
