@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import numpy as np
@@ -205,6 +206,10 @@ def run(node_class, args=None) -> None:
 
     A node that ends on a failure it recorded in `node.error` exits with status 1.
     """
+    # SIGINT: rclpy's handler (installed by init, chaining to the one before it) shuts the
+    # context down and the loop below ends; Python's own would also raise KeyboardInterrupt at
+    # whatever line runs, mid-cleanup included (a traceback on every Ctrl-C).
+    signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
     try:
         node = node_class()
