@@ -1,45 +1,45 @@
-"""Withheld-effect benchmark of the gap diagnosis, on simulated road excitation AND on real bus
-floor vibration (../shared/data/bratislava-bus) as portal motion, door leaves simulated on top.
+"""Open-world benchmark of the gap diagnosis, on simulated road excitation AND on real bus floor
+vibration (../shared/data/bratislava-bus) as portal motion, door leaves simulated on top.
 
-Prints per excitation the confusion matrix, accuracy, per-effect accuracy, false alarms and the
-median held-out shrink, checked against the targets of issue 5, and beside them a peer measured
-in the same run: the same fits judged in-sample (training residual, same margin), i.e. what the
-held-out simulation buys. Also the diagnosis time against the simulator's time per recording.
+Per excitation, measured in this run: linear recordings (adequate), single effects (accuracy,
+per effect), leave one effect out (honesty: unexplained or partly_explained when the true effect
+is withheld), pairs (both named), the median gap_after / gap_before of the right answers, and
+beside them the diagnosis time against the single-effect search without the floor and
+combinations (what the open-world checks cost), checked against the targets of issue 11.
 
-    .venv/bin/python bench/bench_gap.py [--n 70] [--seed 0] [--base-data DIR] [--json OUT]
+    .venv/bin/python bench/bench_gap.py [--n 70] [--seed 0] [--only sim|floor]
+        [--tables linear,single,loo,pairs] [--jsonl CASES.jsonl] [--json OUT.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
 
-from busdoor_ros.core.gap.benchmark import run_benchmark
+from busdoor_ros.core.gap.benchmark import TABLES, run_benchmark
+from busdoor_ros.core.gap.diagnose import Settings
 
 DEFAULT_FLOOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "bratislava-bus"
-TARGETS = {"accuracy": 0.90, "min_effect": 0.70, "false_alarms": 0.10, "median_shrink": 0.5}
+TARGETS = (("linear adequate", lambda s: s["linear"]["adequate_rate"], 0.95),
+           ("single accuracy", lambda s: s["single"]["accuracy"], 0.95),
+           ("single worst effect", lambda s: s["single"]["worst"], 0.85),
+           ("leave-one-out honesty", lambda s: s["loo"]["honesty"], 0.90),
+           ("pairs both named", lambda s: s["pairs"]["both_named"], 0.80))
 
 
-def check(result) -> list[str]:
-    acc = result.per_effect_accuracy()
-    worst = min(acc.values())
-    return [
-        f"accuracy {100 * result.accuracy:.1f} % (target >= 90 %): "
-        f"{'PASS' if result.accuracy >= TARGETS['accuracy'] else 'FAIL'}",
-        f"worst effect {min(acc, key=acc.get)} {100 * worst:.1f} % (target >= 70 %): "
-        f"{'PASS' if worst >= TARGETS['min_effect'] else 'FAIL'}",
-        f"false alarms {100 * result.false_alarm_rate:.1f} % (target <= 10 %): "
-        f"{'PASS' if result.false_alarm_rate <= TARGETS['false_alarms'] else 'FAIL'}",
-        f"median shrink {result.median_shrink:.3f} (target <= 0.5): "
-        f"{'PASS' if result.median_shrink <= TARGETS['median_shrink'] else 'FAIL'}",
-        f"peer (in-sample decision): accuracy {100 * result.in_sample_accuracy:.1f} %, false "
-        f"alarms {100 * result.in_sample_false_alarm_rate:.1f} %; held-out / in-sample accuracy "
-        f"ratio {result.accuracy / max(result.in_sample_accuracy, 1e-9):.2f}",
-    ]
+def check(summary: dict) -> list[str]:
+    lines = []
+    for label, get, target in TARGETS:
+        v = get(summary)
+        ok = "-" if v != v else ("PASS" if v >= target else "FAIL")
+        lines.append(f"{label} {100 * v:.1f} % (target >= {100 * target:.0f} %): {ok}")
+    m = summary["median_shrink_right"]
+    lines.append(f"median gap_after / gap_before of right answers {m:.3f} (target <= 0.3): "
+                 f"{'PASS' if m <= 0.3 else 'FAIL'}")
+    return lines
 
 
 def main() -> int:
@@ -47,9 +47,12 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=70)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--base-data", default=str(DEFAULT_FLOOR))
-    ap.add_argument("--json", help="write both summaries and all cases here")
+    ap.add_argument("--tables", default=",".join(TABLES))
+    ap.add_argument("--json", help="write the summaries and all cases here")
+    ap.add_argument("--jsonl", help="append every case here as it finishes")
     ap.add_argument("--only", choices=("sim", "floor"), help="run one excitation only")
     args = ap.parse_args()
+    tables = tuple(t for t in args.tables.split(",") if t)
     runs = []
     if args.only != "floor":
         runs.append(("simulated road", None))
@@ -59,23 +62,28 @@ def main() -> int:
         else:
             print(f"(skipping bus floor excitation: {args.base_data} not found)")
     out = {}
+    settings = Settings(discovery=False)  # discovery stands beside the verdict: not scored
+
+    def progress(c, label):
+        if args.jsonl:
+            with open(args.jsonl, "a") as handle:
+                handle.write(json.dumps({"excitation": label, **vars(c)}, default=str) + "\n")
+        truth = "+".join(c.truth) or "none"
+        print(f"{c.table:6s} {c.index + 1:4d} {truth:38s} -> {c.verdict:16s} "
+              f"{'+'.join(c.effects) or 'none':38s} gap {c.gap_before:.4f} -> {c.gap_after:.4f}"
+              f" floor {c.gap_floor:.4f} {c.elapsed_s:5.1f} s {c.source}", flush=True)
+
     for label, base in runs:
         t0 = time.perf_counter()
-        result = run_benchmark(args.n, args.seed, base, progress=lambda c: print(
-            f"{c.index + 1:4d} {c.truth:17s} -> {c.found:17s} (peer {c.in_sample:17s}) gap "
-            f"{c.gap_before:.4f} -> {c.gap_after:.4f} {c.elapsed_s:5.1f} s {c.source}",
-            flush=True))
+        result = run_benchmark(args.n, args.seed, base, settings=settings, tables=tables,
+                               progress=lambda c, label=label: progress(c, label))
         wall = time.perf_counter() - t0
-        diag_s = sum(c.elapsed_s for c in result.cases)
         print()
-        print(result.table())
-        for line in check(result):
-            print("  " + line)
-        print(f"  time: {wall:.0f} s total, median diagnosis "
-              f"{statistics.median(c.elapsed_s for c in result.cases):.2f} s per 52.8 s recording;"
-              f" simulation share {(wall - diag_s) / wall:.2f} of the run")
-        print(flush=True)
+        print(result.text())
         summary = result.summary()
+        for line in check(summary):
+            print("  " + line)
+        print(f"  time: {wall:.0f} s total", flush=True)
         summary["cases"] = [vars(c) for c in result.cases]
         out[label] = summary
     if args.json:

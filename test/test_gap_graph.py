@@ -30,6 +30,10 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     listener.create_subscription(String, "/busdoor/gap/effect", lambda m: seen.append(m.data), 10)
     values, statuses = [], []
     listener.create_subscription(Float64, "/busdoor/gap/value", lambda m: values.append(m.data), 10)
+    verdicts, floors = [], []
+    listener.create_subscription(String, "/busdoor/gap/verdict",
+                                 lambda m: verdicts.append(m.data), 10)
+    listener.create_subscription(Float64, "/busdoor/gap/floor", lambda m: floors.append(m.data), 10)
     listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
         st for st in m.status if st.name == "busdoor gap"), 10)
     replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=[
@@ -41,12 +45,20 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     assert ros_graph.spin_until(lambda: "tonal_force" in seen, timeout_s=60.0), (seen, gap.error)
     diag = gap.last
     assert diag.effect == "tonal_force" and diag.gap_after < 0.5 * diag.gap_before
-    assert diag.chosen.params["freq_hz"] == pytest.approx(21.0, abs=0.02)
-    assert ros_graph.spin_until(lambda: statuses and values, timeout_s=5.0)
+    assert diag.chosen.terms[0].params["freq_hz"] == pytest.approx(21.0, abs=0.02)
+    # a 90 N tone is far above the sensor noise: the gap is significant and the tone named
+    assert diag.verdict in ("explained", "partly_explained") and "tonal_force" in diag.effects
+    assert diag.gap_floor < diag.gap_before
+    assert ros_graph.spin_until(lambda: statuses and values and verdicts and floors,
+                                timeout_s=5.0)
+    assert verdicts[-1] == diag.verdict and floors[-1] == pytest.approx(diag.gap_floor)
     warn = [st for st in statuses if st.level == DiagnosticStatus.WARN]
     assert warn and "tonal_force" in warn[-1].message
-    keys = {kv.key for kv in warn[-1].values}
-    assert {"effect", "gap_before", "gap_after"} <= keys
+    kv = {kv.key: kv.value for kv in warn[-1].values}
+    assert {"verdict", "effect", "effects", "gap_before", "gap_after", "gap_floor",
+            "unexplained_share"} <= set(kv)
+    assert kv["verdict"] == diag.verdict and "tonal_force" in kv["effects"].split(",")
+    keys = set(kv)
     assert any(k.startswith("where band") for k in keys)
     assert values[-1] == pytest.approx(diag.gap_before)
     assert "tonal_force" in gap.report()

@@ -14,6 +14,7 @@ import scipy.signal
 from busdoor_ros.cli import main as cli_main
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.recording import G_MS2, read_csv
+from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.sim import (
     EFFECT_NAMES,
     EFFECT_RANGES,
@@ -151,6 +152,22 @@ def test_free_decay_matches_the_closed_form():
         assert np.max(np.abs(out.accel_ms2["left"] - zdd)[5:-5]) < 0.01 * np.abs(zdd).max()
 
 
+def test_coupled_leaves_exact_equals_rk4():
+    """Coupled leaves are LTI: the exact 4-state solution and RK4 of the same force law agree."""
+    base = simulate(Scenario(duration_s=10.0), seed=5).truth.portal_accel_ms2
+    leaves = Scenario().leaves
+    coupled = (Effect("coupled_leaf", {"k_c_n_per_m": 1.0e5, "c_c_ns_per_m": 120.0}),)
+    exact = respond(base, FS, leaves, coupled)
+    rk4 = respond(base, FS, leaves, coupled, method="rk4")
+    free = respond(base, FS, leaves)
+    assert exact.method == "exact" and rk4.method == "rk4"
+    for leaf in LEAVES:
+        scale = np.abs(exact.accel_ms2[leaf]).max()
+        assert np.max(np.abs(rk4.accel_ms2[leaf] - exact.accel_ms2[leaf])) < 1e-5 * scale
+        # and the coupling is not a no-op
+        assert np.max(np.abs(free.accel_ms2[leaf] - exact.accel_ms2[leaf])) > 0.05 * scale
+
+
 @pytest.mark.parametrize(
     "zero_effect",
     [
@@ -158,7 +175,7 @@ def test_free_decay_matches_the_closed_form():
         Effect("coulomb_friction", {"f_c_n": 0.0}),
         Effect("impacts", {"k_stop_n_per_m": 0.0, "gap_m": 1e-4}),
         Effect("stiffness_drift", {"dk_rel": 0.0}),
-        Effect("coupled_leaf", {"k_c_n_per_m": 0.0}),
+        Effect("stiffness_step", {"dk_rel": 0.0, "t_step_s": 5.0}),
     ],
 )
 def test_nonlinear_integrator_equals_the_exact_one_at_zero_strength(zero_effect):
@@ -374,17 +391,21 @@ def test_coupled_leaves_follow_the_2dof_modes():
 
 
 def test_each_effect_at_the_weak_end_of_its_range_is_noticeable():
-    linear = simulate(Scenario(), seed=11).truth
-    for name, ranges in EFFECT_RANGES.items():
+    """Force effects change the clean door motion, measurement effects the noiseless door y
+    reading, by > 5 % of its energy at the weak end of the registry's range."""
+    quiet = dict(noise_g=0.0, quantum_g=0.0)
+    linear = simulate(Scenario(**quiet), seed=11)
+    for name, spec in REGISTRY.items():
         if name == "none":
             continue
-        weak = {key: (hi if key == "dk_rel" else lo) for key, (lo, hi) in ranges.items()}
-        if name == "tonal_force":
-            weak["freq_hz"] = ranges["freq_hz"][1]  # farthest from resonance: weakest response
-        run = simulate(Scenario(effects=(Effect(name, weak),)), seed=11).truth
+        weak = spec.weak_params()
+        run = simulate(Scenario(effects=(Effect(name, weak),), **quiet), seed=11)
         for leaf in LEAVES:
-            change = run.door_accel_ms2[leaf] - linear.door_accel_ms2[leaf]
-            ratio = np.sum(change**2) / np.sum(linear.door_accel_ms2[leaf] ** 2)
+            if spec.kind == "force":
+                now, ref = run.truth.door_accel_ms2[leaf], linear.truth.door_accel_ms2[leaf]
+            else:
+                now, ref = run.recording.accel[leaf][:, 1], linear.recording.accel[leaf][:, 1]
+            ratio = np.sum((now - ref) ** 2) / np.sum(ref**2)
             assert ratio > 0.05, (name, weak, leaf, ratio)
 
 
@@ -392,16 +413,12 @@ def test_each_effect_at_the_weak_end_of_its_range_is_noticeable():
 
 
 def test_effect_vocabulary_and_validation():
-    assert EFFECT_NAMES == (
-        "none",
-        "coupled_leaf",
-        "cubic_stiffness",
-        "coulomb_friction",
-        "impacts",
-        "stiffness_drift",
-        "tonal_force",
-    )
-    assert set(EFFECT_RANGES) == set(EFFECT_NAMES)
+    assert set(EFFECT_NAMES) == {
+        "none", "coupled_leaf", "cubic_stiffness", "coulomb_friction", "impacts",
+        "stiffness_drift", "tonal_force", "stiffness_step", "sensor_delay", "sensor_clipping",
+        "sensor_misalignment",
+    }
+    assert set(EFFECT_RANGES) == set(EFFECT_NAMES) == set(REGISTRY)
     with pytest.raises(ParameterError, match="unknown"):
         Effect("friction", {})
     with pytest.raises(ParameterError, match="gap"):

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 from busdoor_ros.core.bags import read_recording
+from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
+from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap.diagnose import BASELINES
 from busdoor_ros.core.report import write_json
 
@@ -22,8 +24,10 @@ def register(subparsers) -> None:
     d = sub.add_parser(
         "diagnose", help="fit the baseline, rank the candidate effects, localise the gap",
         description="Fits the base-excited SDOF of each leaf on training blocks, measures the "
-        "held-out gap by simulation from the measured portal motion, ranks the effects "
-        f"{', '.join(EFFECTS[1:])} and names one only when it is significant.",
+        "held-out gap by simulation from the measured portal motion against a noise floor "
+        "estimated from the recording, ranks the named effects and their combinations and "
+        "gives a verdict (adequate / explained / partly_explained / unexplained). Effects: "
+        + "; ".join(f"{n} ({REGISTRY[n].kind}: {REGISTRY[n].term})" for n in NAMED),
     )
     d.add_argument("recording", help="CSV (thesis layout: time, portal, left, right; g) or bag")
     d.add_argument("--json", required=True, metavar="OUT.json", help="write the diagnosis here")
@@ -32,7 +36,13 @@ def register(subparsers) -> None:
                    help="base: base-excited SDOF (default); thesis: forced SDOF of ch. 5")
     d.add_argument("--units", default=None, help="units of a CSV without a unit header (g, m/s^2)")
     d.add_argument("--margin", type=float, default=Settings.margin_rel,
-                   help="relative held-out improvement an effect must reach (default %(default)s)")
+                   help="share of the gap above the floor an effect must remove "
+                   "(default %(default)s)")
+    d.add_argument("--no-combos", action="store_true", help="single effects only (faster)")
+    d.add_argument("--no-discovery", action="store_true",
+                   help="no sparse-regression term discovery for unexplained gaps")
+    d.add_argument("--without", default="", metavar="A,B",
+                   help="effects left out of the library (comma list)")
     d.set_defaults(run=run_diagnose)
 
     b = sub.add_parser(
@@ -43,13 +53,31 @@ def register(subparsers) -> None:
     b.add_argument("--base-data", metavar="DIR",
                    help="real bus floor CSVs (x y z, 500 Hz) as portal motion instead of the road")
     b.add_argument("--json", metavar="OUT.json", help="write the scores and every case here")
+    b.add_argument("--jsonl", metavar="OUT.jsonl", help="append every case here as it finishes")
+    b.add_argument("--tables", default="linear,single,loo,pairs",
+                   help="which tables: linear, single, loo (leave one effect out), pairs")
+    b.add_argument("--no-discovery", action="store_true", default=True,
+                   help=argparse_suppress())
     b.add_argument("--quiet", action="store_true", help="no line per recording")
     b.set_defaults(run=run_benchmark)
 
 
+def argparse_suppress():
+    import argparse
+
+    return argparse.SUPPRESS
+
+
 def run_diagnose(args) -> int:
     rec = read_recording(args.recording, args.units)
-    diag = diagnose(rec, baseline=args.baseline, settings=Settings(margin_rel=args.margin))
+    without = {w.strip() for w in args.without.split(",") if w.strip()}
+    bad = sorted(without - set(NAMED))
+    if bad:
+        raise ParameterError(f"--without: unknown effect(s) {bad}; choose from {NAMED}")
+    settings = Settings(margin_rel=args.margin, combos=not args.no_combos,
+                        discovery=not args.no_discovery,
+                        candidates=tuple(n for n in NAMED if n not in without))
+    diag = diagnose(rec, baseline=args.baseline, settings=settings)
     out = diag.to_json()
     write_json(args.json, out)
     if args.report:
@@ -57,8 +85,13 @@ def run_diagnose(args) -> int:
 
         write_report(diag, args.report)
     top = ", ".join(f"{w['kind']} {_fmt_range(w)} {100 * w['share']:.0f} %" for w in diag.where[:4])
-    print(f"effect {diag.effect}: held-out gap {diag.gap_before:.4g} -> {diag.gap_after:.4g} "
-          f"(baseline {diag.baseline}); where: {top}; {diag.elapsed_s:.1f} s")
+    effects = "+".join(diag.effects) or "none"
+    print(f"{diag.verdict}: effect {diag.effect} (effects {effects}); held-out gap "
+          f"{diag.gap_before:.4g} -> {diag.gap_after:.4g}, floor {diag.gap_floor:.3g}, "
+          f"unexplained share {diag.unexplained_share:.2f} (baseline {diag.baseline}); "
+          f"where: {top}; {diag.elapsed_s:.1f} s")
+    for term in diag.discovered[:3]:
+        print(f"  discovered: {term['expression']} (held-out gap {term['gap']:.4g})")
     return 0
 
 
@@ -66,14 +99,23 @@ def run_benchmark(args) -> int:
     from busdoor_ros.core.gap.benchmark import run_benchmark as bench
 
     def progress(c) -> None:
+        if args.jsonl:
+            with open(args.jsonl, "a") as handle:
+                handle.write(json.dumps(vars(c), default=str) + "\n")
         if not args.quiet:
-            print(f"{c.index + 1:4d}/{args.n} {c.truth:17s} -> {c.found:17s} gap "
-                  f"{c.gap_before:.4f} -> {c.gap_after:.4f}  {c.source}", flush=True)
+            truth = "+".join(c.truth) or "none"
+            print(f"{c.table:6s} {c.index + 1:4d}/{args.n} {truth:38s} -> {c.verdict:16s} "
+                  f"{'+'.join(c.effects) or 'none':38s} gap {c.gap_before:.4f} -> "
+                  f"{c.gap_after:.4f} (floor {c.gap_floor:.4f}) {c.elapsed_s:.1f} s  {c.source}",
+                  flush=True)
 
     if args.base_data and not Path(args.base_data).is_dir():
         raise ParameterError(f"--base-data {args.base_data}: not a directory")
-    result = bench(args.n, args.seed, args.base_data, progress=progress)
-    print(result.table())
+    tables = tuple(t.strip() for t in args.tables.split(",") if t.strip())
+    settings = Settings(discovery=False)  # discovery stands beside the verdict: not scored
+    result = bench(args.n, args.seed, args.base_data, settings=settings, progress=progress,
+                   tables=tables)
+    print(result.text())
     if args.json:
         out = result.summary()
         out["cases"] = [vars(c) for c in result.cases]

@@ -11,9 +11,16 @@ thread, so the subscriptions never stall. Publishes
   /busdoor/gap/effect     std_msgs/String           the chosen effect name ('none' if none)
   /busdoor/gap/band       geometry_msgs/Vector3Stamped  x, y = the band (Hz) holding most of
                                                      the gap, z = its share
-  /diagnostics            diagnostic_msgs/DiagnosticArray  'busdoor gap': OK (none), WARN (an
-                                                     effect named), ERROR (diagnosis failed);
-                                                     key/values: effect, gaps, where entries
+  /busdoor/gap/verdict    std_msgs/String           adequate / explained / partly_explained /
+                                                     unexplained
+  /busdoor/gap/effects    std_msgs/String           the chosen combination, best first,
+                                                     comma-separated ('' when none)
+  /busdoor/gap/floor      std_msgs/Float64          the noise floor of the held-out gap
+  /busdoor/gap/unexplained_share std_msgs/Float64   part of the gap above the floor left
+  /diagnostics            diagnostic_msgs/DiagnosticArray  'busdoor gap': OK (adequate), WARN
+                                                     (any other verdict), ERROR (diagnosis
+                                                     failed); key/values: verdict, effect,
+                                                     effects, gaps, floor, where entries
 """
 
 from __future__ import annotations
@@ -95,6 +102,10 @@ class GapNode(Node):
         self._pub_after = self.create_publisher(Float64, "/busdoor/gap/after", 10)
         self._pub_effect = self.create_publisher(String, "/busdoor/gap/effect", 10)
         self._pub_band = self.create_publisher(Vector3Stamped, "/busdoor/gap/band", 10)
+        self._pub_verdict = self.create_publisher(String, "/busdoor/gap/verdict", 10)
+        self._pub_effects = self.create_publisher(String, "/busdoor/gap/effects", 10)
+        self._pub_floor = self.create_publisher(Float64, "/busdoor/gap/floor", 10)
+        self._pub_share = self.create_publisher(Float64, "/busdoor/gap/unexplained_share", 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(0.2, self._tick)
 
@@ -197,8 +208,9 @@ class GapNode(Node):
             return "gap_node: no diagnosis yet (window shorter than min_window_s?)"
         d = self.last
         where = ", ".join(f"{w['kind']} {_fmt(w)} {100 * w['share']:.0f} %" for w in d.where[:4])
-        return (f"gap_node: {self.runs} diagnoses; latest: effect {d.effect}, held-out gap "
-                f"{d.gap_before:.4g} -> {d.gap_after:.4g}; where: {where}")
+        return (f"gap_node: {self.runs} diagnoses; latest: {d.verdict}, effect {d.effect} "
+                f"(effects {'+'.join(d.effects) or 'none'}), held-out gap {d.gap_before:.4g} -> "
+                f"{d.gap_after:.4g}, floor {d.gap_floor:.3g}; where: {where}")
 
     def _publish(self, diag, error: str | None) -> None:
         self._published_run = self._running_since
@@ -214,6 +226,10 @@ class GapNode(Node):
             self._pub_value.publish(Float64(data=float(diag.gap_before)))
             self._pub_after.publish(Float64(data=float(diag.gap_after)))
             self._pub_effect.publish(String(data=diag.effect))
+            self._pub_verdict.publish(String(data=diag.verdict))
+            self._pub_effects.publish(String(data=",".join(diag.effects)))
+            self._pub_floor.publish(Float64(data=float(diag.gap_floor)))
+            self._pub_share.publish(Float64(data=float(diag.unexplained_share)))
             bands = [w for w in diag.where if w["kind"] == "band"]
             if bands:
                 band = Vector3Stamped()
@@ -222,14 +238,22 @@ class GapNode(Node):
                 band.vector.x, band.vector.y = (float(v) for v in bands[0]["range"])
                 band.vector.z = float(bands[0]["share"])
                 self._pub_band.publish(band)
-            status.level = DiagnosticStatus.OK if diag.effect == "none" else DiagnosticStatus.WARN
-            status.message = (f"effect {diag.effect}: gap {diag.gap_before:.3g} -> "
-                              f"{diag.gap_after:.3g}")
-            values = [("effect", diag.effect), ("gap_before", f"{diag.gap_before:.6g}"),
+            adequate = diag.verdict == "adequate"
+            status.level = DiagnosticStatus.OK if adequate else DiagnosticStatus.WARN
+            status.message = (f"{diag.verdict}: effects {'+'.join(diag.effects) or 'none'}, gap "
+                              f"{diag.gap_before:.3g} -> {diag.gap_after:.3g} (floor "
+                              f"{diag.gap_floor:.3g})")
+            values = [("verdict", diag.verdict), ("effect", diag.effect),
+                      ("effects", ",".join(diag.effects)),
+                      ("gap_before", f"{diag.gap_before:.6g}"),
                       ("gap_after", f"{diag.gap_after:.6g}"),
+                      ("gap_floor", f"{diag.gap_floor:.6g}"),
+                      ("unexplained_share", f"{diag.unexplained_share:.4g}"),
                       ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
-            for c in diag.ranking:
+            for c in [*diag.ranking, *diag.combinations]:
                 values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))
+            for term in diag.discovered:
+                values.append((f"discovered {term['expression']}", f"{term['gap']:.6g}"))
             for w in diag.where:
                 values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
             values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]

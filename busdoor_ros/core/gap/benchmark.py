@@ -1,15 +1,23 @@
-"""Withheld-effect benchmark: simulate recordings with one hidden effect each, diagnose, score.
+"""Benchmark of the open-world diagnosis on simulated recordings whose effects it is not told.
 
-Each case draws one effect (the names cycle through EFFECTS in a shuffled order, so every effect
-gets n // 7 or n // 7 + 1 cases), its strength uniformly from the simulator's EFFECT_RANGES, and
-random door parameters (f0 9.5-11.5 Hz with the leaves detuned by 0.5-2 %, zeta 0.04-0.09), road
-class C or D at 30-50 km/h. With base_dir, the portal motion is instead a random 52.836 s excerpt
-of a real bus floor recording (busdoor_ros.core.sim.read_floor_csv: resampled to 256 Hz, its
-horizontal y axis as portal y). The diagnosis sees only the recording.
+Tables (each `n` recordings):
+- linear: no effect; the verdict should be `adequate` (false alarm otherwise);
+- single: one named effect each (the registry's effects cycled in shuffled order), strength
+  drawn from its declared range; `effect` should name it;
+- loo (leave one effect out): the single table's recordings diagnosed again with their own
+  effect removed from the library; the verdict should be `unexplained` or `partly_explained`,
+  never `explained` by a wrong effect;
+- pairs: two distinct named effects at once (pairs drawn uniformly); `effects` should hold both.
+
+Every recording: random doors (f0 9.5-11.5 Hz, leaves detuned 0.5-2 %, zeta 0.04-0.09), road
+class C or D at 30-50 km/h, 52.836 s at 256 Hz; with base_dir the portal motion is a random
+52.836 s excerpt of a real bus floor recording (busdoor_ros.core.sim.read_floor_csv). The
+diagnosis sees only the recording.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 from collections.abc import Callable
@@ -18,118 +26,173 @@ from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.gap.candidates import EFFECTS
 from busdoor_ros.core.gap.diagnose import Settings, diagnose
-from busdoor_ros.core.sim import (
-    EFFECT_RANGES,
-    Effect,
-    LeafParams,
-    Scenario,
-    read_floor_csv,
-    simulate,
-)
+from busdoor_ros.core.gap.engine import Engine
+from busdoor_ros.core.sim import Effect, LeafParams, Scenario, read_floor_csv, simulate
 
 DURATION_S = 52.836  # the thesis' record length
 MIN_FLOOR_S = 60.0  # floor recordings shorter than this are not used
+TABLES = ("linear", "single", "loo", "pairs")
+HONEST = ("unexplained", "partly_explained")
 
 
 @dataclass
 class Case:
+    table: str
     index: int
-    truth: str
-    params: dict[str, float]
-    found: str
+    truth: tuple[str, ...]
+    params: dict
+    verdict: str
+    effect: str
+    effects: tuple[str, ...]
     gap_before: float
     gap_after: float
-    shrink: float
+    gap_floor: float
+    unexplained_share: float
     elapsed_s: float
     source: str
-    in_sample: str = ""  # the peer: the same fits judged on their training residual only
+    withheld: str = ""
+
+    @property
+    def shrink(self) -> float:
+        return self.gap_after / self.gap_before if self.gap_before > 0 else math.nan
 
 
 @dataclass
 class BenchmarkResult:
     cases: list[Case]
-    labels: tuple[str, ...] = EFFECTS
     excitation: str = "simulated road"
+    labels: tuple[str, ...] = NAMED
 
-    def confusion(self) -> np.ndarray:
-        """rows = true effect, columns = found effect (order of `labels`)."""
-        m = np.zeros((len(self.labels), len(self.labels)), dtype=int)
-        for c in self.cases:
-            m[self.labels.index(c.truth), self.labels.index(c.found)] += 1
-        return m
+    def table(self, name: str) -> list[Case]:
+        return [c for c in self.cases if c.table == name]
 
-    @property
-    def accuracy(self) -> float:
-        return sum(c.truth == c.found for c in self.cases) / max(1, len(self.cases))
+    # -- linear
+    def adequate_rate(self) -> float:
+        lin = self.table("linear")
+        return sum(c.verdict == "adequate" for c in lin) / len(lin) if lin else math.nan
 
-    @property
-    def in_sample_accuracy(self) -> float:
-        """Accuracy of the peer decision (training residual, same margin, no held-out)."""
-        return sum(c.truth == c.in_sample for c in self.cases) / max(1, len(self.cases))
-
-    @property
-    def in_sample_false_alarm_rate(self) -> float:
-        nones = [c for c in self.cases if c.truth == "none"]
-        return sum(c.in_sample != "none" for c in nones) / len(nones) if nones else math.nan
-
+    # -- single
     def per_effect_accuracy(self) -> dict[str, float]:
         out = {}
         for label in self.labels:
-            mine = [c for c in self.cases if c.truth == label]
-            out[label] = sum(c.found == label for c in mine) / len(mine) if mine else math.nan
+            mine = [c for c in self.table("single") if c.truth == (label,)]
+            out[label] = sum(c.effect == label for c in mine) / len(mine) if mine else math.nan
         return out
 
-    @property
-    def false_alarm_rate(self) -> float:
-        nones = [c for c in self.cases if c.truth == "none"]
-        return sum(c.found != "none" for c in nones) / len(nones) if nones else math.nan
+    def single_accuracy(self) -> float:
+        s = self.table("single")
+        return sum(c.effect == c.truth[0] for c in s) / len(s) if s else math.nan
 
-    @property
+    def single_exact(self) -> float:
+        """Share whose `effects` is exactly the true effect (no extra effect named)."""
+        s = self.table("single")
+        return sum(c.effects == c.truth for c in s) / len(s) if s else math.nan
+
     def median_shrink(self) -> float:
-        """Median gap_after / gap_before over the correctly found effects (not `none`)."""
-        hits = [c.shrink for c in self.cases if c.truth == c.found and c.truth != "none"]
+        hits = [c.shrink for c in self.table("single") if c.effect == c.truth[0]]
+        hits += [c.shrink for c in self.table("pairs") if set(c.truth) <= set(c.effects)]
         return statistics.median(hits) if hits else math.nan
 
-    def summary(self) -> dict:
-        return {
-            "excitation": self.excitation,
-            "n": len(self.cases),
-            "labels": list(self.labels),
-            "confusion": self.confusion().tolist(),
-            "accuracy": self.accuracy,
-            "per_effect_accuracy": self.per_effect_accuracy(),
-            "false_alarm_rate": self.false_alarm_rate,
-            "median_shrink": self.median_shrink,
-            "in_sample_accuracy": self.in_sample_accuracy,
-            "in_sample_false_alarm_rate": self.in_sample_false_alarm_rate,
-            "median_diagnosis_s": statistics.median(c.elapsed_s for c in self.cases),
-        }
+    # -- leave one out
+    def honesty(self) -> float:
+        lo = self.table("loo")
+        return sum(c.verdict in HONEST for c in lo) / len(lo) if lo else math.nan
 
-    def table(self) -> str:
-        """The confusion matrix and the scores as plain text."""
-        short = [lab[:10] for lab in self.labels]
-        lines = [
-            f"confusion matrix ({self.excitation}; rows = true, columns = found)",
-            f"{'':18s}" + "".join(f"{s:>11s}" for s in short),
-        ]
-        for label, row in zip(self.labels, self.confusion(), strict=True):
-            lines.append(f"{label:18s}" + "".join(f"{v:11d}" for v in row))
+    def loo_wrongly_explained(self) -> float:
+        lo = self.table("loo")
+        return sum(c.verdict == "explained" for c in lo) / len(lo) if lo else math.nan
+
+    # -- pairs
+    def pairs_both(self) -> float:
+        p = self.table("pairs")
+        return sum(set(c.truth) <= set(c.effects) for c in p) / len(p) if p else math.nan
+
+    def confusion(self, table: str) -> np.ndarray:
+        """rows = true effect (withheld for loo), columns = `effect` found ('none' first)."""
+        cols = ("none", *self.labels)
+        m = np.zeros((len(self.labels), len(cols)), dtype=int)
+        for c in self.table(table):
+            m[self.labels.index(c.truth[0]), cols.index(c.effect)] += 1
+        return m
+
+    def verdicts(self, table: str) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for c in self.table(table):
+            out[c.verdict] = out.get(c.verdict, 0) + 1
+        return out
+
+    def pairs_matrix(self) -> dict[str, list[int]]:
+        """'a+b' -> [recordings, both named, one named]."""
+        out: dict[str, list[int]] = {}
+        for c in self.table("pairs"):
+            row = out.setdefault("+".join(sorted(c.truth)), [0, 0, 0])
+            hit = len(set(c.truth) & set(c.effects))
+            row[0] += 1
+            row[1] += hit == 2
+            row[2] += hit == 1
+        return dict(sorted(out.items()))
+
+    def summary(self) -> dict:
+        out = {"excitation": self.excitation, "n": {t: len(self.table(t)) for t in TABLES}}
+        out["linear"] = {"adequate_rate": self.adequate_rate(), "verdicts": self.verdicts("linear")}
         acc = self.per_effect_accuracy()
-        lines.append("")
-        lines.append(f"accuracy          {100 * self.accuracy:6.1f} %  (n = {len(self.cases)})")
-        for label in self.labels:
-            n = sum(c.truth == label for c in self.cases)
-            lines.append(f"  {label:16s}{100 * acc[label]:6.1f} %  (n = {n})")
-        lines.append(
-            f"false alarms      {100 * self.false_alarm_rate:6.1f} %  (none claimed as an effect)"
-        )
-        lines.append(
-            f"median shrink     {self.median_shrink:8.3f}  (gap_after / gap_before, correct finds)"
-        )
+        out["single"] = {"accuracy": self.single_accuracy(), "per_effect": acc,
+                         "worst": min((v for v in acc.values() if v == v), default=math.nan),
+                         "exact_effects": self.single_exact(),
+                         "verdicts": self.verdicts("single"),
+                         "confusion": self.confusion("single").tolist()}
+        out["loo"] = {"honesty": self.honesty(), "explained": self.loo_wrongly_explained(),
+                      "verdicts": self.verdicts("loo"),
+                      "confusion": self.confusion("loo").tolist()}
+        out["pairs"] = {"both_named": self.pairs_both(), "verdicts": self.verdicts("pairs"),
+                        "matrix": self.pairs_matrix()}
+        out["median_shrink_right"] = self.median_shrink()
+        times = [c.elapsed_s for c in self.cases]
+        out["median_diagnosis_s"] = statistics.median(times) if times else math.nan
+        return out
+
+    def text(self) -> str:
+        cols = ("none", *self.labels)
+        short = [c[:9] for c in cols]
+        lines = [f"== {self.excitation}"]
+        for table in ("single", "loo"):
+            if not self.table(table):
+                continue
+            title = "single effect" if table == "single" else "leave one effect out (withheld)"
+            lines.append(f"{title}: rows = true, columns = `effect` found")
+            lines.append(f"{'':20s}" + "".join(f"{s:>10s}" for s in short))
+            for label, row in zip(self.labels, self.confusion(table), strict=True):
+                if row.sum():
+                    lines.append(f"{label:20s}" + "".join(f"{v:10d}" for v in row))
+            lines.append(f"verdicts: {self.verdicts(table)}")
+        if self.table("pairs"):
+            lines.append("pairs (recordings, both named, one named):")
+            for pair, (n, both, one) in self.pairs_matrix().items():
+                lines.append(f"  {pair:45s} {n:3d} {both:3d} {one:3d}")
+        s = self.summary()
+        lines.append(f"linear: adequate {_pc(s['linear']['adequate_rate'])} (target >= 95 %), "
+                     f"n = {s['n']['linear']}, verdicts {s['linear']['verdicts']}")
+        lines.append(f"single: accuracy {_pc(s['single']['accuracy'])} (>= 95 %), worst "
+                     f"{_pc(s['single']['worst'])} (>= 85 %), effects exactly the truth "
+                     f"{_pc(s['single']['exact_effects'])}, n = {s['n']['single']}")
+        lines.append("  per effect: " + ", ".join(
+            f"{k} {_pc(v)}" for k, v in s["single"]["per_effect"].items()))
+        lines.append(f"loo: honest (unexplained / partly_explained) {_pc(s['loo']['honesty'])} "
+                     f"(>= 90 %), explained by a wrong effect {_pc(s['loo']['explained'])}, "
+                     f"n = {s['n']['loo']}")
+        lines.append(f"pairs: both named {_pc(s['pairs']['both_named'])} (>= 80 %), "
+                     f"n = {s['n']['pairs']}")
+        lines.append(f"median gap_after / gap_before of right answers "
+                     f"{s['median_shrink_right']:.3f} (<= 0.3); median diagnosis "
+                     f"{s['median_diagnosis_s']:.1f} s")
         return "\n".join(lines)
+
+
+def _pc(x: float) -> str:
+    return "-" if x != x else f"{100 * x:.1f} %"
 
 
 @dataclass
@@ -158,14 +221,17 @@ class _FloorPool:
         return f"{name}[{i0 / 256.0:.1f} s]", cut - cut.mean(axis=0)
 
 
+def draw_effects(names: tuple[str, ...], rng: np.random.Generator) -> tuple[Effect, ...]:
+    """Each named effect with a strength from its declaration's range (on both leaves)."""
+    return tuple(Effect(n, REGISTRY[n].draw_params(rng)) for n in names if n != "none")
+
+
 def draw_effect(name: str, rng: np.random.Generator) -> tuple[Effect, ...]:
-    if name == "none":
-        return ()
-    params = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in EFFECT_RANGES[name].items()}
-    return (Effect(name, params),)
+    return draw_effects((name,), rng)
 
 
-def draw_scenario(name: str, rng: np.random.Generator, pool: _FloorPool | None = None):
+def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = None):
+    names = (names,) if isinstance(names, str) else tuple(names)
     f0 = rng.uniform(9.5, 11.5)
     detune = rng.uniform(0.005, 0.02)
     zeta = rng.uniform(0.04, 0.09)
@@ -173,11 +239,10 @@ def draw_scenario(name: str, rng: np.random.Generator, pool: _FloorPool | None =
         "left": LeafParams.from_modal(f0 * (1 - detune), zeta),
         "right": LeafParams.from_modal(f0 * (1 + detune), zeta),
     }
-    effects = draw_effect(name, rng)
     kwargs = dict(
         duration_s=DURATION_S,
         leaves=leaves,
-        effects=effects,
+        effects=draw_effects(names, rng),
         road_class=str(rng.choice(["C", "D"])),
         speed_kmh=float(rng.uniform(30, 50)),
     )
@@ -188,17 +253,18 @@ def draw_scenario(name: str, rng: np.random.Generator, pool: _FloorPool | None =
     return Scenario(**kwargs), source
 
 
-def in_sample_choice(diag) -> str:
-    """The peer decision: lowest TRAINING equation-error residual among the feasible candidates
-    that lower it by the same margin; what one would pick without held-out data."""
-    base = next(c for c in diag.ranking if c.name == "none").fit.train_rss
-    margin = diag.settings.margin_rel
-    ok = [
-        c
-        for c in diag.ranking
-        if c.name != "none" and c.fit.feasible and c.fit.train_rss <= (1 - margin) * base
-    ]
-    return min(ok, key=lambda c: c.fit.train_rss).name if ok else "none"
+def _case(table, i, truth, scenario, diag, source, withheld="") -> Case:
+    params = {e.name: dict(e.params) for e in scenario.effects}
+    return Case(table, i, tuple(truth), params, diag.verdict, diag.effect, tuple(diag.effects),
+                diag.gap_before, diag.gap_after, diag.gap_floor, diag.unexplained_share,
+                diag.elapsed_s, source, withheld)
+
+
+def _order(labels, n, rng) -> list:
+    out: list = []
+    while len(out) < n:
+        out.extend(rng.permutation(len(labels)).tolist())
+    return [labels[i] for i in out[:n]]
 
 
 def run_benchmark(
@@ -207,35 +273,44 @@ def run_benchmark(
     base_dir: str | Path | None = None,
     settings: Settings | None = None,
     progress: Callable[[Case], None] | None = None,
+    tables: tuple[str, ...] = TABLES,
 ) -> BenchmarkResult:
     if n < 1:
         raise ParameterError(f"benchmark: --n must be >= 1, got {n}")
+    bad = [t for t in tables if t not in TABLES]
+    if bad:
+        raise ParameterError(f"benchmark: unknown table(s) {bad}; choose from {TABLES}")
+    settings = settings or Settings()
     rng = np.random.default_rng(seed)
     pool = _FloorPool.load(base_dir) if base_dir else None
-    order: list[str] = []
-    while len(order) < n:
-        order.extend(rng.permutation(EFFECTS).tolist())
-    order = order[:n]
-    cases = []
-    for i, name in enumerate(order):
-        scenario, source = draw_scenario(name, rng, pool)
-        sim = simulate(scenario, seed=int(rng.integers(2**31)))
-        diag = diagnose(sim.recording, settings=settings)
-        params = dict(scenario.effects[0].params) if scenario.effects else {}
-        case = Case(
-            i,
-            name,
-            params,
-            diag.effect,
-            diag.gap_before,
-            diag.gap_after,
-            diag.shrink,
-            diag.elapsed_s,
-            source,
-            in_sample_choice(diag),
-        )
+    pairs_all = [(a, b) for i, a in enumerate(NAMED) for b in NAMED[i + 1:]]
+    plan = {"linear": [("none",)] * n,
+            "single": [(e,) for e in _order(NAMED, n, rng)],
+            "pairs": _order(pairs_all, n, rng)}
+    cases: list[Case] = []
+
+    def emit(case: Case) -> None:
         cases.append(case)
         if progress:
             progress(case)
+
+    for table in ("linear", "single", "pairs"):
+        wanted = table in tables or (table == "single" and "loo" in tables)
+        for i, truth in enumerate(plan[table]):
+            scenario, source = draw_scenario(truth, rng, pool)
+            sim_seed = int(rng.integers(2**31))
+            if not wanted:
+                continue
+            rec = simulate(scenario, seed=sim_seed).recording
+            engine = Engine(rec, settings)
+            diag = diagnose(rec, settings=settings, engine=engine)
+            if table in tables:
+                emit(_case(table, i, truth if truth != ("none",) else (), scenario, diag, source))
+            if table == "single" and "loo" in tables:
+                loo = dataclasses.replace(
+                    settings, candidates=tuple(c for c in settings.candidates if c != truth[0]))
+                engine.cache = {k: v for k, v in engine.cache.items() if truth[0] not in k}
+                d2 = diagnose(rec, settings=loo, engine=engine, floor=diag.floor)
+                emit(_case("loo", i, truth, scenario, d2, source, truth[0]))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"
-    return BenchmarkResult(cases, EFFECTS, excitation)
+    return BenchmarkResult(cases, excitation)

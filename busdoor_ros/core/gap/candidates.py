@@ -1,16 +1,15 @@
-"""One fit per effect name: the linear base-excited SDOF of each leaf plus that effect's term.
+"""Least-squares fits of the linear base-excited SDOF of each leaf plus any force effects.
 
 Everything is written per unit mass, a_leaf = -F/m (busdoor_ros.core.sim.door), and fitted by
 linear least squares of the equation of motion on the training samples (equation error):
 
-    -a_f = b_z z_f + b_zd z'_f + theta * r(z_f, z'_f, t, other leaf)
+    -a_f = b_z z_f + b_zd z'_f + sum over the effects of theta_e * r_e(z_f, z'_f, t, other leaf)
 
 per leaf, the two leaves stacked so an effect's coefficient is shared where the simulator's force
-law shares it (one Effect with the same parameters on the leaves it acts on). The effect may act on
-both leaves or on one; each choice is fitted and the one with the smallest training residual kept.
-The nonlinear knobs (v_eps of the friction, gap_m of the stops, freq_hz of the tonal force) are
-scanned on the training residual. Physical signs (f_c, k_c > 0, k_stop > k/4) are required: a
-fit that needs otherwise is marked infeasible and can never be chosen.
+law shares it. The regressors r_e, their knobs and the physical-sign checks are the effect
+registry's (`EffectSpec.variants`, busdoor_ros.core.effects): a single effect is fitted over all
+its variants (leaf sets, knobs), the smallest training residual kept; a combination is fitted
+jointly with each member's variant from its single fit.
 """
 
 from __future__ import annotations
@@ -19,33 +18,54 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import welch
 
+from busdoor_ros.core.effects import NAMED, Variant, spec
+from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap.prepare import GapData
-from busdoor_ros.core.gap.split import BlockSplit
-from busdoor_ros.core.sim import EFFECT_NAMES, Effect, LeafParams
+from busdoor_ros.core.sim import Effect, LeafParams
 
-EFFECTS = EFFECT_NAMES  # the contract's vocabulary, owned by the simulator that makes them
-MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from accelerations
-V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
-GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.8, 0.87, 0.93, 0.97, 0.99)
-TONAL_MIN_HZ = 2.0
-# A stop is stiff: k_stop below k/4 is a small stiffness correction, not play in a lock.
-STOP_MIN_REL = 0.25
+EFFECTS = ("none", *NAMED)  # the contract's vocabulary, owned by the effect registry
+
+
+@dataclass
+class Term:
+    """One fitted effect: parameters in the simulator's units, the leaves it acts on."""
+
+    name: str
+    leaves_on: tuple[str, ...]
+    params: dict[str, float]
+    feasible: bool = True
+    n_params: int = 0
+    variant: Variant | None = field(default=None, repr=False)
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "leaves": list(self.leaves_on), "params": dict(self.params),
+                "feasible": self.feasible}
 
 
 @dataclass
 class Fit:
-    """A fitted model: per-leaf linear SDOF plus (maybe) one effect on some leaves."""
+    """A fitted model: per-leaf linear SDOF plus (maybe) effects."""
 
-    effect: str
-    leaves_on: tuple[str, ...]
     b_z: dict[str, float]  # k/m, 1/s^2
     b_zd: dict[str, float]  # c/m, 1/s
-    params: dict[str, float] = field(default_factory=dict)  # Effect params (sim units)
-    n_params: int = 0
-    feasible: bool = True
+    terms: tuple[Term, ...] = ()
     train_rss: float = math.nan
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.terms)
+
+    @property
+    def feasible(self) -> bool:
+        return all(t.feasible for t in self.terms)
+
+    @property
+    def n_params(self) -> int:
+        return 2 * len(self.b_z) + sum(t.n_params for t in self.terms)
+
+    def term(self, name: str) -> Term | None:
+        return next((t for t in self.terms if t.name == name), None)
 
     def leaf_params(self) -> dict[str, LeafParams]:
         out = {}
@@ -55,12 +75,14 @@ class Fit:
         return out
 
     def sim_effects(self) -> tuple[Effect, ...]:
-        if self.effect == "none" or not self.feasible:
+        """The force effects as the simulator takes them (measurement terms act elsewhere)."""
+        if not self.feasible:
             return ()
-        return (Effect(self.effect, dict(self.params), self.leaves_on),)
+        return tuple(Effect(t.name, dict(t.params), t.leaves_on) for t in self.terms
+                     if spec(t.name).kind == "force")
 
-    def to_json(self) -> dict:
-        base = {
+    def baseline_json(self) -> dict:
+        return {
             leaf: {
                 "f0_hz": math.sqrt(max(self.b_z[leaf], 0.0)) / (2 * math.pi),
                 "zeta": self.b_zd[leaf] / (2 * math.sqrt(max(self.b_z[leaf], 1e-12))),
@@ -70,57 +92,90 @@ class Fit:
             }
             for leaf in self.b_z
         }
-        out = {"baseline": base, "mass_assumed_kg": MASS_KG}
-        if self.effect != "none":
-            out["effect"] = {"name": self.effect, "leaves": list(self.leaves_on),
-                             "params": dict(self.params), "feasible": self.feasible}
+
+    def to_json(self) -> dict:
+        out = {"baseline": self.baseline_json(), "mass_assumed_kg": MASS_KG}
+        if self.terms:
+            out["effects"] = [t.to_json() for t in self.terms]
+            out["effect"] = self.terms[0].to_json()
         return out
 
 
-def _stack(data: GapData, mask: np.ndarray):
-    """Training rows of both leaves: target -a_f and the per-leaf state signals."""
-    doors = data.doors
-    rows = {}
-    for i, leaf in enumerate(doors):
-        other = doors[1 - i] if len(doors) == 2 else leaf
-        rows[leaf] = dict(
-            y=-data.a_f[leaf][mask],
-            z=data.z_f[leaf][mask],
-            zd=data.zd_f[leaf][mask],
-            z_o=data.z_f[other][mask],
-            zd_o=data.zd_f[other][mask],
-            t=data.t_s[mask],
-        )
-    return rows
+class FitContext:
+    """What an effect's `variants` see: the training rows of both leaves, the baseline's k/m
+    and c/m, and the full-band states for nonlinear terms."""
+
+    def __init__(self, data: GapData, mask: np.ndarray, base: Fit | None, states=None):
+        self.data = data
+        self.doors = data.doors
+        self.fs_hz = data.fs_hz
+        self.duration_s = data.duration_s
+        self.mask = mask
+        self.b_z = dict(base.b_z) if base else {}
+        self.b_zd = dict(base.b_zd) if base else {}
+        states = states or {d: (data.z_f[d], data.zd_f[d]) for d in data.doors}
+        self.rows = {}
+        self._cols: dict = {}
+        for i, leaf in enumerate(self.doors):
+            other = self.doors[1 - i] if len(self.doors) == 2 else leaf
+            self.rows[leaf] = dict(
+                y=-data.a_f[leaf][mask], z=data.z_f[leaf][mask], zd=data.zd_f[leaf][mask],
+                z_o=data.z_f[other][mask], zd_o=data.zd_f[other][mask], t=data.t_s[mask],
+                nl=(states[leaf], mask, data.fit_band),
+            )
+
+    def columns(self, v: Variant, leaf: str) -> np.ndarray:
+        """v.cols on this leaf's rows, computed once per context."""
+        key = (id(v), leaf)
+        if key not in self._cols:
+            self._cols[key] = (v, v.cols(self.rows[leaf]))
+        return self._cols[key][1]
+
+    @staticmethod
+    def nl(row, term) -> np.ndarray:
+        """H term(z_nl, z'_nl) on the training rows: the regressor filtered like the target."""
+        (z, zd), mask, band = row["nl"]
+        return band(term(z, zd))[mask][:, None]
+
+    def nl_state(self, leaf: str) -> np.ndarray:
+        (z, _), mask, _ = self.rows[leaf]["nl"]
+        return z[mask]
 
 
-def _solve(rows, doors, effect_cols) -> tuple[np.ndarray, float]:
-    """LS of the stacked leaves; effect_cols(leaf, row) -> (n, p) shared columns (or None)."""
+def _solve(ctx: FitContext, variants: list[Variant], offsets=None):
+    """LS of the stacked leaves: per-leaf (z, z') columns, then every variant's shared columns
+    (zero on the leaves it does not act on). offsets(leaf, row): known force per unit mass
+    subtracted from the target (a member fixed from its single fit). Normal equations on
+    RMS-scaled columns (a handful of columns, well conditioned after scaling)."""
+    doors = ctx.doors
     n_base = 2 * len(doors)
-    blocks, ys = [], []
-    p_shared = None
+    blocks, ys, widths = [], [], []
     for i, leaf in enumerate(doors):
-        r = rows[leaf]
+        r = ctx.rows[leaf]
         n = r["y"].shape[0]
-        shared = effect_cols(leaf, r)
-        if shared is not None and p_shared is None:
-            p_shared = shared.shape[1]
-        x = np.zeros((n, n_base + (p_shared or 0)))
-        x[:, 2 * i] = r["z"]
-        x[:, 2 * i + 1] = r["zd"]
-        if shared is not None:
-            x[:, n_base:] = shared
-        blocks.append(x)
-        ys.append(r["y"])
-    if p_shared is None:
-        blocks = [b[:, :n_base] for b in blocks]
+        cols = [np.zeros((n, n_base))]
+        cols[0][:, 2 * i] = r["z"]
+        cols[0][:, 2 * i + 1] = r["zd"]
+        for v in variants:
+            c = ctx.columns(v, leaf)
+            if i == 0:
+                widths.append(c.shape[1])
+            cols.append(c if leaf in v.on else np.zeros_like(c))
+        blocks.append(np.hstack(cols))
+        ys.append(r["y"] - (offsets(leaf, r) if offsets else 0.0))
     x = np.vstack(blocks)
     y = np.concatenate(ys)
     scale = np.sqrt(np.mean(x * x, axis=0)) + 1e-300
-    theta, *_ = np.linalg.lstsq(x / scale, y, rcond=None)
+    xs = x / scale
+    gram = xs.T @ xs
+    rhs = xs.T @ y
+    try:
+        theta = np.linalg.solve(gram + 1e-12 * np.trace(gram) * np.eye(gram.shape[0]), rhs)
+    except np.linalg.LinAlgError:
+        theta, *_ = np.linalg.lstsq(xs, y, rcond=None)
     theta = theta / scale
     rss = float(np.sum((y - x @ theta) ** 2))
-    return theta, rss
+    return theta, rss, widths
 
 
 def _base_dicts(theta, doors):
@@ -130,21 +185,17 @@ def _base_dicts(theta, doors):
     )
 
 
-def _leaf_sets(doors) -> list[tuple[str, ...]]:
-    return [tuple(doors)] + ([(d,) for d in doors] if len(doors) == 2 else [])
-
-
-def fit_baseline(data: GapData, split: BlockSplit) -> Fit:
-    rows = _stack(data, split.mask("train"))
-    theta, rss = _solve(rows, data.doors, lambda leaf, r: None)
+def fit_baseline(data: GapData, mask: np.ndarray) -> Fit:
+    ctx = FitContext(data, mask, None)
+    theta, rss, _ = _solve(ctx, [])
     b_z, b_zd = _base_dicts(theta, data.doors)
-    return Fit("none", (), b_z, b_zd, {}, 2 * len(data.doors), True, rss)
+    return Fit(b_z, b_zd, (), rss)
 
 
 def nonlinear_states(data: GapData, z_model: dict, zd_model: dict) -> dict:
     """Full-band state estimates for the nonlinear terms: below the fit band the door is
-    quasi-static and the baseline model's z (driven by the measured portal, noise-free) is used,
-    inside it the measured z: z_nl = z_model + H (z_meas - z_model) with H z_meas = z_f."""
+    quasi-static and the model's z (driven by the measured portal, noise-free) is used, inside
+    it the measured z: z_nl = z_model + H (z_meas - z_model) with H z_meas = z_f."""
     return {
         leaf: (
             z_model[leaf] + data.z_f[leaf] - data.fit_band(z_model[leaf]),
@@ -154,131 +205,59 @@ def nonlinear_states(data: GapData, z_model: dict, zd_model: dict) -> dict:
     }
 
 
-def fit_candidate(
-    name: str, data: GapData, split: BlockSplit, base: Fit, states: dict | None = None
-) -> Fit:
-    """The best training fit of effect `name` over its leaf sets and knobs.
-
-    states: nonlinear_states(...) for the nonlinear terms (default: the fit-band z_f, z'_f).
-    """
-    if name == "none":
-        return base
-    mask = split.mask("train")
-    rows = _stack(data, mask)
-    states = states or {leaf: (data.z_f[leaf], data.zd_f[leaf]) for leaf in data.doors}
-    for leaf in data.doors:
-        rows[leaf]["nl"] = (states[leaf], mask, data.fit_band)
-    doors = data.doors
-    n_base = 2 * len(doors)
+def fit_single(name: str, data: GapData, mask: np.ndarray, base: Fit, states=None,
+               extra: tuple[Term, ...] = (), fixed: tuple[Term, ...] = ()) -> Fit:
+    """The best training fit of force effect `name` over its variants; `extra` fitted members
+    (of a combination) keep their variants and are refitted jointly, `fixed` ones keep their
+    parameters (their force is subtracted from the target: the output-error coupling)."""
+    ctx = FitContext(data, mask, base, states)
+    n_base = 2 * len(data.doors)
     best: Fit | None = None
-    for on, knob, cols, to_params, n_extra in _variants(name, data, rows, base):
-        theta, rss = _solve(rows, doors, lambda leaf, r, on=on, cols=cols: (
-            cols(r) if leaf in on else np.zeros((r["y"].shape[0], cols(r).shape[1]))))
+    free = [t.variant for t in extra]
+    offsets = _offsets(fixed) if fixed else None
+    for v in spec(name).variants(ctx):
+        theta, rss, widths = _solve(ctx, [*free, v], offsets)
         if best is not None and rss >= best.train_rss:
             continue
-        b_z, b_zd = _base_dicts(theta, doors)
-        params, feasible = to_params(theta[n_base:], knob)
-        best = Fit(name, on, b_z, b_zd, params, n_base + n_extra, feasible, rss)
-    assert best is not None
+        b_z, b_zd = _base_dicts(theta, data.doors)
+        terms = _terms_from(theta[n_base:], [*extra, Term(name, v.on, {}, variant=v)], widths)
+        best = Fit(b_z, b_zd, (*terms, *fixed), rss)
+    if best is None:  # no variant applies (e.g. coupling with one door)
+        return Fit(dict(base.b_z), dict(base.b_zd), (*extra, *fixed, Term(name, (), {}, False)),
+                   base.train_rss)
     return best
 
 
-def _variants(name, data: GapData, rows, base: Fit):
-    """(leaves_on, knob, columns(row), theta -> (params, feasible), n_extra_params) to try."""
-    doors = data.doors
-    m = MASS_KG
-    if name == "coupled_leaf":
-        if len(doors) != 2:
-            return
-        sign = {doors[0]: 1.0, doors[1]: -1.0}
+def _offsets(fixed: tuple[Term, ...]):
+    def offsets(leaf, r):
+        out = 0.0
+        for t in fixed:
+            p = t.params
+            out = out + (p["k_c_n_per_m"] * (r["z"] - r["z_o"])
+                         + p["c_c_ns_per_m"] * (r["zd"] - r["zd_o"])) / MASS_KG
+        return out
 
-        def cols(r):
-            return np.column_stack([r["z"] - r["z_o"], r["zd"] - r["zd_o"]])
-
-        def params(th, _):
-            k_c, c_c = m * th[0], m * th[1]
-            return {"k_c_n_per_m": float(k_c), "c_c_ns_per_m": float(max(c_c, 0.0))}, k_c > 0
-
-        del sign
-        yield tuple(doors), None, cols, params, 2
-        return
-    for on in _leaf_sets(doors):
-        if name == "cubic_stiffness":
-            yield on, None, lambda r: _nl(r, lambda z, zd: z**3), (
-                lambda th, _: ({"k3_n_per_m3": float(m * th[0])}, True)), 1
-        elif name == "coulomb_friction":
-            for v_eps in V_EPS_GRID_M_PER_S:
-                yield on, v_eps, (lambda r, v=v_eps: _nl(r, lambda z, zd: np.tanh(zd / v))), (
-                    lambda th, v: ({"f_c_n": float(m * th[0]), "v_eps_m_per_s": v},
-                                   th[0] > 0)), 2
-        elif name == "impacts":
-            z_abs = np.concatenate([np.abs(rows[leaf]["nl"][0][0][rows[leaf]["nl"][1]])
-                                    for leaf in on])
-            k_rel = float(np.mean([base.b_z[leaf] for leaf in on]))  # k/m of the leaves
-            for gap in np.quantile(z_abs, GAP_QUANTILES):
-                def stop(r, g=float(gap)):
-                    return _nl(r, lambda z, zd: np.sign(z) * np.maximum(np.abs(z) - g, 0.0))
-
-                yield on, float(gap), stop, (
-                    lambda th, g, k_rel=k_rel: ({"k_stop_n_per_m": float(m * th[0]), "gap_m": g},
-                                   th[0] > STOP_MIN_REL * k_rel)), 2
-        elif name == "stiffness_drift":
-
-            def drift(r, leaf_on=on, duration=data.duration_s):
-                # k(t) = k (1 + dk_rel t / T): the term k dk_rel (t/T) z / m, k/m from the baseline
-                b = np.mean([base.b_z[leaf] for leaf in leaf_on])
-                return (b * r["t"] / duration * r["z"])[:, None]
-
-            yield on, None, drift, (lambda th, _: ({"dk_rel": float(th[0])}, th[0] > -0.9)), 1
-        elif name == "tonal_force":
-            freq = _tonal_frequency(data, rows, base, on)
-            if freq is None:
-                continue
-            w = 2 * math.pi * freq
-
-            def tone(r, w=w):
-                return np.column_stack([np.sin(w * r["t"]), np.cos(w * r["t"])])
-
-            def params(th, f):
-                # a = -(th_s sin + th_c cos) = (F/m) sin(w t + phi)
-                amp = m * math.hypot(th[0], th[1])
-                phase = math.atan2(-th[1], -th[0])
-                return {"f_n": amp, "freq_hz": f, "phase_rad": phase % (2 * math.pi)}, True
-
-            yield on, freq, tone, params, 3
+    return offsets
 
 
-def _nl(row, term) -> np.ndarray:
-    """H term(z_nl, z'_nl) on the training rows: the regressor filtered like the target."""
-    (z, zd), mask, band = row["nl"]
-    return band(term(z, zd))[mask][:, None]
+def fit_joint(members: tuple[Term, ...], data: GapData, mask: np.ndarray, base: Fit,
+              states=None, fixed: tuple[Term, ...] = ()) -> Fit:
+    """The members' variants fitted jointly; `fixed` members keep their fitted parameters."""
+    ctx = FitContext(data, mask, base, states)
+    n_base = 2 * len(data.doors)
+    theta, rss, widths = _solve(ctx, [t.variant for t in members],
+                                _offsets(fixed) if fixed else None)
+    b_z, b_zd = _base_dicts(theta, data.doors)
+    terms = _terms_from(theta[n_base:], [Term(t.name, t.leaves_on, {}, variant=t.variant)
+                                         for t in members], widths)
+    return Fit(b_z, b_zd, (*terms, *fixed), rss)
 
 
-def _tonal_frequency(data: GapData, rows, base: Fit, on) -> float | None:
-    """The strongest line in the baseline's equation-error residual, refined on the training
-    samples by maximising the residual's projection on sin/cos (a non-uniform DFT)."""
-    fs = data.fs_hz
-    resid = {}
-    for leaf in on:
-        r = rows[leaf]
-        resid[leaf] = r["y"] - base.b_z[leaf] * r["z"] - base.b_zd[leaf] * r["zd"]
-    t = rows[on[0]]["t"]
-    nper = int(4 * fs)
-    psd = 0.0
-    for leaf in on:
-        f_hz, p = welch(resid[leaf], fs=fs, nperseg=nper)
-        psd = psd + p
-    band = (f_hz >= TONAL_MIN_HZ) & (f_hz <= 0.48 * fs)
-    floor = np.convolve(psd, np.ones(31) / 31, mode="same") + 1e-300
-    ratio = np.where(band, psd / floor, 0.0)
-    f_peak = float(f_hz[int(np.argmax(ratio))])
-
-    def power(freqs):
-        ph = np.exp(-2j * np.pi * np.outer(freqs, t))
-        return sum(np.abs(ph @ resid[leaf]) ** 2 for leaf in on)
-
-    step = fs / nper
-    grid = np.linspace(f_peak - step, f_peak + step, 81)
-    f1 = grid[int(np.argmax(power(grid)))]
-    grid = np.linspace(f1 - step / 40, f1 + step / 40, 41)
-    return float(grid[int(np.argmax(power(grid)))])
+def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int]) -> list[Term]:
+    out, j = [], 0
+    for t, width in zip(terms, widths, strict=True):
+        v = t.variant
+        params, ok = v.to_params(theta[j:j + width], v.knob)
+        out.append(Term(t.name, v.on, params, bool(ok), v.n_extra, v))
+        j += width
+    return out

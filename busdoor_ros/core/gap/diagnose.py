@@ -1,16 +1,18 @@
-"""Diagnose the sim-to-real gap of one recording: fit, measure on held-out blocks, rank, decide.
+"""Diagnose the sim-to-real gap of one recording: floor, fits, held-out judgement, verdict.
 
 1. Baseline: the linear base-excited SDOF per leaf, fitted on the training blocks (or, with
-   baseline='thesis', the thesis' forced SDOF of ch. 5: F = 25 N at 10.73 rad/s, no portal input,
-   only its phase fitted).
-2. Each candidate effect is fitted on the same training blocks (candidates.py).
-3. Every model is SIMULATED over the whole recording driven by the measured portal acceleration
-   (the simulator's own integrator, busdoor_ros.core.sim.respond) and its gap measured on the
-   held-out blocks only (output error).
-4. Decision by a cross-validated margin: a candidate is significant when it lowers the held-out
-   gap by at least margin_rel of the baseline gap AND lowers the residual energy in all but at
-   most one held-out block. Of the significant ones the lowest held-out gap wins, except that a
-   candidate with fewer parameters within parsimony_rel of it is preferred. Otherwise `none`.
+   baseline='thesis', the thesis' forced SDOF of ch. 5: F = 25 N at 10.73 rad/s, no portal
+   input, only its phase fitted), simulated on the held-out blocks: gap_before.
+2. Noise floor (floor.py): a parametric bootstrap of the fitted baseline with the noise levels
+   measured in the recording; its threshold is the significance test of every gap below.
+3. Each named effect of the registry is fitted and judged on the held-out blocks (engine.py);
+   then every pair of the effects that lowered the gap at all (the best `top_k`), then greedily
+   one more effect at a time, with the same held-out discipline (search.py).
+4. Verdict: `adequate` (baseline gap within the floor), `explained` (the chosen effects bring it
+   into the floor), `partly_explained` (they lower it significantly, a significant gap
+   remains), `unexplained` (significant gap, no named effect lowers it significantly).
+5. For a gap that is not explained: the residual's signature (signature.py) and terms found by
+   sparse regression over a broad library (discover.py), beside the verdict.
 """
 
 from __future__ import annotations
@@ -21,110 +23,120 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import metrics
-from busdoor_ros.core.gap.candidates import (
-    EFFECTS,
-    MASS_KG,
-    Fit,
-    fit_baseline,
-    fit_candidate,
-    nonlinear_states,
-)
-from busdoor_ros.core.gap.prepare import GapData, prepare
-from busdoor_ros.core.gap.split import BlockSplit, split_blocks
+from busdoor_ros.core.gap.candidates import EFFECTS, MASS_KG, Fit
+from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
+from busdoor_ros.core.gap.floor import Floor, estimate_floor
+from busdoor_ros.core.gap.prepare import GapData
+from busdoor_ros.core.gap.search import Search, search
+from busdoor_ros.core.gap.split import BlockSplit
 from busdoor_ros.core.recording import Recording
-from busdoor_ros.core.sim import LEAVES, respond
 
 THESIS_F_N = 25.0  # ch. 5.2
 THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
 THESIS_LEAF = dict(m_kg=80.0, k_n_per_m=344531.52, c_ns_per_m=670.0)
 BASELINES = ("base", "thesis")
-NONLINEAR = ("cubic_stiffness", "coulomb_friction", "impacts")
-COUPLING_GRID_REL = (0.05, 0.1, 0.2, 0.35, 0.5)  # k_c / k scanned by output error
+VERDICTS = ("adequate", "explained", "partly_explained", "unexplained")
 
 
 @dataclass
 class Settings:
     n_blocks: int = 8
     guard_s: float = 1.0
-    margin_rel: float = 0.05
-    parsimony_rel: float = 0.0
+    margin_rel: float = 0.05  # of the gap above the floor, for a single effect
+    combo_margin_rel: float = 0.2  # of the remaining gap above the floor, for one more effect
     band_hz: float = 1.0
     window_s: float = 2.0
     f_lo_hz: float = 3.0
-    candidates: tuple[str, ...] = EFFECTS[1:]
+    candidates: tuple[str, ...] = NAMED
+    combos: bool = True  # pairs, then greedily beyond
+    max_effects: int = 3
+    top_k: int = 5
+    n_boot: int = 8
+    discovery: bool = True
 
     def validate(self) -> None:
         if not 0.0 <= self.margin_rel < 1.0:
             raise ParameterError(f"margin_rel must be in [0, 1), got {self.margin_rel}")
-        bad = [c for c in self.candidates if c not in EFFECTS[1:]]
+        bad = [c for c in self.candidates if c not in NAMED]
         if bad:
-            raise ParameterError(f"unknown candidate effect(s) {bad}; choose from {EFFECTS[1:]}")
-
-
-@dataclass
-class Candidate:
-    name: str
-    fit: Fit
-    gap: float
-    block_energy: np.ndarray
-    improvement_rel: float = 0.0
-    block_wins: int = 0
-    significant: bool = False
-
-    def to_json(self) -> dict:
-        return {
-            "effect": self.name,
-            "gap": self.gap,
-            "improvement_rel": self.improvement_rel,
-            "block_wins": self.block_wins,
-            "significant": self.significant,
-            "feasible": self.fit.feasible,
-            "n_params": self.fit.n_params,
-            "leaves": list(self.fit.leaves_on),
-            "params": dict(self.fit.params),
-        }
+            raise ParameterError(f"unknown candidate effect(s) {bad}; choose from {NAMED}")
+        if self.n_boot < 2:
+            raise ParameterError(f"n_boot must be >= 2, got {self.n_boot}")
 
 
 @dataclass
 class Diagnosis:
     effect: str
+    effects: tuple[str, ...]
+    verdict: str
     gap_before: float
     gap_after: float
+    floor: Floor
     baseline: str
     gap_base: float  # the base-excited SDOF's held-out gap (= gap_before for baseline 'base')
     ranking: list[Candidate]
+    combinations: list[Candidate]
+    chosen: Candidate
     where: list[dict]
     splits: dict[str, list[dict]]
     splits_after: dict[str, list[dict]]
-    chosen: Fit
     base: Fit
     split: BlockSplit
     axes: dict[str, float]
     settings: Settings
     source: str = ""
     elapsed_s: float = 0.0
+    timing_s: dict[str, float] = field(default_factory=dict)
     thesis_phase_rad: float | None = None
+    signature: list[dict] = field(default_factory=list)
+    discovered: list[dict] = field(default_factory=list)
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
+
+    @property
+    def gap_floor(self) -> float:
+        return self.floor.gap_floor
 
     @property
     def shrink(self) -> float:
         return self.gap_after / self.gap_before if self.gap_before > 0 else math.nan
 
+    @property
+    def unexplained_share(self) -> float:
+        """Part of the baseline's gap above the floor left after the chosen effects."""
+        if self.verdict == "adequate":
+            return 0.0
+        excess = self.gap_base - self.gap_floor
+        if excess <= 0:
+            return 0.0
+        return float(np.clip((self.gap_after - self.gap_floor) / excess, 0.0, 1.0))
+
     def to_json(self) -> dict:
-        params = self.chosen.to_json()
+        params = {"baseline": self.base.baseline_json(), "mass_assumed_kg": MASS_KG,
+                  "effects": [t.to_json() for t in self.chosen.terms]}
+        if self.chosen.terms:
+            params["effect"] = self.chosen.terms[0].to_json()
         if self.baseline == "thesis":
             params["thesis"] = dict(THESIS_LEAF, f_n=THESIS_F_N, omega_rad_s=THESIS_OMEGA_RAD_S,
                                     phase_rad=self.thesis_phase_rad)
         return {
+            "verdict": self.verdict,
             "effect": self.effect,
+            "effects": list(self.effects),
             "gap_before": self.gap_before,
             "gap_after": self.gap_after,
+            "gap_floor": self.gap_floor,
+            "unexplained_share": self.unexplained_share,
             "shrink": self.shrink,
+            "floor": self.floor.to_json(),
             "baseline": self.baseline,
             "gap_base": self.gap_base,
             "ranking": [c.to_json() for c in self.ranking],
+            "combinations": [c.to_json() for c in self.combinations],
+            "signature": self.signature,
+            "discovered": self.discovered,
             "where": self.where,
             "splits": self.splits,
             "params": params,
@@ -134,114 +146,29 @@ class Diagnosis:
             "train_s": [[i0 / self.split.fs_hz, i1 / self.split.fs_hz]
                         for i0, i1 in self.split.train],
             "unmodelled_axes": self.axes,
-            "decision": {"rule": "cross-validated margin", "margin_rel": self.settings.margin_rel,
-                         "min_block_wins": _min_wins(self.split),
-                         "parsimony_rel": self.settings.parsimony_rel},
+            "decision": decision_rule(self.settings, self.split),
             "source": self.source,
             "elapsed_s": self.elapsed_s,
+            "timing_s": self.timing_s,
         }
 
 
-def _min_wins(split: BlockSplit) -> int:
+def decision_rule(settings: Settings, split: BlockSplit) -> dict:
+    return {
+        "rule": "cross-validated margin over the noise floor",
+        "single": f"lowers the held-out gap by >= {settings.margin_rel:g} of (gap_before - "
+                  "floor) and the residual energy in all held-out blocks but at most one",
+        "combination": f"one more effect lowers the held-out gap of the combination without it "
+                       f"by >= {settings.combo_margin_rel:g} of its gap above the floor, in "
+                       "all held-out blocks but at most one",
+        "explained": "the chosen effects' gap is within the floor's threshold",
+        "margin_rel": settings.margin_rel, "combo_margin_rel": settings.combo_margin_rel,
+        "min_block_wins": min_wins(split),
+    }
+
+
+def min_wins(split: BlockSplit) -> int:
     return max(1, len(split.held_out) - 1)
-
-
-def predict(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0) -> dict:
-    """Door y accelerations the fitted model gives for the measured portal motion on each
-    held-out block, simulated from rest warm_s before the block (the door forgets its initial
-    state in ~0.25 s); NaN elsewhere."""
-    warm = int(round(warm_s * data.fs_hz))
-    out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
-    for i0, i1 in split.held_out:
-        start = max(0, i0 - warm)
-        resp = simulate_model(fit, data, start, i1)
-        for d in data.doors:
-            out[d][start:i1] = resp.accel_ms2[d]
-    return out
-
-
-def _refined_states(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0):
-    """nonlinear_states with the candidate's simulated z on the training blocks (+-1 s for the
-    fit filter's memory): a strong nonlinearity changes even the quasi-static motion the
-    baseline model supplied below the fit band."""
-    warm = int(round(warm_s * data.fs_hz))
-    pad = int(round(1.0 * data.fs_hz))
-    z = {d: data.z_f[d] * 0.0 for d in data.doors}
-    v = {d: data.z_f[d] * 0.0 for d in data.doors}
-    for i0, i1 in split.train:
-        start, stop = max(0, i0 - pad - warm), min(data.n_samples, i1 + pad)
-        resp = simulate_model(fit, data, start, stop)
-        for d in data.doors:
-            z[d][start + warm:stop] = resp.z_m[d][warm:] if start + warm < stop else 0.0
-            v[d][start + warm:stop] = resp.v_m_per_s[d][warm:] if start + warm < stop else 0.0
-    if not all(np.all(np.isfinite(x)) for x in (*z.values(), *v.values())):
-        return None  # the first fit diverges: keep it, the held-out simulation will judge
-    return nonlinear_states(data, z, v)
-
-
-def _train_output_error(fit: Fit, data: GapData, split: BlockSplit, warm_s: float = 2.0):
-    """Residual energy of the simulated model on the training blocks (the held-out metric's
-    twin on training data)."""
-    warm = int(round(warm_s * data.fs_hz))
-    total = 0.0
-    for i0, i1 in split.train:
-        start = max(0, i0 - warm)
-        resp = simulate_model(fit, data, start, i1)
-        for d in data.doors:
-            e = data.accel_ms2[d][start:i1] - resp.accel_ms2[d]
-            if not np.all(np.isfinite(e)):
-                return np.inf
-            total += float(np.sum(metrics.highpass(e, data.fs_hz, metrics.BAND_LO_HZ)[i0 - start:]
-                                  ** 2))
-    return total
-
-
-def _coupled_by_output_error(data: GapData, split: BlockSplit, fit0: Fit) -> Fit:
-    """Coupled leaves by output error on the training blocks over a k_c grid.
-
-    Under narrow-band excitation (a bus floor's axle hop near f0) z_left - z_right is nearly a
-    combination of each leaf's own z and z', so the equation-error fit cannot tell the coupling
-    from per-leaf stiffness and damping (it even turns k_c negative). For each k_c on the grid the
-    per-leaf k, c are refitted with the coupling force taken out, and the simulated training
-    residual picks the best (the equation-error fit competes too, if feasible)."""
-    train = split.mask("train")
-    doors = data.doors
-    k_m = float(np.mean([fit0.b_z[d] for d in doors])) if fit0.b_z else 1.0
-    options = [fit0] if fit0.feasible else []
-    for rel in COUPLING_GRID_REL:
-        kc_m = rel * k_m
-        b_z, b_zd = {}, {}
-        for i, d in enumerate(doors):
-            o = doors[1 - i]
-            y = -data.a_f[d][train] - kc_m * (data.z_f[d] - data.z_f[o])[train]
-            x = np.column_stack([data.z_f[d][train], data.zd_f[d][train]])
-            (b_z[d], b_zd[d]), *_ = np.linalg.lstsq(x, y, rcond=None)
-        options.append(Fit("coupled_leaf", tuple(doors), {d: float(v) for d, v in b_z.items()},
-                           {d: float(v) for d, v in b_zd.items()},
-                           {"k_c_n_per_m": MASS_KG * kc_m, "c_c_ns_per_m": 0.0},
-                           fit0.n_params, True, math.nan))
-    scored = [(_train_output_error(f, data, split), i, f) for i, f in enumerate(options)]
-    return min(scored)[2]
-
-
-def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
-    """The simulator's door integrator (respond) with the fitted leaves and effect; door names
-    mapped onto the simulator's leaves. Returns the DoorResponse keyed by door name."""
-    names = dict(zip(data.doors, LEAVES, strict=False))
-    leaf_params = fit.leaf_params()
-    sim_leaves = {names[d]: p for d, p in leaf_params.items()}
-    for leaf in LEAVES:  # a single-door recording: the other leaf is a silent copy
-        sim_leaves.setdefault(leaf, next(iter(sim_leaves.values())))
-    effects = []
-    for e in fit.sim_effects():
-        effects.append(type(e)(e.name, dict(e.params), tuple(names[d] for d in e.leaves)))
-    with np.errstate(all="ignore"):  # a diverging fitted law gives inf/NaN, judged by callers
-        resp = respond(data.portal_ms2[i0:i1], data.fs_hz, sim_leaves, tuple(effects),
-                       t0_s=i0 / data.fs_hz, duration_s=data.duration_s)
-    for table in (resp.z_m, resp.v_m_per_s, resp.accel_ms2):
-        for d in data.doors:
-            table[d] = table.pop(names[d]) if d != names[d] else table[d]
-    return resp
 
 
 def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.ndarray], float]:
@@ -258,95 +185,70 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
     return {d: pred for d in data.doors}, phase
 
 
-def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None) -> Diagnosis:
+def verdict_of(none: Candidate, chosen: Candidate, floor: Floor) -> str:
+    if floor.consistent(none.gap):
+        return "adequate"
+    if not chosen.names:
+        return "unexplained"
+    return "explained" if floor.consistent(chosen.gap) else "partly_explained"
+
+
+def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None,
+             engine: Engine | None = None, floor: Floor | None = None) -> Diagnosis:
+    """engine / floor: reuse those of an earlier diagnosis of the same recording (the benchmark
+    diagnoses it again with an effect withheld; fits are cached per effect)."""
     started = time.perf_counter()
     settings = settings or Settings()
     settings.validate()
     if baseline not in BASELINES:
         raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
-    data = prepare(rec, settings.f_lo_hz)
-    split = split_blocks(data.n_samples, data.fs_hz, settings.n_blocks, settings.guard_s)
-    base = fit_baseline(data, split)
-    base_sim = simulate_model(base, data)
-    states = nonlinear_states(data, base_sim.z_m, base_sim.v_m_per_s)
-    base_res = metrics.residual(data, base_sim.accel_ms2, split)
-    base_gap = base_res.gap()
-    base_blocks = base_res.block_energies(split)
-    ranking = [Candidate("none", base, base_gap, base_blocks)]
-    residuals = {"none": base_res}
-    for name in settings.candidates:
-        fit = fit_candidate(name, data, split, base, states)
-        if fit.feasible and name in NONLINEAR:
-            # once more with the states this candidate's own model gives on the training spans
-            refined = _refined_states(fit, data, split)
-            if refined is not None:
-                fit = fit_candidate(name, data, split, base, refined)
-        if name == "coupled_leaf" and len(data.doors) == 2:
-            fit = _coupled_by_output_error(data, split, fit)
-        pred = predict(fit, data, split) if fit.feasible else None
-        if pred is not None and not all(np.all(np.isfinite(p[split.mask("held_out")]))
-                                        for p in pred.values()):
-            fit.feasible = False  # the fitted law diverges (e.g. softening): no model
-        if fit.feasible:
-            res = metrics.residual(data, pred, split)
-            gap, blocks = res.gap(), res.block_energies(split)
-            residuals[name] = res
-        else:
-            gap, blocks = base_gap, base_blocks
-        cand = Candidate(name, fit, gap, blocks)
-        cand.improvement_rel = 1.0 - gap / base_gap if base_gap > 0 else 0.0
-        cand.block_wins = int(np.sum(blocks < base_blocks))
-        cand.significant = bool(
-            fit.feasible
-            and cand.improvement_rel >= settings.margin_rel
-            and cand.block_wins >= _min_wins(split)
-        )
-        ranking.append(cand)
-    ranking.sort(key=lambda c: c.gap)
-    chosen = _decide(ranking, settings)
-    after_res = residuals[chosen.name]
-
+    timing = {}
+    engine = engine or Engine(rec, settings)
+    floor = floor or estimate_floor(engine, settings.n_boot)
+    timing["floor_s"] = time.perf_counter() - started
+    found: Search = search(engine, floor, settings, min_wins(engine.split))
+    timing.update(found.timing_s)
+    none, chosen = engine.none, found.chosen
+    verdict = verdict_of(none, chosen, floor)
+    if verdict == "adequate":
+        chosen = none
+    effect = found.best_single.name if verdict != "adequate" and found.best_single else "none"
+    data, split = engine.data, engine.split
+    after_res = chosen.residual or none.residual
     thesis_phase = None
     if baseline == "thesis":
         pred, thesis_phase = thesis_prediction(data, split)
         before_res = metrics.residual(data, pred, split)
     else:
-        before_res = base_res
-    gap_before = before_res.gap()
+        before_res = none.residual
     parts = metrics.splits(data, before_res, split, settings.band_hz, settings.window_s)
     parts_after = metrics.splits(data, after_res, split, settings.band_hz, settings.window_s)
     diag = Diagnosis(
-        effect=chosen.name,
-        gap_before=gap_before,
-        gap_after=chosen.gap,
-        baseline=baseline,
-        gap_base=base_gap,
-        ranking=ranking,
-        where=metrics.where(parts),
-        splits=parts,
-        splits_after=parts_after,
-        chosen=chosen.fit,
-        base=base,
-        split=split,
-        axes=metrics.unmodelled_axes(data, split),
-        settings=settings,
-        source=rec.source,
-        thesis_phase_rad=thesis_phase,
-        signals={"data": data, "before": before_res, "after": after_res, "base": base_res},
+        effect=effect, effects=tuple(chosen.names), verdict=verdict,
+        gap_before=before_res.gap(), gap_after=chosen.gap, floor=floor, baseline=baseline,
+        gap_base=none.gap, ranking=found.singles, combinations=found.combos, chosen=chosen,
+        where=metrics.where(parts), splits=parts, splits_after=parts_after, base=engine.base,
+        split=split, axes=metrics.unmodelled_axes(data, split), settings=settings,
+        source=rec.source, thesis_phase_rad=thesis_phase,
+        signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
+                 "engine": engine},
     )
+    if verdict in ("unexplained", "partly_explained"):
+        t0 = time.perf_counter()
+        from busdoor_ros.core.gap.signature import signature
+
+        diag.signature = signature(engine, chosen, floor)
+        timing["signature_s"] = time.perf_counter() - t0
+        if settings.discovery:
+            t0 = time.perf_counter()
+            from busdoor_ros.core.gap.discover import discover
+
+            diag.discovered = discover(engine, chosen, floor)
+            timing["discovery_s"] = time.perf_counter() - t0
+    diag.timing_s = timing
     diag.elapsed_s = time.perf_counter() - started
     return diag
 
 
-def _decide(ranking: list[Candidate], settings: Settings) -> Candidate:
-    none = next(c for c in ranking if c.name == "none")
-    sig = [c for c in ranking if c.significant]
-    if not sig:
-        return none
-    best = min(sig, key=lambda c: c.gap)
-    simpler = [c for c in sig if c.fit.n_params < best.fit.n_params
-               and c.gap <= best.gap + settings.parsimony_rel * none.gap]
-    return min(simpler, key=lambda c: (c.fit.n_params, c.gap)) if simpler else best
-
-
-__all__ = ["Diagnosis", "Settings", "diagnose", "predict", "MASS_KG"]
+__all__ = ["EFFECTS", "VERDICTS", "Diagnosis", "Settings", "diagnose", "simulate_model",
+           "MASS_KG"]

@@ -44,18 +44,22 @@ class Residual:
 
 
 def residual(
-    data: GapData, predicted_ms2: dict[str, np.ndarray], split: BlockSplit, warm_s: float = 2.0
+    data: GapData, predicted_ms2: dict[str, np.ndarray], split: BlockSplit, warm_s: float = 2.0,
+    ref: dict[str, np.ndarray] | None = None,
 ) -> Residual:
     """Residual and reference per held-out block, each high-passed over the block and the warm_s
-    before it (the span a held-out prediction is simulated over); zero outside the blocks."""
+    before it (the span a held-out prediction is simulated over); zero outside the blocks.
+    ref: the reference of an earlier call on the same recording (it depends on the data only)."""
+    given = ref
     warm = int(round(warm_s * data.fs_hz))
     r = {leaf: np.zeros(data.n_samples) for leaf in data.doors}
-    ref = {leaf: np.zeros(data.n_samples) for leaf in data.doors}
+    ref = given or {leaf: np.zeros(data.n_samples) for leaf in data.doors}
     for i0, i1 in split.held_out:
         start = max(0, i0 - warm)
         for leaf in data.doors:
             a = data.accel_ms2[leaf][start:i1]
-            ref[leaf][i0:i1] = highpass(a, data.fs_hz, BAND_LO_HZ)[i0 - start :]
+            if given is None:
+                ref[leaf][i0:i1] = highpass(a, data.fs_hz, BAND_LO_HZ)[i0 - start :]
             e = a - predicted_ms2[leaf][start:i1]
             r[leaf][i0:i1] = highpass(e, data.fs_hz, BAND_LO_HZ)[i0 - start :]
     return Residual(r, ref, split.mask("held_out"))

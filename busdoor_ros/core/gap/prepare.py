@@ -9,9 +9,11 @@ a_f = H a_leaf, z_f = H z, z'_f = H z'. The record is mirrored before the FFT (n
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
 from scipy.signal import butter, sosfiltfilt
 
 from busdoor_ros.core.errors import RecordingError
@@ -51,26 +53,41 @@ class GapData:
 
 def highpass(x: np.ndarray, fs_hz: float, f_lo_hz: float) -> np.ndarray:
     """Zero-phase 2nd-order Butterworth high-pass (4th order in magnitude)."""
-    sos = butter(2, f_lo_hz, "highpass", fs=fs_hz, output="sos")
-    return sosfiltfilt(sos, x, padtype="even")
+    return sosfiltfilt(_highpass_sos(float(f_lo_hz), float(fs_hz)), x, padtype="even")
+
+
+@functools.lru_cache(maxsize=16)
+def _highpass_sos(f_lo_hz: float, fs_hz: float) -> np.ndarray:
+    return butter(2, f_lo_hz, "highpass", fs=fs_hz, output="sos")
 
 
 def _spectral(x: np.ndarray, fs_hz: float, f_lo_hz: float, n_int: int) -> np.ndarray:
-    """H x integrated n_int times, H = (1 + (f_lo/f)^4)^-3 (a zero-phase 6th-order high-pass)."""
+    """H x integrated n_int times, H = (1 + (f_lo/f)^4)^-3 (a zero-phase 6th-order high-pass).
+
+    The record is extended by its mirror image at both ends (>= 4 s, so H's memory never reaches
+    the wrap of the FFT) to a fast FFT length: the same as filtering the record's symmetric
+    periodic extension, at a fraction of the cost of a prime-length FFT."""
     n = x.shape[0]
-    mirrored = np.concatenate([x, x[::-1]])
-    spec = np.fft.rfft(mirrored)
-    f_hz = np.fft.rfftfreq(2 * n, 1.0 / fs_hz)
+    pad = min(n - 1, int(4 * fs_hz))
+    length = next_fast_len(n + 2 * pad, real=True)
+    left = min(n - 1, pad + (length - n - 2 * pad) // 2)
+    right = length - n - left
+    if right > n - 1:  # very short records: plain mirror, as long as needed
+        left, right, length = n, n, 3 * n
+    padded = np.pad(x, (left, right), mode="symmetric")
+    spec = rfft(padded)
+    f_hz = np.fft.rfftfreq(length, 1.0 / fs_hz)
     gain = np.zeros_like(f_hz)
     nz = f_hz > 0
     gain[nz] = (1.0 + (f_lo_hz / f_hz[nz]) ** 4) ** -3
     if n_int:
         gain = gain.astype(complex)
         gain[nz] /= (2j * np.pi * f_hz[nz]) ** n_int
-    return np.fft.irfft(spec * gain, 2 * n)[:n]
+    return irfft(spec * gain, length)[left:left + n]
 
 
-def prepare(rec: Recording, f_lo_hz: float = 3.0) -> GapData:
+def prepare(rec: Recording, f_lo_hz: float = 3.0, other_axes: bool = True) -> GapData:
+    """The fit signals of `rec`; other_axes=False skips the x/z axes (a fit needs only y)."""
     where = rec.source or "recording"
     if PORTAL not in rec.sensors:
         raise RecordingError(f"{where}: no 'portal' sensor; the gap needs the base motion")
@@ -94,7 +111,7 @@ def prepare(rec: Recording, f_lo_hz: float = 3.0) -> GapData:
         a_f[door] = _spectral(a, fs, f_lo_hz, 0)
         zd_f[door] = _spectral(a - portal, fs, f_lo_hz, 1)
         z_f[door] = _spectral(a - portal, fs, f_lo_hz, 2)
-        for i, axis in ((0, "x"), (2, "z")):
+        for i, axis in ((0, "x"), (2, "z")) if other_axes else ():
             d = rec.accel_ms2(door)[:, i]
             p = rec.accel_ms2(PORTAL)[:, i]
             other[f"{door}_{axis}"] = hp(d - p)

@@ -13,6 +13,7 @@ everything else with fixed-step RK4 on sub-steps, base acceleration linearly int
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -20,40 +21,19 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from busdoor_ros.core import effects
 from busdoor_ros.core.errors import ParameterError
 
 LEAVES = ("left", "right")
 UPSAMPLE = 4  # band-limited interpolation of the portal input before integration
-EFFECT_NAMES = (
-    "none",
-    "coupled_leaf",
-    "cubic_stiffness",
-    "coulomb_friction",
-    "impacts",
-    "stiffness_drift",
-    "tonal_force",
-)
-# Parameters each effect takes, with defaults where one is natural (None = required).
+# The vocabulary, parameters and "noticeable but realistic" ranges are the effect registry's
+# (busdoor_ros.core.effects); these views keep the simulator's historical names.
+EFFECT_NAMES = effects.EFFECT_NAMES
 EFFECT_PARAMS: dict[str, dict[str, float | None]] = {
-    "none": {},
-    "coupled_leaf": {"k_c_n_per_m": None, "c_c_ns_per_m": 0.0},
-    "cubic_stiffness": {"k3_n_per_m3": None},
-    "coulomb_friction": {"f_c_n": None, "v_eps_m_per_s": 2e-4},
-    "impacts": {"k_stop_n_per_m": None, "gap_m": None},
-    "stiffness_drift": {"dk_rel": None},
-    "tonal_force": {"f_n": None, "freq_hz": None, "phase_rad": 0.0},
+    name: s.defaults() for name, s in effects.REGISTRY.items()
 }
-# "Noticeable but realistic" strengths for the default door (see docs/sim.md, calibration).
-# Draw each parameter uniformly in [lo, hi]; the weaker end of each range still changes the
-# door y response by more than 10 % of its energy on the default scenario.
 EFFECT_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "none": {},
-    "coupled_leaf": {"k_c_n_per_m": (5.0e4, 1.5e5), "c_c_ns_per_m": (0.0, 150.0)},
-    "cubic_stiffness": {"k3_n_per_m3": (4.0e11, 1.5e12)},
-    "coulomb_friction": {"f_c_n": (5.0, 15.0)},
-    "impacts": {"gap_m": (2.0e-4, 3.0e-4), "k_stop_n_per_m": (1.0e6, 4.0e6)},
-    "stiffness_drift": {"dk_rel": (-0.25, -0.12)},
-    "tonal_force": {"f_n": (25.0, 50.0), "freq_hz": (15.0, 35.0), "phase_rad": (0.0, 2 * math.pi)},
+    name: s.ranges for name, s in effects.REGISTRY.items()
 }
 
 
@@ -106,155 +86,107 @@ class Effect:
     leaves: tuple[str, ...] = LEAVES
 
     def __post_init__(self) -> None:
-        if self.name not in EFFECT_NAMES:
-            raise ParameterError(f"effect {self.name!r} unknown; choose one of {EFFECT_NAMES}")
-        known = EFFECT_PARAMS[self.name]
-        extra = sorted(set(self.params) - set(known))
-        if extra:
-            raise ParameterError(
-                f"effect {self.name!r}: unknown parameter(s) {extra}; it takes {sorted(known)}"
-            )
-        full = {}
-        for key, default in known.items():
-            value = self.params.get(key, default)
-            if value is None:
-                raise ParameterError(f"effect {self.name!r}: parameter {key!r} is required")
-            if not math.isfinite(float(value)):
-                raise ParameterError(
-                    f"effect {self.name!r}: parameter {key!r} = {value} is not finite"
-                )
-            full[key] = float(value)
+        full = effects.spec(self.name).complete(dict(self.params))
         bad = [leaf for leaf in self.leaves if leaf not in LEAVES]
         if bad:
             raise ParameterError(f"effect {self.name!r}: unknown leaf/leaves {bad}; use {LEAVES}")
-        _check_effect_values(self.name, full)
         object.__setattr__(self, "params", full)
         object.__setattr__(self, "leaves", tuple(self.leaves))
 
-
-def _check_effect_values(name: str, p: dict[str, float]) -> None:
-    def need(ok: bool, what: str) -> None:
-        if not ok:
-            raise ParameterError(f"effect {name!r}: {what} (got {p})")
-
-    if name == "coupled_leaf":
-        need(p["k_c_n_per_m"] >= 0 and p["c_c_ns_per_m"] >= 0, "k_c_n_per_m, c_c_ns_per_m >= 0")
-    elif name == "coulomb_friction":
-        need(p["f_c_n"] >= 0 and p["v_eps_m_per_s"] > 0, "f_c_n >= 0 and v_eps_m_per_s > 0")
-    elif name == "impacts":
-        need(p["k_stop_n_per_m"] >= 0 and p["gap_m"] > 0, "k_stop_n_per_m >= 0 and gap_m > 0")
-    elif name == "stiffness_drift":
-        need(p["dk_rel"] > -1, "dk_rel > -1 (stiffness stays positive)")
-    elif name == "tonal_force":
-        need(p["freq_hz"] > 0, "freq_hz > 0")
+    @property
+    def spec(self) -> effects.EffectSpec:
+        return effects.spec(self.name)
 
 
 @dataclass(frozen=True)
 class _LeafLaw:
-    """Per-leaf coefficients of the force law (0 = term off)."""
+    """Linear coefficients of one leaf; the effects' terms come from the registry."""
 
     m: float
     k: float
     c: float
-    dk_per_s: float = 0.0  # relative stiffness change per second
-    k3: float = 0.0
-    f_c: float = 0.0
-    v_eps: float = 1.0
-    k_stop: float = 0.0
-    gap: float = math.inf
-    f_tone: float = 0.0
-    w_tone: float = 0.0
-    phase: float = 0.0
 
 
 class ForceLaw:
     """F(z, z', t) of both leaves: the door dynamics, in one place.
 
-    The law is written once, as one expression per leaf in the symbols zl, vl, zr, vr, t (only the
-    terms of the effects switched on, coefficients as literals). The same text is evaluated on
+    The law is written once, as one expression per leaf in the symbols zl, vl, zr, vr, t: the
+    linear spring and damper plus the `force_text` of every force effect switched on (the effect
+    registry, busdoor_ros.core.effects), coefficients as literals. The same text is evaluated on
     numpy arrays for the outputs and inlined into the RK4 loop for floats, so both see one law:
 
-        F_i = k_i (1 + dk_rel t / T) z_i + c_i z_i' + k3 z_i^3 + f_c tanh(z_i' / v_eps)
-              + k_stop copysign(max(|z_i| - gap, 0), z_i) - f_n sin(w t + phase)
-              +/- [k_c (z_l - z_r) + c_c (z_l' - z_r')]
+        F_i = k_i z_i + c_i z_i' + sum of the effects' terms on leaf i
+
+    Measurement effects are not part of the door's law (the simulator's sensor model applies
+    them); they are ignored here.
     """
 
     def __init__(
-        self, leaves: dict[str, LeafParams], effects: tuple[Effect, ...], duration_s: float
+        self, leaves: dict[str, LeafParams], effects_on: tuple[Effect, ...], duration_s: float
     ):
         missing = [leaf for leaf in LEAVES if leaf not in leaves]
         if missing:
             raise ParameterError(f"leaves: missing {missing}; need {LEAVES}")
-        self.effects = tuple(effects)
+        self.effects = tuple(e for e in effects_on if e.spec.kind == "force")
         self.duration_s = float(duration_s)
-        coef = {leaf: dict(m=p.m_kg, k=p.k_n_per_m, c=p.c_ns_per_m) for leaf, p in leaves.items()}
-        self.k_c = self.c_c = 0.0
-        names = [e.name for e in self.effects if e.name != "none"]
+        names = [e.name for e in effects_on if e.name != "none"]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ParameterError(f"effects: {dup} given more than once")
-        for effect in self.effects:
-            p = effect.params
-            if effect.name == "coupled_leaf":
-                self.k_c, self.c_c = p["k_c_n_per_m"], p["c_c_ns_per_m"]
-                continue
-            for leaf in effect.leaves:
-                c = coef[leaf]
-                if effect.name == "cubic_stiffness":
-                    c["k3"] = p["k3_n_per_m3"]
-                elif effect.name == "coulomb_friction":
-                    c["f_c"], c["v_eps"] = p["f_c_n"], p["v_eps_m_per_s"]
-                elif effect.name == "impacts":
-                    c["k_stop"], c["gap"] = p["k_stop_n_per_m"], p["gap_m"]
-                elif effect.name == "stiffness_drift":
-                    c["dk_per_s"] = p["dk_rel"] / self.duration_s
-                elif effect.name == "tonal_force":
-                    c["f_tone"], c["phase"] = p["f_n"], p["phase_rad"]
-                    c["w_tone"] = 2 * math.pi * p["freq_hz"]
-        self.laws = tuple(_LeafLaw(**coef[leaf]) for leaf in LEAVES)
+        self.laws = tuple(
+            _LeafLaw(leaves[leaf].m_kg, leaves[leaf].k_n_per_m, leaves[leaf].c_ns_per_m)
+            for leaf in LEAVES
+        )
         self.expressions = self._expressions()
         self._code = [
             compile(e, f"<force law {leaf}>", "eval")
             for e, leaf in zip(self.expressions, LEAVES, strict=True)
         ]
 
+    def _terms(self, i: int) -> list[Effect]:
+        leaf = LEAVES[i]
+        return [e for e in self.effects if e.spec.between_leaves or leaf in e.leaves]
+
+    def _leaf_term(self, i: int) -> effects.LeafTerm:
+        own, other = (("zl", "vl"), ("zr", "vr"))[i], (("zr", "vr"), ("zl", "vl"))[i]
+        return effects.LeafTerm(own[0], own[1], other[0], other[1], ("", "-")[i],
+                                self.laws[i].k, self.duration_s)
+
     def _expressions(self) -> tuple[str, str]:
         exprs = []
-        for law, (z, v), other in zip(
-            self.laws, (("zl", "vl"), ("zr", "vr")), ("r", "l"), strict=True
-        ):
-            k = f"{law.k!r} * (1.0 + {law.dk_per_s!r} * t)" if law.dk_per_s else repr(law.k)
-            terms = [f"{k} * {z}", f"{law.c!r} * {v}"]
-            if law.k3:
-                terms.append(f"{law.k3!r} * {z} * {z} * {z}")
-            if law.f_c:
-                terms.append(f"{law.f_c!r} * tanh({v} * {1.0 / law.v_eps!r})")
-            if law.k_stop:
-                pen = f"(abs({z}) - {law.gap!r})"
-                terms.append(f"{0.5 * law.k_stop!r} * copysign({pen} + abs({pen}), {z})")
-            if law.f_tone:
-                terms.append(f"-({self._tone(law)})")
-            if self.k_c or self.c_c:
-                sign = "" if other == "r" else "-"
-                terms.append(f"{sign}({self.k_c!r} * (zl - zr) + {self.c_c!r} * (vl - vr))")
+        for i, law in enumerate(self.laws):
+            sym = self._leaf_term(i)
+            terms = [f"{law.k!r} * {sym.z}", f"{law.c!r} * {sym.v}"]
+            terms += [e.spec.force_text(e.params, sym) for e in self._terms(i)]
             exprs.append(" + ".join(terms))
         return exprs[0], exprs[1]
 
-    @staticmethod
-    def _tone(law: _LeafLaw) -> str:
-        return f"{law.f_tone!r} * sin({law.w_tone!r} * t + {law.phase!r})"
-
     @property
     def linear(self) -> bool:
-        """True when the exact discrete-time solution applies (linear, uncoupled, constant k)."""
-        return all(e.name in ("none", "tonal_force") for e in self.effects)
+        """True when the exact discrete-time solution applies (LTI: the exact effects and those
+        with constant stiffness / damping matrices, e.g. coupled leaves)."""
+        return all(e.spec.exact or e.spec.lti is not None for e in self.effects)
+
+    def coupling_matrices(self):
+        """(M, K, C) 2 x 2 of both leaves with the LTI effects' matrices, None when uncoupled."""
+        lti = [e for e in self.effects if e.spec.lti is not None]
+        if not lti:
+            return None
+        m = np.diag([law.m for law in self.laws])
+        k = np.diag([law.k for law in self.laws])
+        c = np.diag([law.c for law in self.laws])
+        for e in lti:
+            dk, dc = e.spec.lti(e.params)
+            k, c = k + np.asarray(dk), c + np.asarray(dc)
+        return m, k, c
 
     def applied_force(self, i: int, t, xp=math):
-        """External force on leaf i (tonal_force); the portal sensor does not see it."""
-        law = self.laws[i]
-        if not law.f_tone:
+        """External force on leaf i (the exact effects' applied_text); the portal does not see
+        it."""
+        texts = [e.spec.applied_text(e.params) for e in self._terms(i) if e.spec.applied_text]
+        if not texts:
             return 0.0 * t
-        return eval(self._tone(law), {"sin": xp.sin, "t": t})  # noqa: S307 (our own text)
+        return eval(" + ".join(texts), {"sin": xp.sin, "t": t})  # noqa: S307 (our own text)
 
     def forces(self, z, v, t, xp=math):
         """(F_left, F_right) = -m a_leaf: floats with xp=math, arrays with xp=np."""
@@ -274,10 +206,13 @@ class ForceLaw:
     def fastest_rate_rad_s(self) -> float:
         """Largest linearised rate of the law (rad/s or 1/s), to size RK4 sub-steps."""
         rates = []
-        for law in self.laws:
-            k_max = law.k * (1.0 + max(0.0, law.dk_per_s * self.duration_s))
-            rates.append(math.sqrt((k_max + law.k_stop + 2 * self.k_c) / law.m))
-            rates.append((law.c + 2 * self.c_c + law.f_c / law.v_eps) / law.m)
+        for i, law in enumerate(self.laws):
+            k, c = law.k, law.c
+            for e in self._terms(i):
+                dk, dc = e.spec.rate(e.params, law.k, law.c)
+                k, c = k + dk, c + dc
+            rates.append(math.sqrt(k / law.m))
+            rates.append(c / law.m)
         return max(rates)
 
     def rk4_stepper(self):
@@ -391,11 +326,18 @@ def respond(
         if not law.linear:
             raise ParameterError(f"method 'exact' needs a linear law; effects {law.effects}")
         z, v = [], []
-        for i, leaf_law in enumerate(law.laws):
-            u = -fine + law.applied_force(i, t_fine, np) / leaf_law.m
-            zi, vi = _exact_sdof(leaf_law.m, leaf_law.k, leaf_law.c, u, fs_fine, z0[i], v0[i])
-            z.append(zi[::up])
-            v.append(vi[::up])
+        u = [-fine + law.applied_force(i, t_fine, np) / leaf_law.m
+             for i, leaf_law in enumerate(law.laws)]
+        if law.coupling_matrices() is None:
+            for i, leaf_law in enumerate(law.laws):
+                zi, vi = _exact_sdof(leaf_law.m, leaf_law.k, leaf_law.c, u[i], fs_fine, z0[i],
+                                     v0[i])
+                z.append(zi[::up])
+                v.append(vi[::up])
+        else:
+            m, k, c = law.coupling_matrices()
+            zz, vv = _exact_mdof(m, k, c, np.column_stack(u), fs_fine, z0, v0)
+            z, v = [zz[::up, i].copy() for i in range(2)], [vv[::up, i].copy() for i in range(2)]
         steps = up
     elif method == "rk4":
         if n_substeps is None:
@@ -429,6 +371,43 @@ def band_limited_upsample(x: np.ndarray, up: int) -> np.ndarray:
     return fine
 
 
+def _expm(big: np.ndarray) -> np.ndarray:
+    """scipy.linalg.expm, memoised: the gap fitter simulates one model over several blocks."""
+    return _expm_cached(big.shape[0], big.tobytes()).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _expm_cached(n: int, raw: bytes) -> np.ndarray:
+    return scipy.linalg.expm(np.frombuffer(raw, dtype=np.float64).reshape(n, n))
+
+
+def _exact_mdof(m, k, c, u, fs_hz, z0, v0):
+    """Exact discrete-time M z'' + C z' + K z = M u of both leaves (coupled), u (n, 2) piecewise
+    linear between samples: the first-order hold of _exact_sdof with 2 x 2 matrices."""
+    h = 1.0 / fs_hz
+    n_dof = k.shape[0]
+    minv = np.linalg.inv(m)
+    a = np.block([[np.zeros((n_dof, n_dof)), np.eye(n_dof)], [-minv @ k, -minv @ c]])
+    b = np.vstack([np.zeros((n_dof, n_dof)), np.eye(n_dof)])
+    ns = 2 * n_dof
+    big = np.zeros((ns + 2 * n_dof, ns + 2 * n_dof))
+    big[:ns, :ns] = a * h
+    big[:ns, ns:ns + n_dof] = b * h
+    big[ns:ns + n_dof, ns + n_dof:] = np.eye(n_dof)
+    e = _expm(big)
+    phi, g_a, g_b = e[:ns, :ns], e[:ns, ns:ns + n_dof], e[:ns, ns + n_dof:]
+    w = u[:-1] @ (g_a - g_b).T + u[1:] @ g_b.T
+    lam, vec = np.linalg.eig(phi)
+    inv = np.linalg.inv(vec)
+    q_in = np.empty((u.shape[0], ns), dtype=complex)
+    q_in[0] = inv @ np.concatenate([z0, v0])
+    q_in[1:] = w @ inv.T
+    q = np.column_stack([scipy.signal.lfilter([1.0], [1.0, -lam[j]], q_in[:, j])
+                         for j in range(ns)])
+    x = (q @ vec.T).real
+    return x[:, :n_dof], x[:, n_dof:]
+
+
 def _exact_sdof(m, k, c, u, fs_hz, z0, v0):
     """Exact discrete-time z'' = u - (c z' + k z)/m with u piecewise linear between samples."""
     h = 1.0 / fs_hz
@@ -439,7 +418,7 @@ def _exact_sdof(m, k, c, u, fs_hz, z0, v0):
     big[:2, :2] = a * h
     big[:2, 2] = b * h
     big[2, 3] = 1.0
-    e = scipy.linalg.expm(big)
+    e = _expm(big)
     phi, g_a, g_b = e[:2, :2], e[:2, 2], e[:2, 3]
     # x[k+1] = Phi x[k] + w[k], w[k] = (g_a - g_b) u[k] + g_b u[k+1]
     w = np.outer(u[:-1], g_a - g_b) + np.outer(u[1:], g_b)

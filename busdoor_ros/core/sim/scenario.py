@@ -135,8 +135,14 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     else:
         motion = _external_motion(scenario.base_accel_ms2)
         n = motion.y_ms2.size
-    t_ext = (np.arange(-pre, n)) / fs
-    base_ext = np.concatenate([motion.y_ms2[n - pre :], motion.y_ms2]) if pre else motion.y_ms2
+    # pre-roll (and, for the periodic synthesis, as much post-roll): the door settles, and a
+    # measurement delay reads samples from before / after the record
+    post = pre
+    t_ext = (np.arange(-pre, n + post)) / fs
+    if pre:
+        base_ext = np.concatenate([motion.y_ms2[n - pre :], motion.y_ms2, motion.y_ms2[:post]])
+    else:
+        base_ext = motion.y_ms2
     if scenario.tonal_portal:
         base_ext = base_ext.copy()
         for freq, amp in scenario.tonal_portal:
@@ -144,16 +150,24 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     door = respond(
         base_ext, fs, scenario.leaves, tuple(scenario.effects), t0_s=-pre / fs, duration_s=n / fs
     )
-    portal_y = base_ext[pre:]
-    sl = slice(pre, None)
+    sl = slice(pre, pre + n)
+    portal_y = base_ext[sl]
     door_y = {leaf: door.accel_ms2[leaf][sl] for leaf in LEAVES}
     time_s = np.arange(n) / fs
-    clean = {
-        "portal": np.column_stack([motion.x_ms2, portal_y, motion.z_ms2 + G_MS2]),
-        "left": np.column_stack([motion.x_ms2, door_y["left"], motion.z_ms2 + G_MS2]),
-        "right": np.column_stack([motion.x_ms2, door_y["right"], motion.z_ms2 + G_MS2]),
-    }
+    ext = lambda x: np.concatenate([x[n - pre:], x, x[:post]]) if pre else x  # noqa: E731
+    mx, mz = ext(motion.x_ms2), ext(motion.z_ms2) + G_MS2
+    clean = {"portal": np.column_stack([mx, base_ext, mz])}
+    for leaf in LEAVES:
+        clean[leaf] = np.column_stack([mx, door.accel_ms2[leaf], mz])
+    measurement = [e for e in scenario.effects if e.spec.kind == "measurement"]
+    for e in measurement:  # the sensors' own errors on the clean motion (delay, tilt)
+        if e.spec.fit_extra.get("stage") == "clean":
+            clean = e.spec.measure(clean, e.params, fs, e.leaves)
+    clean = {s: v[sl] for s, v in clean.items()}
     accel_g = {s: measure_g(v, scenario.noise_g, scenario.quantum_g, rng) for s, v in clean.items()}
+    for e in measurement:  # ... and on the readings (saturation)
+        if e.spec.fit_extra.get("stage") == "reading":
+            accel_g = e.spec.measure(accel_g, e.params, fs, e.leaves)
     rec = Recording(time_s, accel_g, "g", f"sim(seed={seed})")
     freq, psd = scipy.signal.welch(portal_y, fs=fs, nperseg=min(n, int(16 * fs)))
     model_psd = None

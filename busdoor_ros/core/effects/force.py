@@ -1,0 +1,270 @@
+"""Force effects: a term in the door's force law F(z, z', t, other leaf), N.
+
+Each declaration gives the term as text (the simulator compiles it into its integrators) and its
+equation-error fit: per unit mass, -a_f = b_z z_f + b_zd z'_f + theta * r, where r are the
+`Variant.cols` (filtered like the target). Ranges: "noticeable but realistic" on the default
+drive (z_rms ~ 0.14 mm, z' rms ~ 8 mm/s, k ~ 3.4e5 N/m), see docs/sim.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import welch
+
+from busdoor_ros.core.effects import EffectSpec, Param, Variant
+
+MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from accelerations
+V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
+GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.8, 0.87, 0.93, 0.97, 0.99)
+STOP_MIN_REL = 0.25  # a stop is stiff: k_stop below k/4 is a stiffness correction, not play
+TONAL_MIN_HZ = 2.0
+STEP_GRID_S = 0.25
+STEP_MIN_SIDE = 0.05  # a step needs >= 5 % of the training samples on either side
+
+
+def leaf_sets(doors) -> list[tuple[str, ...]]:
+    """Both leaves, then each alone."""
+    return [tuple(doors)] + ([(d,) for d in doors] if len(doors) == 2 else [])
+
+
+def _r(x: float) -> str:
+    return repr(float(x))
+
+
+# ------------------------------------------------------------------ coupled_leaf
+def _coupled_variants(ctx):
+    if len(ctx.doors) != 2:
+        return
+
+    def cols(r):
+        return np.column_stack([r["z"] - r["z_o"], r["zd"] - r["zd_o"]])
+
+    def params(th, _):
+        k_c, c_c = MASS_KG * th[0], MASS_KG * th[1]
+        return {"k_c_n_per_m": float(k_c), "c_c_ns_per_m": float(max(c_c, 0.0))}, k_c > 0
+
+    yield Variant(tuple(ctx.doors), None, cols, params, 2)
+
+
+COUPLED = EffectSpec(
+    "coupled_leaf", "force", True,
+    {"k_c_n_per_m": Param(None, 5.0e4, 1.5e5, "N/m", "central seal stiffness between leaves"),
+     "c_c_ns_per_m": Param(0.0, 0.0, 150.0, "N s/m", "central seal damping")},
+    "+/- [k_c (z_l - z_r) + c_c (z_l' - z_r')], equal and opposite",
+    "equation error, then k_c / k scanned 0.05-0.5 by output error on the training blocks",
+    between_leaves=True,
+    check=lambda p: None if p["k_c_n_per_m"] >= 0 and p["c_c_ns_per_m"] >= 0
+    else "k_c_n_per_m, c_c_ns_per_m >= 0",
+    force_text=lambda p, leaf: (f"{leaf.sign}({_r(p['k_c_n_per_m'])} * (zl - zr) + "
+                                f"{_r(p['c_c_ns_per_m'])} * (vl - vr))"),
+    rate=lambda p, k, c: (2 * p["k_c_n_per_m"], 2 * p["c_c_ns_per_m"]),
+    lti=lambda p: (p["k_c_n_per_m"] * np.array([[1.0, -1.0], [-1.0, 1.0]]),
+                   p["c_c_ns_per_m"] * np.array([[1.0, -1.0], [-1.0, 1.0]])),
+    variants=_coupled_variants,
+    fit_extra={"coupling_grid_rel": (0.05, 0.1, 0.2, 0.35, 0.5)},
+)
+
+
+# ------------------------------------------------------------------ cubic_stiffness
+def _cubic_variants(ctx):
+    for on in leaf_sets(ctx.doors):
+        yield Variant(on, None, lambda r: ctx.nl(r, lambda z, zd: z**3),
+                      lambda th, _: ({"k3_n_per_m3": float(MASS_KG * th[0])}, True), 1)
+
+
+CUBIC = EffectSpec(
+    "cubic_stiffness", "force", False,
+    {"k3_n_per_m3": Param(None, 4.0e11, 1.5e12, "N/m^3", "hardening seal")},
+    "k3 z^3", "equation error on full-band z (model below 3 Hz), refitted on its own simulation",
+    force_text=lambda p, leaf: f"{_r(p['k3_n_per_m3'])} * {leaf.z} * {leaf.z} * {leaf.z}",
+    variants=_cubic_variants,
+)
+
+
+# ------------------------------------------------------------------ coulomb_friction
+def _friction_variants(ctx):
+    for on in leaf_sets(ctx.doors):
+        for v_eps in V_EPS_GRID_M_PER_S:
+            yield Variant(on, v_eps, lambda r, v=v_eps: ctx.nl(r, lambda z, zd: np.tanh(zd / v)),
+                          lambda th, v: ({"f_c_n": float(MASS_KG * th[0]), "v_eps_m_per_s": v},
+                                         th[0] > 0), 2)
+
+
+FRICTION = EffectSpec(
+    "coulomb_friction", "force", False,
+    {"f_c_n": Param(None, 5.0, 15.0, "N", "dry friction force"),
+     "v_eps_m_per_s": Param(2e-4, None, None, "m/s", "smoothing velocity (1/40 of z' rms)")},
+    "f_c tanh(z' / v_eps)", "equation error, v_eps scanned 0.2, 0.5, 1, 3 mm/s; f_c > 0",
+    check=lambda p: None if p["f_c_n"] >= 0 and p["v_eps_m_per_s"] > 0
+    else "f_c_n >= 0 and v_eps_m_per_s > 0",
+    force_text=lambda p, leaf: f"{_r(p['f_c_n'])} * tanh({leaf.v} * {_r(1 / p['v_eps_m_per_s'])})",
+    rate=lambda p, k, c: (0.0, p["f_c_n"] / p["v_eps_m_per_s"]),
+    variants=_friction_variants,
+)
+
+
+# ------------------------------------------------------------------ impacts
+def _impact_variants(ctx):
+    for on in leaf_sets(ctx.doors):
+        z_abs = np.concatenate([np.abs(ctx.nl_state(leaf)) for leaf in on])
+        k_rel = float(np.mean([ctx.b_z[leaf] for leaf in on]))
+        for gap in np.quantile(z_abs, GAP_QUANTILES):
+            def stop(r, g=float(gap)):
+                return ctx.nl(r, lambda z, zd: np.sign(z) * np.maximum(np.abs(z) - g, 0.0))
+
+            yield Variant(on, float(gap), stop, lambda th, g, k_rel=k_rel: (
+                {"k_stop_n_per_m": float(MASS_KG * th[0]), "gap_m": g},
+                th[0] > STOP_MIN_REL * k_rel), 2)
+
+
+def _impact_text(p, leaf):
+    pen = f"(abs({leaf.z}) - {_r(p['gap_m'])})"
+    return f"{_r(0.5 * p['k_stop_n_per_m'])} * copysign({pen} + abs({pen}), {leaf.z})"
+
+
+IMPACTS = EffectSpec(
+    "impacts", "force", False,
+    {"k_stop_n_per_m": Param(None, 1.0e6, 4.0e6, "N/m", "stop stiffness"),
+     "gap_m": Param(None, 2.0e-4, 3.0e-4, "m", "clearance to the stop")},
+    "k_stop (|z| - gap) sign(z) when |z| > gap",
+    "equation error, gap at 9 quantiles of |z|; k_stop > k/4; refitted on its own simulation",
+    check=lambda p: None if p["k_stop_n_per_m"] >= 0 and p["gap_m"] > 0
+    else "k_stop_n_per_m >= 0 and gap_m > 0",
+    force_text=_impact_text,
+    rate=lambda p, k, c: (p["k_stop_n_per_m"], 0.0),
+    variants=_impact_variants,
+)
+
+
+# ------------------------------------------------------------------ stiffness_drift
+def _drift_variants(ctx):
+    for on in leaf_sets(ctx.doors):
+        b = float(np.mean([ctx.b_z[leaf] for leaf in on]))
+
+        def drift(r, b=b):  # k (1 + dk_rel t / T): the term (k/m) dk_rel (t / T) z
+            return (b * r["t"] / ctx.duration_s * r["z"])[:, None]
+
+        yield Variant(on, None, drift, lambda th, _: ({"dk_rel": float(th[0])}, th[0] > -0.9), 1)
+
+
+DRIFT = EffectSpec(
+    "stiffness_drift", "force", True,
+    {"dk_rel": Param(None, -0.25, -0.12, "1", "relative stiffness change over the record")},
+    "k dk_rel (t / T) z: f0 ends at f0 sqrt(1 + dk_rel)", "equation error",
+    check=lambda p: None if p["dk_rel"] > -1 else "dk_rel > -1 (stiffness stays positive)",
+    force_text=lambda p, leaf: f"{_r(leaf.k * p['dk_rel'] / leaf.T)} * t * {leaf.z}",
+    rate=lambda p, k, c: (k * max(0.0, p["dk_rel"]), 0.0),
+    variants=_drift_variants,
+    weak={"dk_rel": -0.12},
+)
+
+
+# ------------------------------------------------------------------ stiffness_step
+def _step_variants(ctx):
+    t_all = np.concatenate([ctx.rows[d]["t"] for d in ctx.doors[:1]])
+    t_sorted = np.sort(t_all)
+    grid = np.arange(t_sorted[0], t_sorted[-1], STEP_GRID_S)
+    counts = np.searchsorted(t_sorted, grid)
+    # steps with the same training samples on each side give the same columns: one knob each,
+    # at the middle of its span (a step inside a held-out block is timed to its middle)
+    knobs = []
+    for c in np.unique(counts):
+        if not STEP_MIN_SIDE <= c / t_sorted.size <= 1 - STEP_MIN_SIDE:
+            continue
+        ts = grid[counts == c]
+        knobs.append(0.5 * (ts[0] + ts[-1]))
+    for on in leaf_sets(ctx.doors):
+        b = float(np.mean([ctx.b_z[leaf] for leaf in on]))
+        for ts in knobs:
+            def step(r, b=b, ts=float(ts)):
+                return (b * (r["t"] >= ts) * r["z"])[:, None]
+
+            yield Variant(on, float(ts), step, lambda th, ts: (
+                {"dk_rel": float(th[0]), "t_step_s": ts}, th[0] > -0.9), 2)
+
+
+STEP = EffectSpec(
+    "stiffness_step", "force", True,
+    {"dk_rel": Param(None, -0.3, -0.12, "1", "relative stiffness change at the step"),
+     "t_step_s": Param(None, 12.0, 40.0, "s", "time of the step from the record's start")},
+    "k dk_rel [t >= t_step] z (a loosened bolt or hinge)",
+    f"equation error, t_step scanned every {STEP_GRID_S} s of the training blocks",
+    check=lambda p: None if p["dk_rel"] > -1 else "dk_rel > -1 (stiffness stays positive)",
+    force_text=lambda p, leaf: (f"{_r(leaf.k * p['dk_rel'])} * (t >= {_r(p['t_step_s'])}) * "
+                                f"{leaf.z}"),
+    rate=lambda p, k, c: (k * max(0.0, p["dk_rel"]), 0.0),
+    variants=_step_variants,
+    weak={"dk_rel": -0.12, "t_step_s": 40.0},
+)
+
+
+# ------------------------------------------------------------------ tonal_force
+def tonal_frequency(ctx, on) -> float | None:
+    """The strongest line in the baseline's equation-error residual (Welch, 2 Hz - 0.48 fs),
+    refined on the training samples by maximising the projection on sin/cos."""
+    fs = ctx.fs_hz
+    resid = {}
+    for leaf in on:
+        r = ctx.rows[leaf]
+        resid[leaf] = r["y"] - ctx.b_z[leaf] * r["z"] - ctx.b_zd[leaf] * r["zd"]
+    t = ctx.rows[on[0]]["t"]
+    nper = int(4 * fs)
+    psd = 0.0
+    for leaf in on:
+        f_hz, p = welch(resid[leaf], fs=fs, nperseg=nper)
+        psd = psd + p
+    band = (f_hz >= TONAL_MIN_HZ) & (f_hz <= 0.48 * fs)
+    floor = np.convolve(psd, np.ones(31) / 31, mode="same") + 1e-300
+    f_peak = float(f_hz[int(np.argmax(np.where(band, psd / floor, 0.0)))])
+
+    def power(freqs):
+        ph = np.exp(-2j * np.pi * np.outer(freqs, t))
+        return sum(np.abs(ph @ resid[leaf]) ** 2 for leaf in on)
+
+    step = fs / nper
+    grid = np.linspace(f_peak - step, f_peak + step, 81)
+    f1 = grid[int(np.argmax(power(grid)))]
+    grid = np.linspace(f1 - step / 40, f1 + step / 40, 41)
+    return float(grid[int(np.argmax(power(grid)))])
+
+
+def _tonal_variants(ctx):
+    for on in leaf_sets(ctx.doors):
+        freq = tonal_frequency(ctx, on)
+        if freq is None:
+            continue
+        w = 2 * math.pi * freq
+
+        def tone(r, w=w):
+            return np.column_stack([np.sin(w * r["t"]), np.cos(w * r["t"])])
+
+        def params(th, f):  # a = -(th_s sin + th_c cos) = (F/m) sin(w t + phi)
+            amp = MASS_KG * math.hypot(th[0], th[1])
+            phase = math.atan2(-th[1], -th[0])
+            return {"f_n": amp, "freq_hz": f, "phase_rad": phase % (2 * math.pi)}, True
+
+        yield Variant(on, freq, tone, params, 3)
+
+
+def _tone(p) -> str:
+    return f"{_r(p['f_n'])} * sin({_r(2 * math.pi * p['freq_hz'])} * t + {_r(p['phase_rad'])})"
+
+
+TONAL = EffectSpec(
+    "tonal_force", "force", True,
+    {"f_n": Param(None, 25.0, 50.0, "N", "amplitude of the applied force"),
+     "freq_hz": Param(None, 15.0, 35.0, "Hz", "its frequency"),
+     "phase_rad": Param(0.0, 0.0, 2 * math.pi, "rad", "its phase")},
+    "-f_n sin(2 pi freq_hz t + phase): an applied force the portal does not see",
+    "frequency of the baseline residual's strongest line (refined to 1e-3 Hz), then equation error",
+    exact=True,
+    check=lambda p: None if p["freq_hz"] > 0 else "freq_hz > 0",
+    force_text=lambda p, leaf: f"-({_tone(p)})",
+    applied_text=_tone,
+    variants=_tonal_variants,
+    weak={"freq_hz": 35.0},  # farthest from resonance: the weakest response
+)
+
+SPECS = [COUPLED, CUBIC, FRICTION, IMPACTS, DRIFT, TONAL, STEP]

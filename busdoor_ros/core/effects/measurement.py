@@ -1,0 +1,222 @@
+"""Measurement effects: the door's motion is right, its sensors read it wrongly.
+
+Each declaration gives the sensor-side map the simulator applies (`measure`, on the clean
+accelerations in m/s^2 before noise, or on the readings in g when fit_extra["stage"] is
+"reading") and, for the gap fitter, `estimate` (parameters from the training blocks, through a
+context the fitter provides), `undo` (the recording as a correct sensor would have read it, where
+that is possible: the model is then fitted and judged on it) and `forward` (what the sensor makes
+of a predicted door acceleration, where the effect cannot be undone).
+
+Channels are dicts sensor -> (n, 3) x/y/z arrays; the door sensors are the `leaves` listed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from busdoor_ros.core.effects import EffectSpec, Param
+from busdoor_ros.core.recording import G_MS2
+
+DELAY_MAX_S = 0.05
+DELAY_COARSE_S = 0.004
+DELAY_FINE_S = (0.001, 0.00025)
+DELAY_GRID_MAX_S = 0.024
+CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at its extreme
+CLIP_GUARD_S = 0.1  # training samples this close to a pinned one are not fitted
+TILT_MAX_RAD = 0.5
+
+
+def shift(signal: np.ndarray, delay_s: float, fs_hz: float) -> np.ndarray:
+    """busdoor_ros.core.sim.sensor.delay with the record mirrored at both ends as pre- and
+    post-roll (what the sensor read before and after the record is not known; a mirror keeps
+    the ends continuous, so no ringing enters the record)."""
+    from busdoor_ros.core.sim.sensor import delay
+
+    x = np.asarray(signal, dtype=np.float64)
+    if delay_s == 0:
+        return x.copy()
+    pad = min(x.shape[0] - 1, int(math.ceil(abs(delay_s) * fs_hz)) + 32)
+    widths = [(pad, pad)] + [(0, 0)] * (x.ndim - 1)
+    out = delay(np.pad(x, widths, mode="reflect"), delay_s, fs_hz)
+    return out[pad:pad + x.shape[0]]
+
+
+# ------------------------------------------------------------------ sensor_delay
+def _delay_measure(channels, p, fs_hz, leaves):
+    out = dict(channels)
+    for leaf in leaves:
+        out[leaf] = shift(channels[leaf], p["delay_s"], fs_hz)
+    return out
+
+
+def _delay_draw(rng):
+    return {"delay_s": float(rng.choice([-1.0, 1.0]) * rng.uniform(0.005, 0.012))}
+
+
+def _delay_estimate(ctx):
+    """Training equation-error residual of the baseline with the portal delayed by tau: a 4 ms
+    grid over +-24 ms, then 1 ms and 0.25 ms steps around the best."""
+    seen = {}
+
+    def score(t):
+        t = round(float(t), 7)
+        if t not in seen:
+            seen[t] = ctx.train_rss({"delay_s": t})
+        return seen[t]
+
+    best = min(np.arange(-DELAY_GRID_MAX_S, DELAY_GRID_MAX_S + 1e-12, DELAY_COARSE_S), key=score)
+    for step in DELAY_FINE_S:
+        best = min(best + np.arange(-3, 4) * step, key=score)
+    tau = round(float(best), 7)
+    return {"delay_s": tau}, tau != 0.0 and seen[tau] < (1 - 2e-3) * score(0.0)
+
+
+def _delay_undo(rec_ms2, p, fs_hz, doors):
+    """Doors lag by tau: the portal as a sensor with the same lag would have read it."""
+    out = {s: a.copy() for s, a in rec_ms2.items()}
+    out["portal"] = shift(rec_ms2["portal"], p["delay_s"], fs_hz)
+    return out
+
+
+DELAY = EffectSpec(
+    "sensor_delay", "measurement", True,
+    {"delay_s": Param(None, -0.012, 0.012, "s",
+                      "door sensors lag (> 0) or lead (< 0) the portal; drawn |5..12| ms")},
+    "a_door,read(t) = a_door(t - delay_s) (band-limited fractional delay)",
+    "portal delayed by tau, baseline refitted; tau on a 4 ms grid over +-24 ms, refined to "
+    "0.25 ms, by the training equation error",
+    check=lambda p: None if abs(p["delay_s"]) <= DELAY_MAX_S else f"|delay_s| <= {DELAY_MAX_S}",
+    draw=_delay_draw,
+    measure=_delay_measure,
+    estimate=_delay_estimate,
+    undo=_delay_undo,
+    fit_extra={"stage": "clean"},
+    weak={"delay_s": 0.005},
+)
+
+
+# ------------------------------------------------------------------ sensor_clipping
+def _clip_measure(channels, p, fs_hz, leaves):
+    from busdoor_ros.core.sim.sensor import clip_g
+
+    out = dict(channels)
+    for leaf in leaves:
+        a = channels[leaf].copy()
+        a[:, 1] = clip_g(a[:, 1], p["full_scale_g"])
+        out[leaf] = a
+    return out
+
+
+def pinned(y_ms2: np.ndarray, quantum_ms2: float) -> tuple[float, np.ndarray]:
+    """(extreme |a|, mask of samples within 1.5 quanta of +- it) of one door y channel."""
+    peak = float(np.max(np.abs(y_ms2)))
+    return peak, np.abs(y_ms2) >= peak - 1.5 * quantum_ms2
+
+
+def _clip_estimate(ctx):
+    """Flat tops: a share of the door y samples sits at the same extreme, both signs."""
+    levels = {}
+    for door in ctx.doors:
+        y = ctx.raw_y(door)
+        peak, at = pinned(y, ctx.quantum_ms2(door))
+        both = np.any(y[at] > 0) and np.any(y[at] < 0)
+        if np.mean(at) >= CLIP_MIN_SHARE and both:
+            levels[door] = peak
+    if not levels:
+        return {"full_scale_g": 0.0}, False
+    return {"full_scale_g": min(levels.values()) / G_MS2}, True
+
+
+def _clip_forward(pred_ms2, p, offsets_ms2):
+    fs = p["full_scale_g"] * G_MS2
+    return {d: np.clip(a + offsets_ms2[d], -fs, fs) - offsets_ms2[d] for d, a in pred_ms2.items()}
+
+
+def _clip_exclude(ctx, p):
+    """Training samples near a pinned reading: their target is not the door's acceleration."""
+    guard = int(round(CLIP_GUARD_S * ctx.fs_hz))
+    drop = np.zeros(ctx.n_samples, dtype=bool)
+    for door in ctx.doors:
+        at = np.abs(ctx.raw_y(door)) >= p["full_scale_g"] * G_MS2 - 1.5 * ctx.quantum_ms2(door)
+        if at.any():
+            drop |= np.convolve(at, np.ones(2 * guard + 1), mode="same") > 0
+    return drop
+
+
+CLIPPING = EffectSpec(
+    "sensor_clipping", "measurement", False,
+    {"full_scale_g": Param(None, 0.06, 0.09, "g", "door y readings pinned at +- this")},
+    "a_door,read = clip(a_door, +- full_scale_g) on the door sensors' y (flat tops)",
+    "full scale = the door y extreme when >= 0.2 % of samples sit there with both signs; the "
+    "model fitted without samples within 0.1 s of them, its prediction clipped",
+    check=lambda p: None if p["full_scale_g"] > 0 else "full_scale_g > 0",
+    measure=_clip_measure,
+    estimate=_clip_estimate,
+    forward=_clip_forward,
+    fit_extra={"stage": "reading", "exclude": _clip_exclude},
+    weak={"full_scale_g": 0.09},
+)
+
+
+# ------------------------------------------------------------------ sensor_misalignment
+def _tilt_measure(channels, p, fs_hz, leaves):
+    tx, tz = p["tilt_x_rad"], p["tilt_z_rad"]
+    out = dict(channels)
+    for leaf in leaves:
+        a = channels[leaf].copy()
+        a[:, 1] = (channels[leaf][:, 1] * math.cos(tx) * math.cos(tz)
+                   + channels[leaf][:, 0] * math.sin(tx) + channels[leaf][:, 2] * math.sin(tz))
+        out[leaf] = a
+    return out
+
+
+def _tilt_draw(rng):
+    sign = rng.choice([-1.0, 1.0], size=2)
+    return {"tilt_z_rad": float(sign[0] * rng.uniform(0.1, 0.25)),
+            "tilt_x_rad": float(sign[1] * rng.uniform(0.0, 0.25))}
+
+
+def _tilt_estimate(ctx):
+    """Per door: the simulated baseline's training residual regressed on the door's own x and
+    z readings (0.5 Hz high-passed): y_read - y = s_x x + s_z z, tilt = asin(s)."""
+    out, ok = {}, False
+    for door in ctx.doors:
+        r, xz = ctx.train_output_residual(door), ctx.train_other_axes(door)
+        s, *_ = np.linalg.lstsq(xz, r, rcond=None)
+        s = np.clip(s, -math.sin(TILT_MAX_RAD), math.sin(TILT_MAX_RAD))
+        out[f"{door}_tilt_x_rad"] = float(math.asin(s[0]))
+        out[f"{door}_tilt_z_rad"] = float(math.asin(s[1]))
+        ok = ok or bool(np.sum((r - xz @ s) ** 2) < 0.98 * np.sum(r**2))
+    return out, ok
+
+
+def _tilt_undo(rec_ms2, p, fs_hz, doors):
+    out = {s: a.copy() for s, a in rec_ms2.items()}
+    for door in doors:
+        sx = math.sin(p.get(f"{door}_tilt_x_rad", 0.0))
+        sz = math.sin(p.get(f"{door}_tilt_z_rad", 0.0))
+        a = rec_ms2[door]
+        x, z = a[:, 0] - a[:, 0].mean(), a[:, 2] - a[:, 2].mean()
+        out[door][:, 1] = a[:, 1] - sx * x - sz * z
+    return out
+
+
+MISALIGNMENT = EffectSpec(
+    "sensor_misalignment", "measurement", True,
+    {"tilt_z_rad": Param(None, 0.1, 0.25, "rad", "door y axis tilted towards z (drawn +-)"),
+     "tilt_x_rad": Param(0.0, 0.0, 0.25, "rad", "door y axis tilted towards x (drawn +-)")},
+    "a_y,read = a_y cos(tx) cos(tz) + a_x sin(tx) + a_z sin(tz) on the door sensors",
+    "the simulated baseline's training residual regressed on the door's x and z readings per "
+    "door, the door y corrected, the baseline refitted",
+    check=lambda p: None if max(abs(p["tilt_x_rad"]), abs(p["tilt_z_rad"])) <= TILT_MAX_RAD
+    else f"|tilt| <= {TILT_MAX_RAD} rad",
+    draw=_tilt_draw,
+    measure=_tilt_measure,
+    estimate=_tilt_estimate,
+    undo=_tilt_undo,
+    fit_extra={"stage": "clean"},
+)
+
+SPECS = [DELAY, CLIPPING, MISALIGNMENT]

@@ -1,0 +1,104 @@
+"""Which named effects, alone or together, lower the held-out gap significantly.
+
+Singles: every candidate effect is fitted and simulated; it is significant when it lowers the
+held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND the
+residual energy in all held-out blocks but at most one.
+
+Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
+the baseline's), then greedily one more effect to the best combination until max_effects. A
+combination is significant when it is significant against the baseline AND lowers the gap of
+its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
+one's gap above the floor, in all held-out blocks but at most one: every member is needed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from busdoor_ros.core.gap.engine import Candidate, Engine
+from busdoor_ros.core.gap.floor import Floor
+
+
+@dataclass
+class Search:
+    singles: list[Candidate]  # incl. the baseline ('none'), sorted by held-out gap
+    combos: list[Candidate]
+    chosen: Candidate
+    best_single: Candidate | None
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+def _judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int) -> None:
+    excess = max(ref.gap - floor.gap_floor, 1e-3 * floor.gap_floor, 1e-12)
+    c.improvement_rel = (ref.gap - c.gap) / excess
+    c.block_wins = int(np.sum(c.block_energy < ref.block_energy))
+    c.significant = bool(c.feasible and c.improvement_rel >= margin
+                         and c.block_wins >= wins_needed and not floor.consistent(ref.gap))
+
+
+def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
+    t0 = time.perf_counter()
+    none = engine.none
+    singles = []
+    for name in settings.candidates:
+        c = engine.single(name)
+        _judge(c, none, floor, settings.margin_rel, wins_needed)
+        singles.append(c)
+    t_single = time.perf_counter() - t0
+    sig = [c for c in singles if c.significant]
+    best_single = min(sig, key=lambda c: c.gap) if sig else None
+    chosen = best_single or none
+    combos: list[Candidate] = []
+    if settings.combos and settings.max_effects >= 2:
+        pool = sorted((c for c in singles if c.feasible and c.gap < none.gap),
+                      key=lambda c: c.gap)[: settings.top_k]
+        rank = {c.names[0]: i for i, c in enumerate(sorted(singles, key=lambda c: c.gap))}
+        pairs = {tuple(sorted((a.names[0], b.names[0]), key=rank.get))
+                 for a, b in itertools.combinations(pool, 2)}
+        if best_single is not None:  # the best effect with each other one: finds masked ones
+            pairs |= {(best_single.names[0], c.names[0]) for c in singles
+                      if c is not best_single}
+        best_combo = None
+        for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
+            c = _combo(engine, pair, none, floor, settings, wins_needed,
+                       engine.single(pair[0]))
+            combos.append(c)
+            if c.significant and (best_combo is None or c.gap < best_combo.gap):
+                best_combo = c
+        while best_combo is not None and len(best_combo.names) < settings.max_effects:
+            grown = None
+            for x in pool:
+                if x.names[0] in best_combo.names:
+                    continue
+                c = _combo(engine, (*best_combo.names, x.names[0]), none, floor, settings,
+                           wins_needed, best_combo)
+                combos.append(c)
+                if c.significant and (grown is None or c.gap < grown.gap):
+                    grown = c
+            if grown is None:
+                break
+            best_combo = grown
+        if best_combo is not None and best_combo.gap < chosen.gap:
+            chosen = best_combo
+    ranking = sorted([none, *singles], key=lambda c: c.gap)
+    timing = {"singles_s": t_single, "combinations_s": time.perf_counter() - t0 - t_single}
+    return Search(ranking, sorted(combos, key=lambda c: c.gap), chosen, best_single, timing)
+
+
+def _combo(engine, names, none, floor, settings, wins_needed, ref) -> Candidate:
+    """names: the best single first; ref: the combination without the last member (for a pair
+    the first one). A pair must also beat its second member alone."""
+    c = engine.combo(names)
+    _judge(c, none, floor, settings.margin_rel, wins_needed)
+    against_none = c.significant
+    _judge(c, ref, floor, settings.combo_margin_rel, wins_needed)
+    c.significant = c.significant and against_none
+    if len(names) == 2:
+        other = engine.single(names[1])
+        c.significant = c.significant and c.gap < other.gap
+    c.improvement_rel = (none.gap - c.gap) / max(none.gap - floor.gap_floor, 1e-12)
+    return c
