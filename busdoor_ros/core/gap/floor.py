@@ -7,10 +7,12 @@ on one drive, 0.005 on another. A fixed threshold is either blind or alarms; the
 measured per recording.
 
 How: a parametric bootstrap of the fitted baseline.
-1. Noise levels from the data: per y channel the white-noise PSD level in the band 0.3-0.48 fs
+1. Noise levels from the data: per channel the white-noise PSD level in the band 0.3-0.48 fs
    (where the door's response to the portal has fallen by (f0 / f)^2 and no modelled motion
    remains), as the mean over that band of 1 s Hann periodograms, the median over time (bursts
-   such as impacts, in fewer than half of the seconds, do not count). The portal's own content
+   such as impacts, in fewer than half of the seconds, do not count); a door's level is the
+   smaller of its y axis' and its x / z axes' relative to the portal (noise_levels). The
+   portal's own content
    may reach that band (a real bus floor does), so its noise is taken as the smaller of its
    estimate and the doors' mean (same sensor type).
 2. Replicates: the baseline's simulated door response to the measured portal plus fresh door
@@ -80,8 +82,18 @@ def white_noise_rms(x: np.ndarray, fs_hz: float) -> float:
 
 
 def noise_levels(engine) -> dict[str, float]:
+    """Per door: the smaller of its y estimate and that of its x and z axes minus the portal's
+    (divided by sqrt 2: two sensors' noise): a sensor's axes share one noise level, and in that
+    band the door moves with the portal in x and z, while its y may carry broadband content of
+    an unmodelled effect (impacts, clipping) that is not noise. Portal: see the module doc."""
     fs = engine.data.fs_hz
-    out = {d: white_noise_rms(engine.data.accel_ms2[d], fs) for d in engine.data.doors}
+    raw = engine.raw
+    out = {}
+    for d in engine.data.doors:
+        est = [white_noise_rms(engine.data.accel_ms2[d], fs)]
+        for i in (0, 2):
+            est.append(white_noise_rms(raw[d][:, i] - raw["portal"][:, i], fs) / np.sqrt(2.0))
+        out[d] = float(min(est[0], np.median(est[1:])))
     doors_mean = float(np.mean(list(out.values())))
     out["portal"] = min(white_noise_rms(engine.data.portal_ms2, fs), doors_mean)
     return out
