@@ -22,7 +22,11 @@ from pathlib import Path
 from busdoor_ros.core.gap.benchmark import TABLES, run_benchmark
 from busdoor_ros.core.gap.diagnose import Settings
 
-DEFAULT_FLOOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "bratislava-bus"
+_HERE = Path(__file__).resolve()
+# the repository's sibling shared/ (a clone) or two levels up (a worktree under wt/)
+DEFAULT_FLOOR = next((p / "shared" / "data" / "bratislava-bus" for p in _HERE.parents[1:4]
+                      if (p / "shared" / "data" / "bratislava-bus").is_dir()),
+                     _HERE.parents[2] / "shared" / "data" / "bratislava-bus")
 TARGETS = (("linear adequate", lambda s: s["linear"]["adequate_rate"], 0.95),
            ("single accuracy", lambda s: s["single"]["accuracy"], 0.95),
            ("single worst effect", lambda s: s["single"]["worst"], 0.85),

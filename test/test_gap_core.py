@@ -1,24 +1,37 @@
 """Gap diagnosis against the simulator's ground truth: each effect found, none not claimed,
-held-out blocks disjoint from training, parameters near the truth."""
+held-out blocks disjoint from training, parameters near the truth, the noise floor against the
+simulator's noise, verdicts, pairs and withheld effects."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
+from busdoor_ros.core.gap.engine import Engine
+from busdoor_ros.core.gap.floor import noise_levels, white_noise_rms
 from busdoor_ros.core.gap.split import split_blocks
-from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import EFFECT_RANGES, Effect, Scenario, simulate
 
 DURATION_S = 30.0
-SETTINGS = Settings(n_blocks=6)
+SETTINGS = Settings(n_blocks=6, combos=False, discovery=False)
+# 30 s in 6 blocks: training spans 1-4.8, 11.7-14.5, 21.3-24.2 s; a step inside one is timed
+STEP_TIME_S = 13.0
 
 
 def _clear(name: str) -> dict[str, float]:
-    """A clear strength: 70 % of the way up the simulator's 'noticeable' range."""
-    return {k: lo + 0.7 * (hi - lo) for k, (lo, hi) in EFFECT_RANGES[name].items()}
+    """A clear strength: 70 % of the way up the registry's 'noticeable' range."""
+    p = {k: lo + 0.7 * (hi - lo) for k, (lo, hi) in EFFECT_RANGES[name].items()}
+    if name == "tonal_force":
+        p["freq_hz"] = 23.0
+    if name == "stiffness_step":
+        p["t_step_s"] = STEP_TIME_S
+    return p
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +39,6 @@ def cases():
     out = {}
     for i, name in enumerate(EFFECTS):
         params = _clear(name) if name != "none" else {}
-        if name == "tonal_force":
-            params["freq_hz"] = 23.0
         effects = (Effect(name, params),) if name != "none" else ()
         sim = simulate(Scenario(duration_s=DURATION_S, effects=effects), seed=100 + i)
         out[name] = (sim, diagnose(sim.recording, settings=SETTINGS), params)
@@ -39,43 +50,124 @@ def test_effect_found_and_gap_shrinks(cases, name):
     sim, diag, _ = cases[name]
     assert diag.effect == name, [(c.name, round(c.gap, 5), c.significant) for c in diag.ranking]
     if name == "none":
-        assert diag.gap_after == diag.gap_before
+        assert diag.verdict == "adequate" and diag.effects == ()
+        assert diag.gap_after == diag.gap_before and diag.unexplained_share == 0.0
     else:
         assert diag.gap_after < 0.5 * diag.gap_before
+        assert diag.verdict in ("explained", "partly_explained") and diag.effects[0] == name
+        assert 0.0 <= diag.unexplained_share < 0.5
 
 
 def test_baseline_recovers_the_leaves(cases):
     sim, diag, _ = cases["none"]
     for leaf, truth in sim.truth.leaves.items():
-        b = diag.chosen.to_json()["baseline"][leaf]
+        b = diag.base.baseline_json()[leaf]
         assert b["f0_hz"] == pytest.approx(truth.f0_hz, rel=0.005)
         assert b["zeta"] == pytest.approx(truth.zeta, rel=0.05)
 
 
-# fitted effect parameter -> relative tolerance against the simulator's truth
+# fitted effect parameter -> tolerance against the simulator's truth (rel, or abs in its unit)
 PARAM_TOL = {
-    "cubic_stiffness": ("k3_n_per_m3", 0.3),
-    "coulomb_friction": ("f_c_n", 0.3),
-    "stiffness_drift": ("dk_rel", 0.2),
-    "tonal_force": ("f_n", 0.1),
-    "coupled_leaf": ("k_c_n_per_m", 0.3),
-    "impacts": ("gap_m", 0.5),
+    "cubic_stiffness": ("k3_n_per_m3", 0.3, None),
+    "coulomb_friction": ("f_c_n", 0.3, None),
+    "stiffness_drift": ("dk_rel", 0.2, None),
+    "tonal_force": ("f_n", 0.1, None),
+    "coupled_leaf": ("k_c_n_per_m", 0.3, None),
+    "impacts": ("gap_m", 0.5, None),
+    "stiffness_step": ("t_step_s", None, 0.5),
+    "sensor_delay": ("delay_s", None, 0.0005),
+    "sensor_clipping": ("full_scale_g", None, 1.0 / 1024),
 }
 
 
 @pytest.mark.parametrize("name", sorted(PARAM_TOL))
 def test_effect_parameter_near_truth(cases, name):
     _, diag, truth = cases[name]
-    key, tol = PARAM_TOL[name]
-    assert diag.chosen.params[key] == pytest.approx(truth[key], rel=tol)
+    key, rel, tol = PARAM_TOL[name]
+    got = diag.chosen.terms[0].params[key]
+    assert got == pytest.approx(truth[key], rel=rel, abs=tol)
     if name == "tonal_force":
-        assert diag.chosen.params["freq_hz"] == pytest.approx(23.0, abs=0.01)
+        assert diag.chosen.terms[0].params["freq_hz"] == pytest.approx(23.0, abs=0.01)
+
+
+def test_misalignment_tilt_near_truth(cases):
+    _, diag, truth = cases["sensor_misalignment"]
+    p = diag.chosen.terms[0].params
+    for door in ("left", "right"):
+        assert p[f"{door}_tilt_z_rad"] == pytest.approx(truth["tilt_z_rad"], abs=0.02)
+        assert p[f"{door}_tilt_x_rad"] == pytest.approx(truth["tilt_x_rad"], abs=0.05)
 
 
 def test_none_is_not_claimed_on_linear_recordings():
     for seed in (7,):  # the module's 'none' case is a second one
         sim = simulate(Scenario(duration_s=DURATION_S, road_class="D"), seed=seed)
-        assert diagnose(sim.recording, settings=SETTINGS).effect == "none"
+        diag = diagnose(sim.recording, settings=SETTINGS)
+        assert diag.effect == "none" and diag.verdict == "adequate"
+
+
+# ---------------------------------------------------------------- the noise floor
+
+
+@pytest.mark.parametrize("noise_g", [0.001, 0.004])
+def test_noise_level_estimate_matches_the_simulated_sensor(noise_g):
+    """The noise level of every sensor is the simulator's sensor noise (incl. its quantisation,
+    1/1024 g / sqrt 12), though the door's motion is in the same record. The portal's own
+    y reading holds road content up to Nyquist (the tyre filter is first order): its level is
+    taken from the doors, the same sensor type."""
+    sim = simulate(Scenario(duration_s=DURATION_S, noise_g=noise_g), seed=3)
+    truth = G_MS2 * np.hypot(noise_g, (1 / 1024) / np.sqrt(12))
+    fs = sim.recording.fs_hz
+    for door in ("left", "right"):
+        y = sim.recording.axis_ms2(door, "y")
+        assert white_noise_rms(y, fs) == pytest.approx(truth, rel=0.06)
+    assert white_noise_rms(sim.recording.axis_ms2("portal", "y"), fs) > 2 * truth
+    levels = noise_levels(Engine(sim.recording, SETTINGS))
+    for sensor in ("portal", "left", "right"):
+        assert levels[sensor] == pytest.approx(truth, rel=0.06)
+
+
+def test_floor_is_the_gap_of_a_linear_door_and_grows_with_noise():
+    """On linear recordings the bootstrapped floor is the observed held-out gap (the door IS
+    the model), and quadrupling the noise energy quadruples it (the gap is noise energy over
+    door energy)."""
+    floors = {}
+    for noise_g in (0.002, 0.004):
+        sim = simulate(Scenario(duration_s=DURATION_S, noise_g=noise_g, quantum_g=0.0), seed=21)
+        diag = diagnose(sim.recording, settings=dataclasses.replace(SETTINGS, candidates=()))
+        assert diag.gap_floor == pytest.approx(diag.gap_before, rel=0.25)
+        assert diag.verdict == "adequate"
+        floors[noise_g] = diag.gap_floor
+    assert floors[0.004] / floors[0.002] == pytest.approx(4.0, rel=0.2)
+
+
+# ---------------------------------------------------------------- open world
+
+
+def test_withheld_effect_is_never_explained_by_another(cases):
+    """With the true effect removed from the library the diagnosis must not claim the gap is
+    explained: the tone and the delay leave residuals no other named effect reaches."""
+    for name in ("tonal_force", "sensor_delay", "stiffness_step"):
+        sim, _, _ = cases[name]
+        loo = dataclasses.replace(SETTINGS, candidates=tuple(n for n in NAMED if n != name))
+        diag = diagnose(sim.recording, settings=loo)
+        assert diag.verdict in ("unexplained", "partly_explained"), (name, diag.effects)
+        assert name not in diag.effects and diag.unexplained_share > 0.05
+
+
+def test_two_effects_at_once_are_both_named():
+    """A tone and a hardening seal: the tone alone leaves the cubic residual (a significant
+    gap); the pair brings the gap into the floor."""
+    effects = (Effect("tonal_force", {"f_n": 43.0, "freq_hz": 18.8, "phase_rad": 0.35}),
+               Effect("cubic_stiffness", {"k3_n_per_m3": 1.2e12}))
+    sim = simulate(Scenario(duration_s=40.0, road_class="D", effects=effects), seed=2)
+    settings = Settings(n_blocks=6, discovery=False)
+    engine = Engine(sim.recording, settings)
+    diag = diagnose(sim.recording, settings=settings, engine=engine)
+    assert set(diag.effects) == {"tonal_force", "cubic_stiffness"}, diag.effects
+    assert diag.effect == "tonal_force"  # the best single
+    tone_alone = engine.single("tonal_force").gap
+    assert diag.gap_after < 0.5 * tone_alone and not diag.floor.consistent(tone_alone)
+    assert diag.verdict == "explained"
 
 
 @pytest.mark.parametrize("n_blocks,guard_s", [(6, 1.0), (8, 1.0), (10, 0.5)])
@@ -115,7 +207,8 @@ def test_impacts_gap_lies_at_large_amplitude(cases):
 
 def test_thesis_baseline_gap_is_larger(cases):
     sim, _, _ = cases["none"]
-    diag = diagnose(sim.recording, baseline="thesis", settings=Settings(n_blocks=6, candidates=()))
+    diag = diagnose(sim.recording, baseline="thesis",
+                    settings=dataclasses.replace(SETTINGS, candidates=()))
     assert diag.baseline == "thesis"
     assert diag.gap_before > 0.5  # no portal input: most of the door motion is unexplained
     assert diag.gap_base < 0.1 * diag.gap_before

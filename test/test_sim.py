@@ -12,9 +12,9 @@ import scipy.linalg
 import scipy.signal
 
 from busdoor_ros.cli import main as cli_main
+from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.recording import G_MS2, read_csv
-from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.sim import (
     EFFECT_NAMES,
     EFFECT_RANGES,

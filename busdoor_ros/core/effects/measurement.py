@@ -26,6 +26,7 @@ DELAY_GRID_MAX_S = 0.024
 CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at its extreme
 CLIP_GUARD_S = 0.1  # training samples this close to a pinned one are not fitted
 TILT_MAX_RAD = 0.5
+TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
 
 def shift(signal: np.ndarray, delay_s: float, fs_hz: float) -> np.ndarray:
@@ -188,7 +189,10 @@ def _tilt_estimate(ctx):
         s = np.clip(s, -math.sin(TILT_MAX_RAD), math.sin(TILT_MAX_RAD))
         out[f"{door}_tilt_x_rad"] = float(math.asin(s[0]))
         out[f"{door}_tilt_z_rad"] = float(math.asin(s[1]))
-        ok = ok or bool(np.sum((r - xz @ s) ** 2) < 0.98 * np.sum(r**2))
+        # a tilt stands out by its size, not its share of the residual (another effect may
+        # hold most of it): |tilt| >= TILT_MIN_RAD and the fit lowers the residual at all
+        ok = ok or bool(np.max(np.abs(s)) >= math.sin(TILT_MIN_RAD)
+                        and np.sum((r - xz @ s) ** 2) < np.sum(r**2))
     return out, ok
 
 
