@@ -224,9 +224,9 @@ def tonal_frequency(ctx, on) -> float | None:
         return sum(np.abs(ph @ resid[leaf]) ** 2 for leaf in on)
 
     step = fs / nper
-    grid = np.linspace(f_peak - step, f_peak + step, 81)
+    grid = np.linspace(f_peak - step, f_peak + step, 41)
     f1 = grid[int(np.argmax(power(grid)))]
-    grid = np.linspace(f1 - step / 40, f1 + step / 40, 41)
+    grid = np.linspace(f1 - step / 20, f1 + step / 20, 41)
     return float(grid[int(np.argmax(power(grid)))])
 
 

@@ -209,8 +209,8 @@ class Engine:
         """names[:-1] a combination already judged (or one effect), names[-1] the one added: the
         added force effect's variants are searched again with the others fitted jointly (an
         effect masked by a stronger one is fitted wrongly alone), a measurement effect keeps
-        its single estimate; nonlinear members are refitted once on the combination's own
-        simulated states."""
+        its single estimate; a nonlinear added effect uses the states of its own single fit
+        (refitting on the combination's simulated states cost a third of a pair search)."""
         key = tuple(names)
         if key in self.cache:
             return self.cache[key]
@@ -239,10 +239,6 @@ class Engine:
                 cand.screened = True
                 self.cache[key] = cand
                 return cand
-            if fit.feasible and any(not spec(t.name).linear for t in fit.terms):
-                refined = self._refined_states(fit, data, mask)
-                if refined is not None:
-                    fit = fit_with(refined)
             cand = self.evaluate(key, fit, meas, data)
         self.cache[key] = cand
         return cand
