@@ -37,6 +37,7 @@ class Term:
     feasible: bool = True
     n_params: int = 0
     variant: Variant | None = field(default=None, repr=False)
+    law: tuple[str, str] | None = None  # a discovered term's force text per leaf (N)
 
     def to_json(self) -> dict:
         return {"name": self.name, "leaves": list(self.leaves_on), "params": dict(self.params),
@@ -79,7 +80,14 @@ class Fit:
         if not self.feasible:
             return ()
         return tuple(Effect(t.name, dict(t.params), t.leaves_on) for t in self.terms
-                     if spec(t.name).kind == "force")
+                     if t.law is None and spec(t.name).kind == "force")
+
+    def extra_force(self) -> tuple[str, str] | tuple[()]:
+        """The discovered terms' force texts per simulator leaf (left, right)."""
+        laws = [t.law for t in self.terms if t.law is not None]
+        if not laws:
+            return ()
+        return tuple(" + ".join(law[i] for law in laws) for i in range(2))
 
     def baseline_json(self) -> dict:
         return {
@@ -121,7 +129,7 @@ class FitContext:
             self.rows[leaf] = dict(
                 y=-data.a_f[leaf][mask], z=data.z_f[leaf][mask], zd=data.zd_f[leaf][mask],
                 z_o=data.z_f[other][mask], zd_o=data.zd_f[other][mask], t=data.t_s[mask],
-                nl=(states[leaf], mask, data.fit_band),
+                nl=(states[leaf], mask, data.fit_band), leaf=leaf,
             )
 
     def columns(self, v: Variant, leaf: str) -> np.ndarray:

@@ -243,7 +243,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
             t0 = time.perf_counter()
             from busdoor_ros.core.gap.discover import discover
 
-            diag.discovered = discover(engine, chosen, floor)
+            diag.discovered = discover(engine, chosen, floor, settings)
             timing["discovery_s"] = time.perf_counter() - t0
     diag.timing_s = timing
     diag.elapsed_s = time.perf_counter() - started

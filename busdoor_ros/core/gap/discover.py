@@ -1,7 +1,156 @@
-"""Term discovery by sparse regression (filled in below)."""
+"""Term discovery: which force term, outside the named effects, lowers the held-out gap.
+
+A broad library of candidate terms F_term(z, z', t, other leaf) (N per unit coefficient):
+polynomial and non-smooth functions of the leaf's displacement and velocity, one-sided terms,
+time-modulated stiffness, the other leaf's motion. Sparse regression by forward selection
+(orthogonal-matching style) on the training blocks' equation error, on top of the chosen model
+(the named effects stay, their coefficients refitted jointly): the TOP_K terms that lower the
+training residual most are each simulated (the simulator's force law with the term added, RK4)
+on the held-out blocks; the best is kept only when it lowers the held-out gap of the model
+without it by combo_margin_rel of its gap above the floor, in all held-out blocks but at most
+one; then one more term the same way (MAX_TERMS). Each kept term is reported with a readable
+expression, its coefficient with units (m = 80 kg assumed, as for the named effects) and the
+held-out gap with it. PySINDy's STLSQ on the same library is compared in
+bench/bench_discovery.py.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 
-def discover(engine, chosen, floor) -> list[dict]:
-    return []
+import numpy as np
+
+from busdoor_ros.core.effects import Variant
+from busdoor_ros.core.effects.force import MASS_KG
+from busdoor_ros.core.gap.candidates import Term, fit_joint
+from busdoor_ros.core.gap.engine import Candidate
+
+TOP_K = 2
+MAX_TERMS = 2
+
+
+@dataclass(frozen=True)
+class LibraryTerm:
+    label: str
+    unit: str  # of the coefficient (force per unit of the term)
+    text: str  # in {z}, {v}, {zo}, {vo}, t; numbers as literals
+
+
+def library(z_abs_q: dict[float, float], duration_s: float) -> list[LibraryTerm]:
+    q80, q95 = z_abs_q[0.8], z_abs_q[0.95]
+    lib = [
+        LibraryTerm("z^2", "N/m^2", "{z} * {z}"),
+        LibraryTerm("z^3", "N/m^3", "{z} * {z} * {z}"),
+        LibraryTerm("z|z|", "N/m^2", "{z} * abs({z})"),
+        LibraryTerm("|z|", "N/m", "abs({z})"),
+        LibraryTerm("z'|z'|", "N s^2/m^2", "{v} * abs({v})"),
+        LibraryTerm("z'^3", "N s^3/m^3", "{v} * {v} * {v}"),
+        LibraryTerm("z z'", "N s/m^2", "{z} * {v}"),
+        LibraryTerm("sign(z') (smooth, 0.5 mm/s)", "N", "tanh({v} * 2000.0)"),
+        LibraryTerm("sign(z) (smooth, 10 um)", "N", "tanh({z} * 100000.0)"),
+        LibraryTerm("z'^2 sign(z)", "N s^2/m^2", "{v} * {v} * tanh({z} * 100000.0)"),
+        LibraryTerm("t/T z", "N/m", f"t * {{z}} / {duration_s!r}"),
+        LibraryTerm("t/T z'", "N s/m", f"t * {{v}} / {duration_s!r}"),
+        LibraryTerm("z_other", "N/m", "{zo}"),
+        LibraryTerm("z'_other", "N s/m", "{vo}"),
+    ]
+    for q, name in ((q80, "q80"), (q95, "q95")):
+        lib.append(LibraryTerm(f"max(z - {name}, 0) ({name} = {1e3 * q:.3g} mm)", "N/m",
+                               f"0.5 * (({{z}} - {q!r}) + abs({{z}} - {q!r}))"))
+        lib.append(LibraryTerm(f"min(z + {name}, 0) ({name} = {1e3 * q:.3g} mm)", "N/m",
+                               f"0.5 * (({{z}} + {q!r}) - abs({{z}} + {q!r}))"))
+    for frac in (0.25, 0.5, 0.75):
+        ts = frac * duration_s
+        lib.append(LibraryTerm(f"[t >= {ts:.3g} s] z", "N/m", f"(t >= {ts!r}) * {{z}}"))
+    return lib
+
+
+_SYMBOLS = ({"z": "zl", "v": "vl", "zo": "zr", "vo": "vr"},
+            {"z": "zr", "v": "vr", "zo": "zl", "vo": "vl"})
+
+
+def _columns(term: LibraryTerm, data, states, doors, mask) -> dict[str, np.ndarray]:
+    """H term on the training rows per door (full-band states, filtered like the target)."""
+    out = {}
+    for i, d in enumerate(doors):
+        o = doors[1 - i] if len(doors) == 2 else d
+        names = {"z": states[d][0], "v": states[d][1], "zo": states[o][0], "vo": states[o][1],
+                 "abs": np.abs, "tanh": np.tanh, "t": data.t_s}
+        expr = term.text.format(z="z", v="v", zo="zo", vo="vo")
+        out[d] = data.fit_band(np.asarray(eval(expr, names), dtype=float))[mask]  # noqa: S307
+    return out
+
+
+def _variant(term: LibraryTerm, cols: dict[str, np.ndarray], doors) -> Variant:
+    def to_params(th, _):
+        return {f"coef_{term.unit}": float(MASS_KG * th[0])}, True
+
+    return Variant(tuple(doors), term.text, lambda r: cols[r["leaf"]][:, None], to_params, 1)
+
+
+def _set_laws(fit) -> None:
+    """Each discovered term's force text per leaf with its (re)fitted coefficient."""
+    for t in fit.terms:
+        if t.name.startswith("discovered:"):
+            coef = next(iter(t.params.values()))
+            t.law = tuple(f"{coef!r} * ({t.variant.knob.format(**_SYMBOLS[i])})"
+                          for i in range(2))
+            t.feasible = True
+
+
+def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
+    margin = getattr(settings, "combo_margin_rel", 0.2)
+    data = engine.data_for(chosen.meas)
+    mask = engine.mask_for(chosen.meas)
+    doors = data.doors
+    states = engine.states if data is engine.data else None
+    if states is None:
+        from busdoor_ros.core.gap.candidates import fit_baseline, nonlinear_states
+        from busdoor_ros.core.gap.engine import simulate_model
+
+        sim = simulate_model(fit_baseline(data, mask), data)
+        states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
+    z_all = np.concatenate([np.abs(states[d][0][mask]) for d in doors])
+    lib = library({q: float(np.quantile(z_all, q)) for q in (0.8, 0.95)}, data.duration_s)
+    free = tuple(t for t in chosen.fit.terms if t.variant is not None and t.law is None)
+    fixed = tuple(t for t in chosen.fit.terms if t.variant is None)
+    current, found, ref = free, [], chosen
+    base = chosen.fit
+    columns = {term.label: _columns(term, data, states, doors, mask) for term in lib}
+    for _ in range(MAX_TERMS):
+        scored = []
+        for term in lib:
+            if any(t.name == f"discovered:{term.label}" for t in current):
+                continue
+            t_new = Term(f"discovered:{term.label}", tuple(doors), {}, True, 1,
+                         _variant(term, columns[term.label], doors))
+            fit = fit_joint((*current, t_new), data, mask, base, None, fixed)
+            scored.append((fit.train_rss, term.label, term, fit))
+        scored.sort(key=lambda s: s[0])
+        best = None
+        for _, label, term, fit in scored[:TOP_K]:
+            _set_laws(fit)
+            cand = engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit,
+                                   chosen.meas, data)
+            excess = max(ref.gap - floor.gap_floor, 1e-12)
+            wins = int(np.sum(cand.block_energy < ref.block_energy))
+            ok = (cand.feasible and (ref.gap - cand.gap) >= margin * excess
+                  and wins >= max(1, len(engine.split.held_out) - 1))
+            row = {"term": label, "expression": _expression(fit, label, term),
+                   "coefficient": next(iter(fit.term(f"discovered:{label}").params.values())),
+                   "unit": term.unit, "gap": cand.gap, "gap_without": ref.gap,
+                   "block_wins": wins, "kept": bool(ok)}
+            if ok and (best is None or cand.gap < best[0].gap):
+                best = (cand, row, fit)
+        if best is None:
+            break
+        cand, row, fit = best
+        found.append(row)
+        current = tuple(t for t in fit.terms if t.variant is not None)
+        ref, base = cand, fit
+    return found
+
+
+def _expression(fit, label: str, term: LibraryTerm) -> str:
+    coef = next(iter(fit.term(f"discovered:{label}").params.values()))
+    return f"F += {coef:.4g} {term.unit} * {label}"

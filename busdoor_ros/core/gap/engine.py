@@ -353,7 +353,8 @@ def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
                for e in fit.sim_effects()]
     with np.errstate(all="ignore"):  # a diverging fitted law gives inf/NaN, judged by callers
         resp = respond(data.portal_ms2[i0:i1], data.fs_hz, sim_leaves, tuple(effects),
-                       t0_s=i0 / data.fs_hz, duration_s=data.duration_s)
+                       t0_s=i0 / data.fs_hz, duration_s=data.duration_s,
+                       extra_force=fit.extra_force())
     for table in (resp.z_m, resp.v_m_per_s, resp.accel_ms2):
         for d in data.doors:
             table[d] = table.pop(names[d]) if d != names[d] else table[d]

@@ -122,8 +122,12 @@ class ForceLaw:
     """
 
     def __init__(
-        self, leaves: dict[str, LeafParams], effects_on: tuple[Effect, ...], duration_s: float
+        self, leaves: dict[str, LeafParams], effects_on: tuple[Effect, ...], duration_s: float,
+        extra_force: tuple[str, str] = (),
     ):
+        """extra_force: one more term per leaf (text in zl, vl, zr, vr, t), e.g. a term found by
+        the gap's discovery; the law is then integrated by RK4."""
+        self.extra_force = tuple(extra_force)
         missing = [leaf for leaf in LEAVES if leaf not in leaves]
         if missing:
             raise ParameterError(f"leaves: missing {missing}; need {LEAVES}")
@@ -158,6 +162,8 @@ class ForceLaw:
             sym = self._leaf_term(i)
             terms = [f"{law.k!r} * {sym.z}", f"{law.c!r} * {sym.v}"]
             terms += [e.spec.force_text(e.params, sym) for e in self._terms(i)]
+            if self.extra_force and self.extra_force[i]:
+                terms.append(f"({self.extra_force[i]})")
             exprs.append(" + ".join(terms))
         return exprs[0], exprs[1]
 
@@ -165,7 +171,8 @@ class ForceLaw:
     def linear(self) -> bool:
         """True when the exact discrete-time solution applies (LTI: the exact effects and those
         with constant stiffness / damping matrices, e.g. coupled leaves)."""
-        return all(e.spec.exact or e.spec.lti is not None for e in self.effects)
+        return not any(self.extra_force) and all(
+            e.spec.exact or e.spec.lti is not None for e in self.effects)
 
     def coupling_matrices(self):
         """(M, K, C) 2 x 2 of both leaves with the LTI effects' matrices, None when uncoupled."""
@@ -293,6 +300,7 @@ def respond(
     t0_s: float = 0.0,
     duration_s: float | None = None,
     upsample: int = UPSAMPLE,
+    extra_force: tuple[str, str] = (),
 ) -> DoorResponse:
     """Both leaves' response to the portal y acceleration a_b sampled at fs_hz.
 
@@ -312,7 +320,7 @@ def respond(
         raise ParameterError("base_accel_ms2 holds NaN or inf")
     if not fs_hz > 0:
         raise ParameterError(f"fs_hz must be > 0, got {fs_hz}")
-    law = ForceLaw(leaves, tuple(effects), duration_s or a_b.size / fs_hz)
+    law = ForceLaw(leaves, tuple(effects), duration_s or a_b.size / fs_hz, extra_force)
     z0 = [float((z0_m or {}).get(leaf, 0.0)) for leaf in LEAVES]
     v0 = [float((v0_m_per_s or {}).get(leaf, 0.0)) for leaf in LEAVES]
     if method == "auto":
