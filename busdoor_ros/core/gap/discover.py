@@ -98,8 +98,32 @@ def _set_laws(fit) -> None:
             t.feasible = True
 
 
-def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
-    margin = getattr(settings, "combo_margin_rel", 0.2)
+@dataclass
+class Setup:
+    """The library on the chosen model's data: columns per term and door (training rows)."""
+
+    data: object
+    mask: np.ndarray
+    doors: tuple[str, ...]
+    lib: list[LibraryTerm]
+    columns: dict[str, dict[str, np.ndarray]]
+    free: tuple[Term, ...]
+    fixed: tuple[Term, ...]
+
+    def term(self, term: LibraryTerm) -> Term:
+        return Term(f"discovered:{term.label}", tuple(self.doors), {}, True, 1,
+                    _variant(term, self.columns[term.label], self.doors))
+
+    def evaluate(self, engine, chosen: Candidate, terms: list[LibraryTerm]):
+        """The chosen model plus `terms`, fitted jointly on the training rows, simulated."""
+        fit = fit_joint((*self.free, *(self.term(t) for t in terms)), self.data, self.mask,
+                        chosen.fit, None, self.fixed)
+        _set_laws(fit)
+        return engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit, chosen.meas,
+                               self.data), fit
+
+
+def setup(engine, chosen: Candidate) -> Setup:
     data = engine.data_for(chosen.meas)
     mask = engine.mask_for(chosen.meas)
     doors = data.doors
@@ -114,9 +138,17 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
     lib = library({q: float(np.quantile(z_all, q)) for q in (0.8, 0.95)}, data.duration_s)
     free = tuple(t for t in chosen.fit.terms if t.variant is not None and t.law is None)
     fixed = tuple(t for t in chosen.fit.terms if t.variant is None)
+    columns = {term.label: _columns(term, data, states, doors, mask) for term in lib}
+    return Setup(data, mask, doors, lib, columns, free, fixed)
+
+
+def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
+    margin = getattr(settings, "combo_margin_rel", 0.2)
+    su = setup(engine, chosen)
+    data, mask, doors, lib, columns = su.data, su.mask, su.doors, su.lib, su.columns
+    free, fixed = su.free, su.fixed
     current, found, ref = free, [], chosen
     base = chosen.fit
-    columns = {term.label: _columns(term, data, states, doors, mask) for term in lib}
     for _ in range(MAX_TERMS):
         scored = []
         for term in lib:
