@@ -55,6 +55,8 @@ def main() -> int:
     ap.add_argument("--json", help="write the summaries and all cases here")
     ap.add_argument("--jsonl", help="append every case here as it finishes")
     ap.add_argument("--only", choices=("sim", "floor"), help="run one excitation only")
+    ap.add_argument("--start", type=int, default=0, help="first case index of each table")
+    ap.add_argument("--stop", type=int, default=None, help="stop before this case index")
     args = ap.parse_args()
     tables = tuple(t for t in args.tables.split(",") if t)
     runs = []
@@ -80,7 +82,8 @@ def main() -> int:
     for label, base in runs:
         t0 = time.perf_counter()
         result = run_benchmark(args.n, args.seed, base, settings=settings, tables=tables,
-                               progress=lambda c, label=label: progress(c, label))
+                               progress=lambda c, label=label: progress(c, label),
+                               start=args.start, stop=args.stop)
         wall = time.perf_counter() - t0
         print()
         print(result.text())

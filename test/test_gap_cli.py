@@ -8,6 +8,7 @@ import pytest
 
 from busdoor_ros.cli import main
 from busdoor_ros.core.gap import EFFECTS
+from busdoor_ros.core.gap.diagnose import VERDICTS
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import Effect, Scenario, simulate
 
@@ -27,11 +28,19 @@ def test_diagnose_json_contract_and_report(tonal_csv, tmp_path, capsys):
                  "--report", str(report)]) == 0
     d = json.loads(out.read_text())
     assert d["effect"] == "tonal_force" and d["effect"] in EFFECTS
+    # an 80 N tone is far above the 0.002 g sensor noise: significant, named, brought down
+    assert d["verdict"] in VERDICTS and d["verdict"] != "adequate"
+    assert d["effects"][0] == "tonal_force" and set(d["effects"]) <= set(EFFECTS)
+    assert 0 < d["gap_floor"] < d["gap_before"] and 0 <= d["unexplained_share"] <= 1
+    assert d["floor"]["threshold"] >= d["gap_floor"] and len(d["floor"]["replicates"]) >= 2
+    assert set(d["floor"]["noise_rms_ms2"]) == {"portal", "left", "right"}
+    assert isinstance(d["combinations"], list) and isinstance(d["discovered"], list)
     assert isinstance(d["gap_before"], float) and isinstance(d["gap_after"], float)
     assert 0 <= d["gap_after"] < d["gap_before"]
     assert {c["effect"] for c in d["ranking"]} == set(EFFECTS)
     assert all(isinstance(c["gap"], float) for c in d["ranking"])
-    chosen = next(c for c in d["ranking"] if c["effect"] == d["effect"])
+    chosen = next(c for c in [*d["ranking"], *d["combinations"]]
+                  if c["effects"] == d["effects"])
     assert chosen["gap"] == d["gap_after"]
     kinds = {w["kind"] for w in d["where"]}
     assert {"band", "window", "sensor_axis", "amplitude"} <= kinds
@@ -50,7 +59,8 @@ def test_diagnose_json_contract_and_report(tonal_csv, tmp_path, capsys):
     assert "tonal_force" in text
     for png in ("spectra.png", "residual_spectrogram.png", "gap_splits.png"):
         assert (report / png).stat().st_size > 1000
-    assert "effect tonal_force" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert printed.startswith(d["verdict"]) and "effect tonal_force" in printed
 
 
 @pytest.mark.parametrize("content,needle", [

@@ -274,7 +274,11 @@ def run_benchmark(
     settings: Settings | None = None,
     progress: Callable[[Case], None] | None = None,
     tables: tuple[str, ...] = TABLES,
+    start: int = 0,
+    stop: int | None = None,
 ) -> BenchmarkResult:
+    """start, stop: only the cases with index in [start, stop) of each table are diagnosed (the
+    draws of all are made, so slices run in separate processes give the same recordings)."""
     if n < 1:
         raise ParameterError(f"benchmark: --n must be >= 1, got {n}")
     bad = [t for t in tables if t not in TABLES]
@@ -299,7 +303,7 @@ def run_benchmark(
         for i, truth in enumerate(plan[table]):
             scenario, source = draw_scenario(truth, rng, pool)
             sim_seed = int(rng.integers(2**31))
-            if not wanted:
+            if not wanted or i < start or (stop is not None and i >= stop):
                 continue
             rec = simulate(scenario, seed=sim_seed).recording
             engine = Engine(rec, settings)
