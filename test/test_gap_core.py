@@ -225,3 +225,15 @@ def test_bad_input_is_a_clear_error():
         diagnose(short)
     with pytest.raises(ParameterError, match="baseline"):
         diagnose(short, baseline="nope")
+
+
+def test_a_diagnosis_crosses_to_another_process(cases):
+    """gap_node diagnoses in a worker process: the result must pickle (fitted terms without
+    the closures that fitted them) and keep its numbers."""
+    import pickle
+
+    for name in ("none", "tonal_force"):
+        _, diag, _ = cases[name]
+        back = pickle.loads(pickle.dumps(diag))
+        assert (back.verdict, back.effects, back.gap_after) == (
+            diag.verdict, diag.effects, diag.gap_after)  # fmt: skip

@@ -43,6 +43,11 @@ class Term:
         return {"name": self.name, "leaves": list(self.leaves_on), "params": dict(self.params),
                 "feasible": self.feasible}
 
+    def __getstate__(self) -> dict:
+        """Across processes (gap_node's worker) the fitted term goes, not its fitter: a
+        variant holds the closures that built its regressors."""
+        return {**self.__dict__, "variant": None}
+
 
 @dataclass
 class Fit:
