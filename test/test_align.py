@@ -208,3 +208,27 @@ def test_analyzer_takes_a_200_hz_portal_beside_256_hz_doors_chunk_by_chunk():
         assert abs(est.delay_s) < 3e-4
         assert est.f0_hz == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
         assert est.zeta == pytest.approx(sim.truth.zeta[leaf], rel=0.1)
+
+
+def test_simulated_sensor_delay_and_clipping_are_found_by_analyze(tmp_path, capsys):
+    import json
+
+    from busdoor_ros.cli import main
+
+    delayed, truth = tmp_path / "delay.csv", tmp_path / "truth.json"
+    assert main(["simulate", "--seed", "3", "--duration", "40", "--effect", "sensor_delay",
+                 "--set", "delay_s=0.0098", "--csv", str(delayed), "--truth", str(truth)]) == 0
+    out = tmp_path / "a.json"
+    assert main(["analyze", str(delayed), "--json", str(out)]) == 0
+    sensors, known = json.loads(out.read_text())["sensors"], json.loads(truth.read_text())
+    for leaf in ("left", "right"):
+        lo, hi = sensors[leaf]["delay_s_ci95"]
+        assert lo < 0.0098 < hi and sensors[leaf]["quality"] == "good"
+        assert sensors[leaf]["zeta"] == pytest.approx(known["zeta"][leaf], rel=0.1)
+    clipped = tmp_path / "clip.csv"
+    assert main(["simulate", "--seed", "3", "--duration", "40", "--effect", "sensor_clipping",
+                 "--set", "full_scale_g=0.08", "--csv", str(clipped)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(clipped)]) == 0
+    table = capsys.readouterr().out
+    assert "fault" in table and "flat tops" in table and "left: saturated" in table
