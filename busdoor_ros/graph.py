@@ -25,7 +25,6 @@ import argparse
 import importlib
 import re
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -173,16 +172,10 @@ class Graph:
 
     def spin(self, stop=lambda: False, drain_s: float = 1.0) -> None:
         """Spin until the context shuts down (signal) or stop() is true, then drain_s more."""
-        from rclpy.executors import ExternalShutdownException
+        from busdoor_ros.nodes.common import spin_until
 
-        try:
-            while self.context.ok() and not stop():
-                self.executor.spin_once(timeout_sec=0.1)
-            deadline = time.monotonic() + drain_s
-            while self.context.ok() and time.monotonic() < deadline:
-                self.executor.spin_once(timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        if spin_until(self.executor, stop):
+            spin_until(self.executor, timeout_s=drain_s, slice_s=0.05)
 
     def close(self) -> None:
         """Destroy every node, newest first (the recorder closes its split), then the executor."""

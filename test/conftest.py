@@ -11,7 +11,6 @@ Graph tests use it like this:
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -40,19 +39,15 @@ class RosGraph:
 
     def spin_until(self, predicate, timeout_s: float = 10.0) -> bool:
         """Spin until predicate() is true (True) or timeout_s has passed (False)."""
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return bool(predicate())
-            self.executor.spin_once(timeout_sec=min(_SPIN_SLICE_S, remaining))
-        return True
+        from busdoor_ros.nodes.common import spin_until
+
+        return spin_until(self.executor, predicate, timeout_s, _SPIN_SLICE_S)
 
     def spin_for(self, seconds: float) -> None:
         """Spin for `seconds` of wall time, whatever happens."""
-        deadline = time.monotonic() + seconds
-        while (remaining := deadline - time.monotonic()) > 0:
-            self.executor.spin_once(timeout_sec=min(_SPIN_SLICE_S, remaining))
+        from busdoor_ros.nodes.common import spin_until
+
+        spin_until(self.executor, timeout_s=seconds, slice_s=_SPIN_SLICE_S)
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -4,6 +4,7 @@ stops cleanly (status 0) on SIGINT and SIGTERM, as systemd and Ctrl-C expect."""
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -26,8 +27,14 @@ def test_node_idles_and_stops_on_a_signal(node, sig):
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)  # fmt: skip
     try:
-        time.sleep(3.0)  # imports and node start
-        assert proc.poll() is None, proc.stdout.read()
+        # the node logs once it is up (rclpy's signal handlers are in place from then on);
+        # imports alone took 8 s on the loaded 2-core machine, so no fixed sleep
+        deadline, seen = time.monotonic() + 60.0, ""
+        while time.monotonic() < deadline and f"{node}]" not in seen:
+            assert proc.poll() is None, proc.stdout.read()
+            if select.select([proc.stdout], [], [], 0.5)[0]:
+                seen = proc.stdout.readline()
+        assert f"{node}]" in seen, "the node did not start within 60 s"
         cpu_before = _cpu_s(proc.pid)
         time.sleep(2.0)
         idle_share = (_cpu_s(proc.pid) - cpu_before) / 2.0

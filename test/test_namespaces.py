@@ -68,6 +68,14 @@ def test_two_namespaced_graphs_on_one_domain_do_not_talk(tmp_path):
             DiagnosticArray, "/diagnostics", lambda m: diagnostics.append((time.time(), m)), 100)
         executor = make_executor(context=context)
         executor.add_node(listener)
+        # nothing spins yet, so no replay has started: first the listener must be matched
+        # (discovery runs in DDS threads), or the first estimates go out before it listens
+        estimate_pubs = [g.node("analyzer_node")._pub["left"]["estimate"] for g in graphs.values()]
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() for p in estimate_pubs):
+            time.sleep(0.05)
+        assert all(p.get_subscription_count() for p in estimate_pubs)
 
         def spin_all(until, timeout_s):
             deadline = time.monotonic() + timeout_s

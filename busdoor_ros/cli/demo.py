@@ -181,7 +181,7 @@ def run_demo(args) -> int:
     import rclpy
     from rclpy.context import Context
 
-    from busdoor_ros.nodes.common import make_executor
+    from busdoor_ros.nodes.common import make_executor, spin_until
 
     context = Context()
     rclpy.init(context=context)
@@ -197,8 +197,7 @@ def run_demo(args) -> int:
             executor.add_node(node)
         replay = setup.nodes["replay"]
         start = time.monotonic()
-        while not replay.done and time.monotonic() - start < args.timeout_s:
-            executor.spin_once(timeout_sec=0.1)
+        spin_until(executor, lambda: replay.done, args.timeout_s)
         if replay.error:
             raise RecordingError(replay.error)
         if not replay.done:
@@ -207,10 +206,8 @@ def run_demo(args) -> int:
         for node in nodes:
             if hasattr(node, "expected"):
                 node.expected = dict(replay.counts)
-        settle_until = time.monotonic() + args.settle_s
         waiting = [n for n in nodes if hasattr(n, "settled")]
-        while not all(n.settled() for n in waiting) and time.monotonic() < settle_until:
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, lambda: all(n.settled() for n in waiting), args.settle_s, 0.05)
         total = sum(replay.counts.values())
         print(f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
               f"({total / elapsed_s:.0f} msg/s)")

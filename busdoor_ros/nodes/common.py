@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -200,6 +201,32 @@ def _events_executor(context):
         sys.stderr = captured
 
 
+def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
+               slice_s: float = 0.1) -> bool:
+    """Spin `executor` until stop() is true (returns True), timeout_s passes or its context
+    shuts down (a signal through rclpy's handlers, or Ctrl-C): False. Every loop of the suite
+    (run, Graph.spin, the demo, the test fixture) spins here.
+
+    spin_once in slices, not spin(): the events executor's spin() ignores SIGINT/SIGTERM and
+    busy-waits at 100 % CPU (rclpy 7.1.6), its spin_once(timeout) does neither. stop() is
+    checked between slices, so a slice is the longest it may lag.
+    """
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    context = executor.context
+    try:
+        while not stop():
+            if not context.ok():
+                return False
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return bool(stop())
+            executor.spin_once(timeout_sec=slice_s if remaining is None
+                               else min(slice_s, remaining))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return False
+    return True
+
+
 def run(node_class, args=None) -> None:
     """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly.
 
@@ -210,12 +237,7 @@ def run(node_class, args=None) -> None:
     executor = make_executor()
     try:
         executor.add_node(node)
-        # spin_once in a loop, not spin(): the events executor's spin() ignores SIGINT/SIGTERM
-        # and busy-waits at 100 % CPU (rclpy 7.1.6), its spin_once(timeout) does neither
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until(executor)  # until a signal or the node shuts the context down
     finally:
         error = getattr(node, "error", None)
         executor.shutdown()

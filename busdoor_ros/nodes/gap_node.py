@@ -99,6 +99,9 @@ class GapNode(Node):
         self.diagnostics.set(TASK, "OK", "no diagnosis yet: waiting for min_window_s of data",
                              HARDWARE_ID)
         self.create_timer(0.2, self._tick)
+        self.get_logger().info(
+            f"diagnosing {', '.join(self.sensors)} every {self._params()['update_period_s']:g} s "
+            f"over {self._params()['window_s']:g} s windows")
 
     # -- parameters
     def _params(self) -> dict:
