@@ -20,8 +20,6 @@ import struct
 import numpy as np
 from busdoor_interfaces.msg import ModalEstimate, ModelInfo
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -46,6 +44,7 @@ from busdoor_ros.core.models.discrete import HOLDS
 from busdoor_ros.core.recording import SENSORS
 from busdoor_ros.nodes.common import (
     ANALYSIS_QOS,
+    declare_parameters,
     frame_id,
     imu_stamp_accel,
     make_imu,
@@ -73,10 +72,41 @@ _MATRIX_DEFAULT = {
 }
 
 
-def _described(description: str) -> ParameterDescriptor:
-    # No floating_point_range on the physics: the callback's reason ("m (mass) must be > 0")
-    # says more than rclpy's "out of range", and it also catches NaN.
-    return ParameterDescriptor(description=description)
+def _physics_parameters(kind: str) -> dict:
+    """m, k, c of a built-in kind, or the matrices of 'matrix' (nodes.common's table)."""
+    if kind == "matrix":
+        text = "row-major n x n (base_influence: n entries, 1 where the base drives the coordinate)"
+        return {name: (default, f"{name}: {text}", False, None)
+                for name, default in _MATRIX_DEFAULT.items()}
+    units = {"m": "kg", "k": "N/m", "c": "N s/m"}
+    return {name: (default, f"{name} in {units[name[0]]}", False, None)
+            for name, default in DEFAULTS[kind].items()}
+
+
+def _parameters(kind: str, coords: tuple[str, ...]) -> dict:
+    """nodes.common's table of every parameter but the model and its physics (declared first,
+    by kind); no ranges on the physics: the callback's reason says more, and catches NaN."""
+    return {
+        "output_coordinate": (FORCE_COORD.get(kind, "1"), "coordinate published as the door's "
+                              f"y acceleration, one of {coords}", False, None),
+        "output_sensor": ("left", f"publish on model/<output_sensor>/imu, one of {SENSORS}",
+                          True, None),
+        "base_topic": ("", "Imu topic whose y acceleration (m/s^2) excites the base (relative: "
+                       "this namespace's); '' = forced mode driven by a timer", True, None),
+        "forcing": ("periodic", f"forced mode: one of {FORCINGS}, F cos(omega t) for periodic",
+                    False, None),
+        "F": (25.0, "force amplitude in N", False, None),
+        "omega": (10.730746216426404, "force frequency, rad/s", False, None),
+        "fs_hz": (256.0, "sample rate in Hz: timer rate (forced) or the input's rate (base)",
+                  True, (1.0, 1e6)),
+        "hold": ("foh", f"input between samples: {HOLDS} (first-order = linear)", False, None),
+        "follow_analyzer": (False, "digital twin: retune the dominant mode to the analyzer's "
+                            "f0, zeta", False, None),
+        "analyzer_sensor": ("left", "whose <sensor>/estimate (analyzer_node) the twin follows",
+                            True, None),
+        "twin_tolerance": (0.002, "relative change of f0 or zeta below which the twin keeps "
+                           "its model", False, None),
+    }
 
 
 class ModelNode(Node):
@@ -93,106 +123,14 @@ class ModelNode(Node):
         self.published = 0
         self.add_on_set_parameters_callback(self._validate)
 
-        ro = {"read_only": True}
-        self.declare_parameter(
-            "model",
-            "sdof",
-            ParameterDescriptor(
-                description=f"model type, one of {KINDS} (restart to change)", **ro
-            ),
-        )
+        declare_parameters(self, {"model": (
+            "sdof", f"model type, one of {KINDS} (restart to change)", True, None)})
         kind = self.get_parameter("model").value
         if kind not in KINDS:
             raise ParameterError(f"model_node: model {kind!r} is not one of {KINDS}")
         self.kind = kind
-        if kind == "matrix":
-            self.declare_parameters(
-                "",
-                [
-                    (
-                        name,
-                        default,
-                        ParameterDescriptor(
-                            description=f"{name}: row-major n x n (base_influence: n "
-                            "entries, 1 where the base drives the coordinate)"
-                        ),
-                    )
-                    for name, default in _MATRIX_DEFAULT.items()
-                ],
-            )
-        else:
-            for name, default in DEFAULTS[kind].items():
-                unit = {"m": "kg", "k": "N/m", "c": "N s/m"}[name[0]]
-                self.declare_parameter(name, default, _described(f"{name} in {unit}"))
-        coords = self._coords()
-        self.declare_parameter(
-            "output_coordinate",
-            FORCE_COORD.get(kind, "1"),
-            ParameterDescriptor(
-                description=f"coordinate published as the door's y acceleration, one of {coords}"
-            ),
-        )
-        self.declare_parameter(
-            "output_sensor",
-            "left",
-            ParameterDescriptor(
-                description=f"publish on /busdoor/model/<output_sensor>/imu, one of {SENSORS}", **ro
-            ),
-        )
-        self.declare_parameter(
-            "base_topic",
-            "",
-            ParameterDescriptor(
-                description="Imu topic whose y acceleration (m/s^2) excites the base; '' = forced "
-                "mode driven by a timer",
-                **ro,
-            ),
-        )
-        self.declare_parameter(
-            "forcing",
-            "periodic",
-            ParameterDescriptor(
-                description=f"forced mode: one of {FORCINGS}, F cos(omega t) for periodic"
-            ),
-        )
-        self.declare_parameter("F", 25.0, ParameterDescriptor(description="force amplitude in N"))
-        self.declare_parameter("omega", 10.730746216426404, _described("force frequency, rad/s"))
-        self.declare_parameter(
-            "fs_hz",
-            256.0,
-            ParameterDescriptor(
-                description="sample rate in Hz: timer rate (forced) or the input's rate (base)",
-                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e6)],
-                **ro,
-            ),
-        )
-        self.declare_parameter(
-            "hold",
-            "foh",
-            ParameterDescriptor(
-                description=f"input between samples: {HOLDS} (first-order = linear)"
-            ),
-        )
-        self.declare_parameter(
-            "follow_analyzer",
-            False,
-            ParameterDescriptor(
-                description="digital twin: retune the dominant mode to the analyzer's f0, zeta"
-            ),
-        )
-        self.declare_parameter(
-            "analyzer_sensor",
-            "left",
-            ParameterDescriptor(
-                description="whose /busdoor/<sensor>/f0 and /zeta (analyzer_node) the twin follows",
-                **ro,
-            ),
-        )
-        self.declare_parameter(
-            "twin_tolerance",
-            0.002,
-            _described("relative change of f0 or zeta below which the twin keeps its model"),
-        )
+        declare_parameters(self, _physics_parameters(kind))
+        declare_parameters(self, _parameters(kind, self._coords()))
         self.add_post_set_parameters_callback(self._applied)
 
         self.fs_hz = float(self.get_parameter("fs_hz").value)
