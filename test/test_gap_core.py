@@ -131,3 +131,14 @@ def test_bad_input_is_a_clear_error():
         diagnose(short)
     with pytest.raises(ParameterError, match="baseline"):
         diagnose(short, baseline="nope")
+
+
+@pytest.mark.parametrize(("changes", "reason"), [
+    ({"n_blocks": 5}, "n_blocks must be even"), ({"n_blocks": 0}, "n_blocks must be even"),
+    ({"margin_rel": 1.0}, "margin_rel"), ({"candidates": ("gremlins",)}, "unknown candidate"),
+])
+def test_settings_refuse_bad_values_when_made(changes, reason):
+    from busdoor_ros.core.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=reason):
+        Settings(**changes)

@@ -38,7 +38,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 
-from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
@@ -112,8 +112,10 @@ class GapNode(Node):
     def _check(p: dict) -> str | None:
         if p["min_window_s"] > p["window_s"]:
             return f"min_window_s ({p['min_window_s']}) must not exceed window_s ({p['window_s']})"
-        if p["n_blocks"] % 2:
-            return f"n_blocks must be even, got {p['n_blocks']}"
+        try:  # the rest is core's check (Settings.__post_init__)
+            Settings(n_blocks=int(p["n_blocks"]), margin_rel=float(p["margin_rel"]))
+        except ParameterError as exc:
+            return str(exc)
         return None
 
     def _on_set_parameters(self, params) -> SetParametersResult:

@@ -55,7 +55,12 @@ class Settings:
     f_lo_hz: float = 3.0
     candidates: tuple[str, ...] = EFFECTS[1:]
 
+    def __post_init__(self) -> None:
+        self.validate()  # a Settings that exists is a valid one (the node's checks are these)
+
     def validate(self) -> None:
+        if self.n_blocks < 2 or self.n_blocks % 2:
+            raise ParameterError(f"n_blocks must be even and >= 2, got {self.n_blocks}")
         if not 0.0 <= self.margin_rel < 1.0:
             raise ParameterError(f"margin_rel must be in [0, 1), got {self.margin_rel}")
         bad = [c for c in self.candidates if c not in EFFECTS[1:]]
