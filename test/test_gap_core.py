@@ -138,7 +138,5 @@ def test_bad_input_is_a_clear_error():
     ({"margin_rel": 1.0}, "margin_rel"), ({"candidates": ("gremlins",)}, "unknown candidate"),
 ])
 def test_settings_refuse_bad_values_when_made(changes, reason):
-    from busdoor_ros.core.errors import ParameterError
-
     with pytest.raises(ParameterError, match=reason):
         Settings(**changes)
