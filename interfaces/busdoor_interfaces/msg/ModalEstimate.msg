@@ -19,5 +19,5 @@ float64[2] excitation_hz_band  # its -3 dB band [Hz]
 float64 rms_ms2                # RMS of the analysed axis [m/s^2]
 float64 snr                    # search-band power over the noise floor [-]
 
-string quality                 # good | uncertain | no_signal | fault ...
+string quality                 # good | uncertain | no-signal | fault (core.modal.window)
 string reason                  # why there is no (or only an uncertain) estimate; '' when good
