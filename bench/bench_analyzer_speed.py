@@ -40,7 +40,7 @@ PUBLISHER = textwrap.dedent(
     from sensor_msgs.msg import Imu
     rate, seconds = float(sys.argv[1]), float(sys.argv[2])
     rclpy.init()
-    node = rclpy.create_node("speed_publisher")
+    node = rclpy.create_node("speed_publisher", namespace=common.NAMESPACE)
     sensors = ("portal", "left", "right")
     pubs = [node.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in sensors]
     deadline = time.monotonic() + 10
@@ -139,7 +139,7 @@ def throughput(kind: str, rate: float):
             return pending + sum(c.counters.received for c in node.analyzer.channels.values())
 
     else:
-        node = rclpy.create_node("bare_subscriber", context=context)
+        node = rclpy.create_node("bare_subscriber", context=context, namespace=common.NAMESPACE)
         received = [0]
 
         def on_msg(_msg):

@@ -33,10 +33,12 @@ from busdoor_ros.nodes.analyzer_node import AnalyzerNode  # noqa: E402
 from busdoor_ros.nodes.common import (  # noqa: E402
     ANALYSIS_QOS,
     EXECUTORS,
+    NAMESPACE,
     SENSOR_QOS,
     imu_topic,
     make_executor,
     make_imu,
+    with_namespace,
 )
 from busdoor_ros.nodes.driver_node import DriverNode  # noqa: E402
 
@@ -55,7 +57,7 @@ class CountingAnalyzer(AnalyzerNode):
 
 class Counter(Node):
     def __init__(self, sensors, **kwargs) -> None:
-        super().__init__("counter", **kwargs)
+        super().__init__("counter", **with_namespace(kwargs))
         self.received = 0
         for s in sensors:
             self.create_subscription(Imu, imu_topic(s), self._on, ANALYSIS_QOS)
@@ -172,7 +174,7 @@ def run_bare_level(
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     executor = make_executor(executor_kind, context, threads=4)
-    talker = Node("talker", context=context)
+    talker = Node("talker", context=context, namespace=NAMESPACE)
     pubs = [talker.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in sensors]
     counter = Counter(sensors, context=context)
     executor.add_node(talker)

@@ -91,11 +91,11 @@ _PUBLISHER = textwrap.dedent("""
     import sys, time
     import rclpy
     from rclpy.context import Context
-    from busdoor_ros.nodes.common import REPLAY_QOS, imu_topic, make_imu, frame_id
+    from busdoor_ros.nodes.common import NAMESPACE, REPLAY_QOS, imu_topic, make_imu, frame_id
     from sensor_msgs.msg import Imu
     rate, n = float(sys.argv[1]), int(sys.argv[2])
     ctx = Context(); rclpy.init(context=ctx)
-    node = rclpy.create_node("bench_publisher", context=ctx)
+    node = rclpy.create_node("bench_publisher", context=ctx, namespace=NAMESPACE)
     pub = node.create_publisher(Imu, imu_topic("portal"), REPLAY_QOS)
     deadline = time.monotonic() + 10
     while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
@@ -123,12 +123,12 @@ def bench_headroom(rates: list[float], seconds: float) -> None:
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import Imu
 
-    from busdoor_ros.nodes.common import ANALYSIS_QOS, imu_topic, make_executor
+    from busdoor_ros.nodes.common import ANALYSIS_QOS, NAMESPACE, imu_topic, make_executor
     from busdoor_ros.nodes.model_node import ModelNode
 
     class Bare(rclpy.node.Node):
         def __init__(self, **kw):
-            super().__init__("bare_subscriber", **kw)
+            super().__init__("bare_subscriber", namespace=NAMESPACE, **kw)
             self.published = 0
             self.create_subscription(Imu, imu_topic("portal"), self._count, ANALYSIS_QOS)
 

@@ -27,6 +27,7 @@ from sensor_msgs.msg import Imu  # noqa: E402
 from busdoor_ros.core.bags import bundled_sample  # noqa: E402
 from busdoor_ros.core.recording import read_csv, stamps_ns  # noqa: E402
 from busdoor_ros.nodes.common import (  # noqa: E402
+    NAMESPACE,
     REPLAY_QOS,
     frame_id,
     imu_topic,
@@ -38,7 +39,7 @@ from busdoor_ros.nodes.replay_node import ReplayNode  # noqa: E402
 
 class Counter(Node):
     def __init__(self, sensors, **kwargs) -> None:
-        super().__init__("counter", start_parameter_services=False, **kwargs)
+        super().__init__("counter", start_parameter_services=False, namespace=NAMESPACE, **kwargs)
         self.n = 0
         for s in sensors:
             self.create_subscription(Imu, imu_topic(s), self._take, 10)  # default QoS
@@ -62,7 +63,8 @@ def close(context, executor, nodes) -> None:
 
 def run_bare(rec) -> tuple[int, float]:
     context, executor = graph()
-    talker = Node("bare_talker", context=context, start_parameter_services=False)
+    talker = Node("bare_talker", context=context, start_parameter_services=False,
+                  namespace=NAMESPACE)
     counter = Counter(rec.sensors, context=context)
     for node in (talker, counter):
         executor.add_node(node)
