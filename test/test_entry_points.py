@@ -19,12 +19,6 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
-def _first_line(proc, timeout_s: float) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    assert ready, f"no output within {timeout_s:g} s"
-    return proc.stdout.readline()
-
-
 @pytest.mark.parametrize(("node", "sig"), [("analyzer_node", "SIGINT"),
                                            ("gap_node", "SIGTERM")])  # fmt: skip
 def test_node_idles_and_stops_on_a_signal(node, sig):
@@ -33,9 +27,14 @@ def test_node_idles_and_stops_on_a_signal(node, sig):
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)  # fmt: skip
     try:
-        started = _first_line(proc, timeout_s=60.0)  # its first log line: it is up (or died)
-        assert proc.poll() is None and "[INFO]" in started, started + proc.stdout.read()
-        time.sleep(0.5)  # into its spin loop
+        # the node logs once it is up (rclpy's signal handlers are in place from then on);
+        # imports alone took 8 s on the loaded 2-core machine, so no fixed sleep
+        deadline, seen = time.monotonic() + 60.0, ""
+        while time.monotonic() < deadline and f"{node}]" not in seen:
+            assert proc.poll() is None, proc.stdout.read()
+            if select.select([proc.stdout], [], [], 0.5)[0]:
+                seen = proc.stdout.readline()
+        assert f"{node}]" in seen, "the node did not start within 60 s"
         cpu_before = _cpu_s(proc.pid)
         time.sleep(2.0)
         idle_share = (_cpu_s(proc.pid) - cpu_before) / 2.0

@@ -237,3 +237,12 @@ def test_a_diagnosis_crosses_to_another_process(cases):
         back = pickle.loads(pickle.dumps(diag))
         assert (back.verdict, back.effects, back.gap_after) == (
             diag.verdict, diag.effects, diag.gap_after)  # fmt: skip
+
+
+@pytest.mark.parametrize(("changes", "reason"), [
+    ({"n_blocks": 5}, "n_blocks must be even"), ({"n_blocks": 0}, "n_blocks must be even"),
+    ({"margin_rel": 1.0}, "margin_rel"), ({"candidates": ("gremlins",)}, "unknown candidate"),
+])
+def test_settings_refuse_bad_values_when_made(changes, reason):
+    with pytest.raises(ParameterError, match=reason):
+        Settings(**changes)

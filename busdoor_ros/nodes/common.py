@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -201,6 +202,32 @@ def _events_executor(context):
         sys.stderr = captured
 
 
+def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
+               slice_s: float = 0.1) -> bool:
+    """Spin `executor` until stop() is true (returns True), timeout_s passes or its context
+    shuts down (a signal through rclpy's handlers, or Ctrl-C): False. Every loop of the suite
+    (run, Graph.spin, the demo, the test fixture) spins here.
+
+    spin_once in slices, not spin(): the events executor's spin() ignores SIGINT/SIGTERM and
+    busy-waits at 100 % CPU (rclpy 7.1.6), its spin_once(timeout) does neither. stop() is
+    checked between slices, so a slice is the longest it may lag.
+    """
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    context = executor.context
+    try:
+        while not stop():
+            if not context.ok():
+                return False
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return bool(stop())
+            executor.spin_once(timeout_sec=slice_s if remaining is None
+                               else min(slice_s, remaining))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return False
+    return True
+
+
 def run(node_class, args=None) -> None:
     """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly.
 
@@ -220,12 +247,7 @@ def run(node_class, args=None) -> None:
     executor = make_executor()
     try:
         executor.add_node(node)
-        # spin_once in a loop, not spin(): the events executor's spin() ignores SIGINT/SIGTERM
-        # and busy-waits at 100 % CPU (rclpy 7.1.6), its spin_once(timeout) does neither
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until(executor)  # until a signal or the node shuts the context down
     except Exception:
         if node.context.ok():
             raise  # a real failure; a publish on a context a signal shut down is none

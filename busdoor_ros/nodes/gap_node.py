@@ -47,7 +47,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 
 from busdoor_ros.core.align import align_streams
-from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
@@ -115,9 +115,8 @@ class GapNode(Node):
                              HARDWARE_ID)
         self.create_timer(0.2, self._tick)
         self.get_logger().info(
-            f"diagnosing {', '.join(self.sensors)} on {self.get_parameter('window_s').value:g} s "
-            f"windows every {self.get_parameter('update_period_s').value:g} s"
-        )
+            f"diagnosing {', '.join(self.sensors)} every {self._params()['update_period_s']:g} s "
+            f"over {self._params()['window_s']:g} s windows")
 
     # -- parameters
     def _params(self) -> dict:
@@ -128,8 +127,10 @@ class GapNode(Node):
     def _check(p: dict) -> str | None:
         if p["min_window_s"] > p["window_s"]:
             return f"min_window_s ({p['min_window_s']}) must not exceed window_s ({p['window_s']})"
-        if p["n_blocks"] % 2:
-            return f"n_blocks must be even, got {p['n_blocks']}"
+        try:  # the rest is core's check (Settings.__post_init__)
+            Settings(n_blocks=int(p["n_blocks"]), margin_rel=float(p["margin_rel"]))
+        except ParameterError as exc:
+            return str(exc)
         return None
 
     def _on_set_parameters(self, params) -> SetParametersResult:

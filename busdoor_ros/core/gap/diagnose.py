@@ -58,7 +58,12 @@ class Settings:
     n_boot: int = 8
     discovery: bool = True
 
+    def __post_init__(self) -> None:
+        self.validate()  # a Settings that exists is a valid one (the node's checks are these)
+
     def validate(self) -> None:
+        if self.n_blocks < 2 or self.n_blocks % 2:
+            raise ParameterError(f"n_blocks must be even and >= 2, got {self.n_blocks}")
         if not 0.0 <= self.margin_rel < 1.0:
             raise ParameterError(f"margin_rel must be in [0, 1), got {self.margin_rel}")
         bad = [c for c in self.candidates if c not in NAMED]
