@@ -9,7 +9,7 @@ import pytest
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
 from busdoor_ros.core.gap.split import split_blocks
-from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import EFFECT_RANGES, Effect, Scenario, simulate
 
 DURATION_S = 30.0
@@ -39,7 +39,12 @@ def test_effect_found_and_gap_shrinks(cases, name):
     sim, diag, _ = cases[name]
     assert diag.effect == name, [(c.name, round(c.gap, 5), c.significant) for c in diag.ranking]
     if name == "none":
-        assert diag.gap_after == diag.gap_before
+        # A linear door: no effect may lower the held-out gap by the margin in enough blocks,
+        # and what is left is sensor noise (white, noise_g on every axis) over the door energy.
+        assert not any(c.significant for c in diag.ranking if c.name != "none")
+        door_var = min(np.var(sim.recording.axis_ms2(d)) for d in sim.truth.f0_hz)
+        noise_var = (Scenario().noise_g * G_MS2) ** 2
+        assert diag.gap_before < 20 * noise_var / door_var  # door + portal noise through |H|
     else:
         assert diag.gap_after < 0.5 * diag.gap_before
 

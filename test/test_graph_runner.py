@@ -4,6 +4,7 @@ executor loses no message at any subscriber and finds the simulator's eigenfrequ
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -63,8 +64,13 @@ recorder_node:
             "model": lambda: (model.published, n_rows),
             "gap": lambda: (sum(gap.received.values()), everything),
         }
-        graph.spin(stop=lambda: replay.done and all(a >= b for a, b in
-                                                    (f() for f in taken.values())))  # fmt: skip
+        deadline = time.monotonic() + 180.0  # a regression fails here instead of hanging CI
+
+        def finished() -> bool:
+            return replay.done and all(a >= b for a, b in (f() for f in taken.values()))
+
+        graph.spin(stop=lambda: finished() or time.monotonic() > deadline)
+        assert finished(), {name: f() for name, f in taken.items()}
         assert replay.error is None and sum(replay.counts.values()) == everything
         assert {name: f()[0] for name, f in taken.items()} == {
             name: f()[1] for name, f in taken.items()

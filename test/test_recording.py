@@ -104,8 +104,23 @@ def test_ms2_to_g_inverts_the_forward_conversion_bit_for_bit():
     np.testing.assert_array_equal(g_to_ms2(ms2_to_g(values_ms2)), values_ms2)
 
 
-def test_standard_gravity():
-    assert G_MS2 == 9.80665  # m/s^2 per g (CGPM 1901), the thesis' conversion
+def test_every_path_converts_g_with_standard_gravity(tmp_path):
+    """1 g = 9.80665 m/s^2 (CGPM 1901) wherever a g value becomes m/s^2: Recording, CSV read,
+    the serial line parser and a bag written from g; a path using 9.81 fails here."""
+    from busdoor_ros.core.bags import read_bag, write_bag
+    from busdoor_ros.core.serial_lines import LineParser
+
+    values_g = np.array([[0.5, -1.0, 1.0]] * 4)
+    standard = values_g * 9.80665
+    rec = Recording(np.arange(4) / 256.0, {"left": values_g}, "g")
+    np.testing.assert_array_equal(rec.accel_ms2("left"), standard)
+    np.testing.assert_array_equal(rec.in_units("m/s^2").accel["left"], standard)
+    write_csv(rec, tmp_path / "g.csv")
+    np.testing.assert_array_equal(read_csv(tmp_path / "g.csv").accel_ms2("left"), standard)
+    sample = LineParser(("left",), "s", "g").parse(b"0.0,0.5,-1.0,1.0")
+    np.testing.assert_array_equal(sample.accel_ms2[0], standard[0])
+    write_bag(rec, tmp_path / "bag")
+    np.testing.assert_array_equal(read_bag(tmp_path / "bag").accel["left"], standard)
 
 
 def test_stamps_round_trip_exactly_for_nanosecond_times():

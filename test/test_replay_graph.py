@@ -132,7 +132,9 @@ def test_use_sim_time_paces_on_clock(ros_graph, bundled_sample):
     tick(0)
     ros_graph.spin_for(0.5)  # sim time stands still: at most the first row may go out
     assert len(listener.got["portal"]) <= 1
+    deadline = time.monotonic() + 60.0  # a stalled replay fails the test, it does not hang CI
     while not node.done:
+        assert time.monotonic() < deadline, "replay never finished on sim time"
         tick(10_000_000)  # 10 ms of sim time per turn
         ros_graph.spin_for(0.002)
     assert ros_graph.spin_until(lambda: len(listener.got["portal"]) == 128, timeout_s=5)

@@ -392,15 +392,17 @@ def test_each_effect_at_the_weak_end_of_its_range_is_noticeable():
 
 
 def test_effect_vocabulary_and_validation():
-    assert EFFECT_NAMES == (
-        "none",
-        "coupled_leaf",
-        "cubic_stiffness",
-        "coulomb_friction",
-        "impacts",
-        "stiffness_drift",
-        "tonal_force",
-    )
+    # One declaration, read everywhere: the diagnosis, the CLI and the docs use the same names.
+    from busdoor_ros.cli import build_parser
+    from busdoor_ros.core.gap import EFFECTS
+
+    assert EFFECT_NAMES[0] == "none" and len(set(EFFECT_NAMES)) == len(EFFECT_NAMES)
+    assert tuple(EFFECTS) == tuple(EFFECT_NAMES)
+    sim_parser = build_parser()._subparsers._group_actions[0].choices["simulate"]
+    (effect_option,) = [a for a in sim_parser._actions if a.dest == "effect"]
+    assert tuple(effect_option.choices) == tuple(EFFECT_NAMES)
+    docs = (Path(__file__).parents[1] / "docs" / "sim.md").read_text()
+    assert all(f"| {name} |" in docs for name in EFFECT_NAMES[1:])  # the effect table
     assert set(EFFECT_RANGES) == set(EFFECT_NAMES)
     with pytest.raises(ParameterError, match="unknown"):
         Effect("friction", {})
