@@ -67,6 +67,8 @@ def test_no_time_field_and_other_separators():
         (b"1000,0.1,0.2,0.3*7F", GARBLED),  # checksum mismatch
         (b"1000,0.1,0.2,0.3*ZZ", GARBLED),
         (b"1000,0.1,0.2", FIELD_COUNT),
+        (b",", FIELD_COUNT),  # found by test_fuzz: an IndexError in the parser before
+        (b" ; ,", FIELD_COUNT),
         (b"1000,0.1,0.2,0.3,0.4", FIELD_COUNT),
         (b"1000,0.1,16.5,0.3", OUT_OF_RANGE),
         (b"1000,0.1,nan,0.3", OUT_OF_RANGE),

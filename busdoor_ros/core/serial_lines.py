@@ -134,6 +134,8 @@ class LineParser:
             if fault:
                 return fault
         cells = [c for c in _SPLIT.split(line) if c]
+        if not cells:  # separators only (',', ' ; ')
+            return Fault(FIELD_COUNT, f"0 fields, expected {self.n_fields} in {line[:60]!r}")
         if cells[0][0].isalpha() and not any(map(_is_float, cells)):
             return None  # a header row such as 'time [s],portal_x [g],...'
         if all(map(_is_float, cells)):
