@@ -10,6 +10,7 @@ not in the input; stamps strictly increasing, never ahead of their arrival.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from pathlib import Path
@@ -26,10 +27,8 @@ def numbers_in(text: str) -> set[float]:
     """Every float() a token of `text` could mean (the reader may drop quotes, BOM, spaces)."""
     out = set()
     for token in _TOKEN.findall(text.replace("\ufeff", "")):
-        try:
+        with contextlib.suppress(ValueError):
             out.add(float(token))
-        except ValueError:
-            pass
     return out
 
 

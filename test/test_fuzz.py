@@ -7,11 +7,10 @@ from __future__ import annotations
 import os
 
 import pytest
+from conftest import REPO
 from fuzz_targets import check_bag, check_csv, check_line, check_splitter, check_stamper
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from conftest import REPO
 
 settings.register_profile(
     "ci", max_examples=int(os.environ.get("BUSDOOR_FUZZ_EXAMPLES", "150")), deadline=2000,
