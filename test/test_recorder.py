@@ -406,3 +406,61 @@ def test_disk_full_at_start_does_not_refuse_to_start(tmp_path, serializers, monk
     quota.limit = 10**9
     BagRecorder(tmp_path).release()
     assert len(_read_all(tmp_path)) > 0
+
+
+def test_graph_killed_with_sigkill_then_started_twice_keeps_every_split(tmp_path):
+    """The service after a power cut: kill -9 of `graph`, two more starts with the same
+    replayed stamps (`stamps: keep`, the split names collide): every start exits 0 and every
+    split, salvaged or not, reads back."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from busdoor_ros.core.recorder import LOCK_FILE
+
+    n = int(4 * FS_HZ)
+    rng = np.random.default_rng(9)
+    rec = Recording(np.arange(n) / FS_HZ + 1000.0,
+                    {s: np.round(rng.normal(0, 0.2, (n, 3)), 6) for s in SENSORS}, "g")  # fmt: skip
+    write_csv(rec, tmp_path / "in.csv")
+    bags = tmp_path / "bags"
+    config = tmp_path / "graph.yaml"
+    config.write_text(f"""
+busdoor_graph:
+  ros__parameters: {{source: replay, nodes: [recorder_node], exit_when_done: true}}
+replay_node:
+  ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 2.0, stamps: keep}}
+recorder_node:
+  ros__parameters: {{directory: "{bags}", split_duration_s: 0.5, reliable: true}}
+""")
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    command = [sys.executable, "-m", "busdoor_ros.graph", "--config", str(config)]
+    codes = []
+    for start in range(3):
+        proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        try:
+            if start == 0:
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline and len(_closed(bags) if bags.exists()
+                                                          else []) < 2:  # fmt: skip
+                    time.sleep(0.05)
+                time.sleep(0.1)  # splits closed, one open
+                proc.send_signal(signal.SIGKILL)
+                proc.wait(timeout=10)
+                assert list((bags / PARTIAL_DIR).iterdir())  # the open split a crash leaves
+            else:
+                out, _ = proc.communicate(timeout=60)
+                codes.append(proc.returncode)
+                assert proc.returncode == 0, out[-3000:]
+        finally:
+            proc.kill()
+    assert codes == [0, 0]
+    splits = _closed(bags)
+    indices = [int(p.name.split("_")[1]) for p in splits]
+    assert len(indices) == len(set(indices))
+    per_run = 3 * n
+    total = sum(read_recording(p).n_samples for p in splits) * 3
+    assert 2 * per_run < total <= 3 * per_run  # both clean runs whole, plus what run 1 kept
+    assert (bags / LOCK_FILE).exists() and not list((bags / PARTIAL_DIR).iterdir())

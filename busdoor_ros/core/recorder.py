@@ -116,6 +116,7 @@ class BagRecorder:
         self._split_bytes = 0
         self._split_messages = 0
         self._synced_messages = 0  # of the open split, in chunks that reached the disk
+        self._synced_bytes = 0  # mcap file size up to the last synced chunk
         self._chunks_synced = 0
         self._retry_after_ns: int | None = None
         self._next_index = 1 + max((i for _, i in self._all_names()), default=0)
@@ -203,6 +204,10 @@ class BagRecorder:
             storage = getattr(writer, "storage", None)
             with contextlib.suppress(Exception):
                 storage.bio.close()
+            # Keep exactly the synced chunks (what was not counted lost) for a later salvage:
+            # a close() that failed half-way may have written more, which would count twice.
+            with contextlib.suppress(Exception):
+                os.truncate(storage.path, self._synced_bytes)
         self.stats.lost_messages += lost
         self.stats.current = ""
         if self.max_splits is not None or self.max_total_mb is not None:
@@ -236,7 +241,7 @@ class BagRecorder:
         writer.open()
         self._writer, self._conns = writer, {}
         self._split_start_ns, self._split_bytes, self._chunks_synced = stamp_ns, 0, 0
-        self._split_messages = self._synced_messages = 0
+        self._split_messages = self._synced_messages = self._synced_bytes = 0
         self.stats.current = name
 
     def _sync_new_chunks(self) -> None:
@@ -249,12 +254,14 @@ class BagRecorder:
         storage.bio.flush()
         pending = sum(len(v) for v in storage.chunk.msgs.values())
         self._synced_messages = self._split_messages - pending
+        self._synced_bytes = storage.bio.tell()
         if self.fsync:
             os.fsync(storage.bio.fileno())
 
     def _close_split(self) -> None:
-        writer, self._writer = self._writer, None
-        writer.close()
+        writer = self._writer
+        writer.close()  # on disk full the writer stays set: _disk_full counts its messages
+        self._writer = None
         self._finish(writer.path)
 
     def _finish(self, partial: Path, name: str | None = None) -> None:
