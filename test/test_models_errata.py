@@ -11,6 +11,7 @@ import scipy.linalg
 import scipy.signal
 from models_reference import APP_A, APP_D, RTOL, numerical, rel_err
 
+from busdoor_ros.core.dsp import parabolic_peak
 from busdoor_ros.core.models import build, modal_properties, modal_response, sdof_response
 from busdoor_ros.core.models.closed_forms import Forcing
 
@@ -75,6 +76,9 @@ def test_app_a_lfilter_on_the_spectrum_shifts_the_peak():
     assert abs(true_peak - f0) < fs / n
     shift_hz = xf[np.argmax(filtered)] - true_peak
     assert shift_hz > 5 * fs / n  # several bins (~0.17 Hz here): the filter delay along f
+    # ours: no filter along frequency, a sub-bin peak of the unfiltered spectrum
+    ours_hz = parabolic_peak(xf, P1, int(np.argmax(P1)))
+    assert abs(ours_hz - f0) < 0.25 * fs / n  # parabolic bias on a rectangular window
 
 
 def test_eq_6_77_sign_of_the_alpha3_term():
@@ -96,6 +100,8 @@ def test_eq_6_77_sign_of_the_alpha3_term():
     )
     assert rel_err(eq_6_77, x[:, 0]) > WRONG
     assert rel_err(eq_6_78, x[:, 0]) < RTOL
+    ours = sdof_response(t, m, k, 0.0, u0, v0, Forcing("periodic", F, w))
+    assert rel_err(ours.u, x[:, 0]) < RTOL
 
 
 def test_eq_6_119_drops_the_steady_state():
@@ -113,6 +119,8 @@ def test_eq_6_119_drops_the_steady_state():
     assert rel_err(transient, x[:, 0]) > WRONG
     whole = transient + p * np.cos(w * t) + F * c * w / q * np.sin(w * t)  # 4.48
     assert rel_err(whole, x[:, 0]) < RTOL
+    ours = sdof_response(t, m, k, c, u0, v0, Forcing("periodic", F, w))
+    assert rel_err(ours.u, x[:, 0]) < RTOL
 
 
 E1 = {"m1": 40.0, "m2": 40.0, "k1": 10000.0, "k2": 20000.0, "k3": 10000.0}
@@ -130,6 +138,9 @@ def test_eq_7_12_coefficient_of_omega_squared():
     ours = np.sort(np.roots([m1 * m2, -(m1 * (k2 + k3) + m2 * (k1 + k2)), const]).real)
     assert rel_err(thesis, exact) > WRONG
     assert rel_err(ours, exact) < 1e-12
+    model = build("2dof", {**E1, "c1": 0.0, "c2": 0.0, "c3": 0.0})
+    product = np.sort((2 * np.pi * modal_properties(model).f0_hz) ** 2)
+    assert rel_err(product, exact) < 1e-12
 
 
 def test_eq_7_14_square_root_placement():
@@ -177,6 +188,7 @@ def test_ch7_initial_velocity_divided_per_coordinate():
     right = u((P.T @ Mh @ v0) / w, c_cos)
     assert rel_err(text, x) > WRONG
     assert rel_err(right, x) < RTOL
+    assert rel_err(modal_response(model, t, u0, v0).u, x) < RTOL
 
 
 def test_app_e2_g1_code_divides_by_w0_not_wd():
@@ -198,6 +210,7 @@ def test_app_e2_g1_code_divides_by_w0_not_wd():
 
     assert rel_err(u(w0), x) > 1e-5  # small because zeta is small, but far above the solver
     assert rel_err(u(wd), x) < RTOL
+    assert rel_err(modal_response(model, t, u0, v0).u, x) < RTOL
 
 
 F_DAMPED = {
@@ -233,6 +246,7 @@ def test_eq_8_42_decay_without_zeta_and_argument_without_t():
     code = np.exp(-wx * zx * t) * (a1 * np.cos(wdx * t) + a2 * np.sin(wdx * t))
     assert rel_err(text, x[:, 0]) > WRONG
     assert rel_err(code, x[:, 0]) < RTOL
+    assert rel_err(sdof_response(t, m, kx, cx, u0, v0).u, x[:, 0]) < RTOL
 
 
 def test_eq_8_3_misplaced_parenthesis_in_the_denominator():
@@ -255,6 +269,8 @@ def test_eq_8_3_misplaced_parenthesis_in_the_denominator():
     t, x, _ = numerical(m, cy, ky, u0, v0, t_end=10.0, force=lambda s: [F * math.cos(w * s)])
     assert rel_err(uy(m * w**2 - ky**2 + cy**2 * w**2), x[:, 0]) > WRONG
     assert rel_err(uy((m * w**2 - ky) ** 2 + cy**2 * w**2), x[:, 0]) < RTOL
+    ours = sdof_response(t, m, ky, cy, u0, v0, Forcing("periodic", F, w))
+    assert rel_err(ours.u, x[:, 0]) < RTOL
 
 
 def test_app_f3_f4_code_multiplies_by_u0y_again():
@@ -274,6 +290,8 @@ def test_app_f3_f4_code_multiplies_by_u0y_again():
         text = uy((0.0 + wy * zy * c3) / wdy)  # 8.45's alpha4
         assert rel_err(text, x[:, 0]) < RTOL
         assert (rel_err(code, x[:, 0]) < RTOL) == hidden
+        ours = sdof_response(t, m, ky, cy, u0y, 0.0, Forcing("constant", F))
+        assert rel_err(ours.u, x[:, 0]) < RTOL
 
 
 def test_app_f1_code_stiffness_matrix_typo():
