@@ -27,9 +27,7 @@ def main(argv: list[str]) -> int:
     started = time.monotonic()
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--durations=0",
            str(REPO / "test" / "test_fuzz.py"), *extra]  # fmt: skip
-    proc = subprocess.run(cmd, env=env, cwd=REPO, text=True, capture_output=True)
-    print(proc.stdout[-20000:])
-    print(proc.stderr[-5000:], file=sys.stderr)
+    proc = subprocess.run(cmd, env=env, cwd=REPO)  # streamed: a killed campaign still shows
     print(f"fuzz campaign: {examples} examples per target, {time.monotonic() - started:.0f} s, "
           f"exit {proc.returncode}")
     return proc.returncode
