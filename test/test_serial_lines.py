@@ -239,3 +239,16 @@ def test_mapper_jumps_only_on_large_errors():
     ns += [mapper.stamp_ns(k * 0.01, 10**12 + 5 * 10**9 + k * 10_000_000) for k in range(200, 400)]
     assert np.all(np.diff(ns) > 0)
     assert ns[-1] - (10**12 + 5 * 10**9 + 399 * 10_000_000) == pytest.approx(0, abs=1e6)
+
+
+def test_a_device_clock_racing_ahead_never_stamps_into_the_future():
+    """Found by bench/fuzz_campaign.py: device time stepping 0.51 s a line (each step under
+    jump_s) while lines arrive every 10 ms pushed stamps ever further past their arrival."""
+    stamper = Stamper(100.0)
+    arrival = [10**12 + k * 10_000_000 for k in range(200)]
+    device = [k / 100 if k < 80 else 0.8 + 0.51 * (k - 79) for k in range(200)]
+    stamps = [stamper.stamp(d, a) for d, a in zip(device, arrival, strict=True)]
+    good = [(s, a) for s, a in zip(stamps, arrival, strict=True) if isinstance(s, int)]
+    assert all(s - a <= stamper.jump_s * 1e9 for s, a in good)
+    assert np.all(np.diff([s for s, _ in good]) > 0)
+    assert stamper.clock_steps > 0  # counted, on /diagnostics as device_clock_steps

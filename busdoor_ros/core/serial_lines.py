@@ -238,6 +238,13 @@ class ClockMapper:
         self._last_ns = mapped_ns
         return mapped_ns
 
+    def predict_ns(self, device_s: float) -> int | None:
+        """The stamp device_s would get now (no state change); None before the first sample."""
+        if self._line is None:
+            return None
+        anchor_dev, anchor_off, slope = self._line
+        return round((device_s + anchor_off + slope * (device_s - anchor_dev)) * 1e9)
+
     def _observe(self, device_s: float, offset_s: float) -> None:
         if self._block_start is None:
             self._block_start = device_s
@@ -300,7 +307,9 @@ class Stamper:
     from the last good line. A new time line is believed only when confirm_lines lines in a row
     agree with each other and not with the stream: then it is a device reboot (time went back)
     or a device clock step (forward), the mapper is reset and the stream goes on from there
-    (the confirm_lines - 1 lines before were counted as faults). A device time beyond
+    (the confirm_lines - 1 lines before were counted as faults). A line whose stamp would lie
+    more than jump_s after its own arrival (a device clock racing ahead) does not continue the
+    stream either. A device time beyond
     max_device_s (or not finite) is OUT_OF_RANGE: it cannot be mapped to ns.
     Arrival mode: line k has device time k / rate_hz, every line counting
     (faulty ones too, they took their slot); a pause in arrivals longer than gap_s (lines lost
@@ -348,7 +357,9 @@ class Stamper:
         if last is None:
             return self._accept(device_s, arrival_ns)
         unwrapped = device_s + self._wrap_offset_s
-        if self._continues(last, self._last_device_arrival_ns, unwrapped, arrival_ns):
+        if self._continues(last, self._last_device_arrival_ns, unwrapped, arrival_ns) and (
+            self._not_ahead(unwrapped, arrival_ns)
+        ):
             return self._accept(unwrapped, arrival_ns)
         if self.wrap_s and self._continues(
             last, self._last_device_arrival_ns, unwrapped + self.wrap_s, arrival_ns
@@ -379,6 +390,12 @@ class Stamper:
         if step_s <= 0:
             return False
         return step_s <= self.jump_s or abs(step_s - (arrival_ns - last_ns) * 1e-9) <= self.jump_s
+
+    def _not_ahead(self, device_s: float, arrival_ns: int) -> bool:
+        """A sample is taken before it arrives: a stamp more than jump_s after its arrival
+        means the device clock races ahead of the host (found by the fuzz campaign)."""
+        predicted = self.mapper.predict_ns(device_s)
+        return predicted is None or predicted - arrival_ns <= self.jump_s * 1e9
 
     def _accept(self, device_s: float, arrival_ns: int) -> int:
         self._last_device_s, self._last_device_arrival_ns = device_s, arrival_ns
