@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import faulthandler
+import signal
 import struct
 import sys
 
@@ -123,14 +124,31 @@ def run(node_class, args=None) -> None:
 
     A node that ends on a failure it recorded in `node.error` exits with status 1.
     """
-    rclpy.init(args=args)
+    # SIGINT/SIGTERM: during start-up (which can take seconds on a loaded PC) they interrupt
+    # construction, a clean exit; once spinning rclpy's handler shuts the context down and the
+    # loop ends. Python's own handler must then not raise KeyboardInterrupt inside a callback
+    # as well (the events executor logs that as FATAL): ours, which rclpy chains to, does not.
+    spinning = []
+
+    def on_signal(signum, frame) -> None:
+        if not spinning:
+            raise KeyboardInterrupt
+        rclpy.try_shutdown()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
+        rclpy.init(args=args)
         node = node_class()
+    except KeyboardInterrupt:
+        rclpy.try_shutdown()
+        return
     except Exception:
         if rclpy.ok():
             raise
         return  # a signal during start-up: the context is gone, nothing to clean up
     executor = make_executor()
+    spinning.append(True)
     try:
         executor.add_node(node)
         # spin_once in a loop, not spin(): the events executor's spin() ignores SIGINT/SIGTERM

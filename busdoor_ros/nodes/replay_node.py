@@ -282,7 +282,12 @@ class ReplayNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             accel = msg.linear_acceleration
             accel.x, accel.y, accel.z = self._rows[s][i]
-            pub.publish(msg)
+            try:
+                pub.publish(msg)
+            except Exception:
+                if self.context.ok():
+                    raise
+                return  # the signal landed between the check above and this publish
             self.counts[pub.topic_name] += 1
         self._row += 1
         if self._row < len(self._stamps_ns):

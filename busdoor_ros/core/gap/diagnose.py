@@ -148,6 +148,8 @@ class Diagnosis:
 def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
     """Drop dead, stuck or spiking door sensors (named); refuse when the portal or every door
     is bad: a diagnosis of a dead sensor would be a perfect fit of nothing."""
+    if PORTAL not in rec.sensors or rec.n_samples < 2 or rec.n_samples < int(15 * rec.fs_hz):
+        return rec, {}  # prepare() refuses these with its own message
     problems = sensor_problems(rec)
     where = rec.source or "recording"
     if PORTAL in problems:
