@@ -183,8 +183,7 @@ def test_no_output_may_be_an_input(bundled_sample, tmp_path, capsys):
     cases = [
         ["analyze", str(csv), "--json", str(csv)],
         ["gap", "diagnose", str(csv), "--json", str(csv)],
-        ["gap", "diagnose", str(csv), "--json", str(tmp_path / "g.json"),
-         "--report", str(tmp_path)],
+        ["gap", "diagnose", str(bag), "--json", str(tmp_path / "g.json"), "--report", str(bag)],
         ["bag2csv", str(mcap), str(mcap)],
         ["bag2csv", str(bag), str(bag / "metadata.yaml")],
         ["csv2bag", str(csv), str(csv)],

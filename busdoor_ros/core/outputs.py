@@ -57,7 +57,7 @@ def _same_or_inside(a: Path, b: Path) -> bool:
 
 
 def check_outputs(inputs: dict[str, str], outputs: dict[str, str]) -> None:
-    """Refuse an output that is (or is inside, or contains) an input, and an output whose
+    """Refuse an output that is (or is inside) an input, and an output whose
     folder does not exist. Keys name the option (for the message), '-' is stdout."""
     for out_name, out_value in outputs.items():
         if out_value in (None, "", "-"):
@@ -70,7 +70,9 @@ def check_outputs(inputs: dict[str, str], outputs: dict[str, str]) -> None:
             if in_value in (None, "", "-"):
                 continue
             src = Path(in_value)
-            if _same_or_inside(out, src) or _same_or_inside(src, out):
+            # the same file or folder, or a file inside an input folder (a bag); an output
+            # folder that merely holds an input (`--report .`) writes its own names only
+            if _same_or_inside(out, src):
                 raise ParameterError(
                     f"{out_name} {out_value}: is the input {in_name} {in_value}; "
                     "refusing to overwrite an input, choose another output path"
