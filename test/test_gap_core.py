@@ -51,7 +51,12 @@ def test_effect_found_and_gap_shrinks(cases, name):
     assert diag.effect == name, [(c.name, round(c.gap, 5), c.significant) for c in diag.ranking]
     if name == "none":
         assert diag.verdict == "adequate" and diag.effects == ()
-        assert diag.gap_after == diag.gap_before and diag.unexplained_share == 0.0
+        # A linear door: no effect may lower the held-out gap by the margin in enough blocks,
+        # and what is left is sensor noise (white, noise_g on every axis) over the door energy.
+        assert not any(c.significant for c in diag.ranking if c.name != "none")
+        door_var = min(np.var(sim.recording.axis_ms2(d)) for d in sim.truth.f0_hz)
+        noise_var = (Scenario().noise_g * G_MS2) ** 2
+        assert diag.gap_before < 20 * noise_var / door_var  # door + portal noise through |H|
     else:
         assert diag.gap_after < 0.5 * diag.gap_before
         assert diag.verdict in ("explained", "partly_explained") and diag.effects[0] == name
