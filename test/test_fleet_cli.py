@@ -106,3 +106,24 @@ def test_a_killed_run_keeps_its_rows_and_the_rerun_does_the_rest(fleet):
     assert already >= seen and analysed + failed + already == 17
     with FleetStore(db, read_only=True) as store:
         assert len(store.analysed()) == 16 and len(store.failed()) == 1
+
+
+def test_a_given_scheduler_runs_the_same_tasks_and_gap_fills_its_columns(tmp_path):
+    from distributed import LocalCluster
+
+    root = tmp_path / "fleet"
+    assert main(["simulate", "fleet", str(root), "--buses", "1", "--days", "4", "--per-day", "1",
+                 "--wear", "0", "--seed", "1", "--duration", "30", "--jobs", "1"]) == 0
+    one = sorted(root.glob("*/*.csv"))
+    for extra in one[1:]:  # one recording is enough to prove the wiring
+        extra.unlink()
+    db = tmp_path / "gap.duckdb"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        assert main(["fleet", "analyze", str(root), "--db", str(db), "--quiet", "--gap",
+                     "--scheduler", cluster.scheduler_address]) == 0
+    with FleetStore(db, read_only=True) as store:
+        rows = store.door_rows()
+    assert [r["door"] for r in rows] == ["left", "right"]
+    for r in rows:
+        assert r["gap_effect"] is not None and r["gap_before"] >= r["gap_after"] >= 0

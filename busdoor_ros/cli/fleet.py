@@ -71,7 +71,8 @@ def run_analyze(args) -> int:
     print(_table(summary))
     print(f"{summary.total} recordings under {root} ({len(skipped)} other paths skipped): "
           f"{summary.analysed} analysed, {len(summary.failed)} failed, {summary.already} already "
-          f"in the store; {summary.rate_per_s:.2f} recordings/s on {summary.workers} workers")
+          f"in the store; {summary.rate_per_s:.2f} recordings/s on {summary.workers} workers "
+          f"({summary.wall_s:.1f} s, {summary.startup_s:.1f} s of it starting the cluster)")
     print(f"{args.db}: {n_rec} recordings, {n_rows} door rows, {n_fail} failed recordings")
     return 1 if summary.failed else 0
 

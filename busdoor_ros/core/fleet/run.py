@@ -20,7 +20,8 @@ class RunSummary:
     analysed: int = 0
     failed: dict[str, str] = field(default_factory=dict)  # key -> reason, this run
     workers: int = 0
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # whole run, cluster start included
+    startup_s: float = 0.0  # until the cluster's workers were up
     per_bus: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
@@ -54,6 +55,7 @@ def run_fleet(
     if todo:
         with _client(scheduler, workers) as client:
             summary.workers = len(client.scheduler_info().get("workers", {}))
+            summary.startup_s = time.perf_counter() - t0
             _collect(client, todo, store, options, summary, progress)
     summary.wall_s = time.perf_counter() - t0
     return summary

@@ -56,7 +56,8 @@ class FleetStore:
         if read_only and not self.path.exists():
             raise StoreError(f"{self.path}: no fleet store here (run `busdoor fleet analyze`)")
         try:
-            self.con = duckdb.connect(str(self.path), read_only=read_only)
+            # one thread: the client only commits a few rows at a time, the cores are the workers'
+            self.con = duckdb.connect(str(self.path), read_only=read_only, config={"threads": 1})
             if not read_only:
                 self.con.execute(_SCHEMA)
         except duckdb.Error as exc:
