@@ -62,6 +62,9 @@ def run_fleet(
 
 
 def _collect(client, todo, store, options, summary, progress) -> None:
+    """Commit results as they arrive, all those finished since the last commit in one
+    transaction (group commit: a commit costs a WAL sync, 60-250 ms on a busy disk, which one
+    commit per recording turned into the bottleneck of the whole run)."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -70,29 +73,32 @@ def _collect(client, todo, store, options, summary, progress) -> None:
     bar = tqdm(total=len(todo), unit="rec", desc="fleet analyze", file=sys.stderr,
                disable=not progress, mininterval=0.5)
     try:
-        for future in as_completed(futures):
-            entry = entry_of[future.key]
-            try:
-                result: TaskResult = future.result()
-            except Exception as exc:  # the task itself died (worker killed, out of memory ...)
-                result = TaskResult(entry.key, entry.bus, str(entry.path),
-                                    error=f"{entry.path}: task failed: {type(exc).__name__}: {exc}")
-            _record(store, result, summary)
-            future.release()
-            bar.update(1)
+        for batch in as_completed(futures).batches():
+            results = [_result(f, entry_of[f.key]) for f in batch]
+            store.add_results(results)
+            for future, result in zip(batch, results, strict=True):
+                _count(result, summary)
+                future.release()
+            bar.update(len(batch))
             bar.set_postfix(failed=len(summary.failed), refresh=False)
     finally:
         bar.close()
 
 
-def _record(store: FleetStore, result: TaskResult, summary: RunSummary) -> None:
+def _result(future, entry: FleetEntry) -> TaskResult:
+    try:
+        return future.result()
+    except Exception as exc:  # the task itself died (worker killed, out of memory ...)
+        return TaskResult(entry.key, entry.bus, str(entry.path),
+                          error=f"{entry.path}: task failed: {type(exc).__name__}: {exc}")
+
+
+def _count(result: TaskResult, summary: RunSummary) -> None:
     bus = summary.per_bus[result.bus]
     if result.error is None:
-        store.add_rows(result.rows)
         summary.analysed += 1
         bus["new"] += 1
     else:
-        store.add_failure(result.key, result.bus, result.path, result.error)
         summary.failed[result.key] = result.error
         bus["failed"] += 1
 

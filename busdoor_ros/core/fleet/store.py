@@ -78,29 +78,43 @@ class FleetStore:
     def failed(self) -> dict[str, str]:
         return dict(self.con.execute("SELECT recording, reason FROM failures").fetchall())
 
-    def add_rows(self, rows: list[dict]) -> None:
-        """One recording's door rows, committed together (and its old failure, if any, gone)."""
+    def add_results(self, results) -> None:
+        """Rows and failures of finished recordings (fleet.tasks.TaskResult), committed in one
+        transaction: a recording is in the store with all its doors or not at all. One
+        multi-row INSERT per table (DuckDB runs executemany row by row: 20-40 ms a row)."""
+        import duckdb
+
         now = datetime.now(timezone.utc)
-        values = [tuple(r.get(n, now if n == "analyzed_utc" else None) for n in DOOR_NAMES)
-                  for r in rows]
-        marks = ", ".join("?" * len(DOOR_NAMES))
+        rows = [tuple(r.get(n, now if n == "analyzed_utc" else None) for n in DOOR_NAMES)
+                for res in results if res.error is None for r in res.rows]
+        done = [res.key for res in results if res.error is None]
+        failed = [(res.key, res.bus, res.path, res.error, now)
+                  for res in results if res.error is not None]
+        try:
+            self._commit(rows, done, failed, "INSERT")
+        except duckdb.ConstraintException:  # a row already there (never for pending keys)
+            self._commit(rows, done, failed, "INSERT OR REPLACE")
+
+    def _commit(self, rows, done, failed, verb: str) -> None:
+        one = "(" + ", ".join("?" * len(DOOR_NAMES)) + ")"
         self.con.execute("BEGIN")
         try:
-            self.con.executemany(
-                f"INSERT OR REPLACE INTO doors ({', '.join(DOOR_NAMES)}) VALUES ({marks})", values
-            )
-            for key in {r["recording"] for r in rows}:
-                self.con.execute("DELETE FROM failures WHERE recording = ?", [key])
+            if rows:
+                self.con.execute(
+                    f"{verb} INTO doors ({', '.join(DOOR_NAMES)}) VALUES "
+                    + ", ".join([one] * len(rows)), [v for r in rows for v in r],
+                )
+            if done:
+                self.con.execute("DELETE FROM failures WHERE recording IN ("
+                                 + ", ".join("?" * len(done)) + ")", done)
+            if failed:
+                self.con.execute("INSERT OR REPLACE INTO failures VALUES "
+                                 + ", ".join(["(?, ?, ?, ?, ?)"] * len(failed)),
+                                 [v for f in failed for v in f])
             self.con.execute("COMMIT")
         except Exception:
             self.con.execute("ROLLBACK")
             raise
-
-    def add_failure(self, recording: str, bus: str, path: str, reason: str) -> None:
-        self.con.execute(
-            "INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?, ?)",
-            [recording, bus, path, reason, datetime.now(timezone.utc)],
-        )
 
     def door_rows(self) -> list[dict]:
         """Every door row, ordered by bus, door and start time (dicts keyed by DOOR_NAMES)."""
