@@ -54,20 +54,22 @@ def score(doors: dict, alarms: list, first_day: date) -> dict:
 
 
 def line(label: str, s: dict) -> str:
-    return (f"{label:<44}{s['doors']:>6}{s['wearing']:>6}{s['recall']:>8.3f}{s['precision']:>8.3f}"
+    return (f"{label:<52}{s['doors']:>6}{s['wearing']:>6}{s['recall']:>8.3f}{s['precision']:>8.3f}"
             f"{100 * s['healthy_alarmed']:>9.2f}{s['delay_median_d']:>7.1f}{s['delay_p90_d']:>6.1f}"
             f"{s['delay_max_d']:>6}")
 
 
-HEAD = (f"{'fleet':<44}{'doors':>6}{'wear':>6}{'recall':>8}{'precis.':>8}{'healthy%':>9}"
+HEAD = (f"{'fleet':<52}{'doors':>6}{'wear':>6}{'recall':>8}{'precis.':>8}{'healthy%':>9}"
         f"{'delay':>7}{'p90':>6}{'max':>6}")
 
 
-def row_level(buses: int, seeds: int, f0_ci: float, zeta_ci: float, days=60, per_day=2) -> dict:
+def row_level(buses: int, seeds: int, f0_ci: float, zeta_ci: float, days=60, per_day=2,
+              wander_scale=1.0) -> dict:
     total: dict = {}
     alarms, doors = [], {}
     for seed in range(100, 100 + seeds):
-        plan = plan_fleet(buses, days, per_day, seed, wear=max(1, buses // 5))
+        plan = plan_fleet(buses, days, per_day, seed, wear=max(1, buses // 5),
+                          wander_scale=wander_scale)
         result = trend(synthetic_rows(plan, f0_ci, zeta_ci, seed=seed + 1000))
         for b, ds in plan.doors.items():
             for d, t in ds.items():
@@ -104,11 +106,13 @@ def main(buses_a=100, seeds_a=3, buses_b=10, days_b=20) -> None:
         e2e, f0_ci, zeta_ci = end_to_end(buses_b, days_b, Path(tmp))
     print(HEAD)
     print(line(f"B end to end: {buses_b} buses x {days_b} d x 1 x 30 s", e2e))
-    for f0, ze, what in ((f0_ci, zeta_ci, "intervals as measured in B"),
-                         (0.002, 0.02, "intervals 0.2 % / 2 %"),
-                         (0.005, 0.05, "intervals 0.5 % / 5 %")):
-        s = row_level(buses_a, seeds_a, f0, ze)
-        print(line(f"A {seeds_a} x {buses_a} buses x 60 d x 2, {what}", s))
+    for f0, ze, scale, what in ((f0_ci, zeta_ci, 1.0, "intervals as in B"),
+                                (0.002, 0.02, 1.0, "intervals 0.2 % / 2 %"),
+                                (0.005, 0.05, 1.0, "intervals 0.5 % / 5 %"),
+                                (f0_ci, zeta_ci, 1.5, "as in B, wander 1.5 x prior"),
+                                (f0_ci, zeta_ci, 2.0, "as in B, wander 2 x prior")):
+        s = row_level(buses_a, seeds_a, f0, ze, wander_scale=scale)
+        print(line(f"A {seeds_a}x{buses_a} buses x 60 d x 2, {what}", s))
     print(f"(measured 95 % half-widths in B: f0 {100 * f0_ci:.3f} %, zeta {100 * zeta_ci:.2f} %; "
           "daily wander sd 0.5 % of f0, 3 % of zeta; wear: f0 -3..-8 %, zeta +20..50 % by the "
           "last day; recall counts alarms on or after the wear start; delay in days)")

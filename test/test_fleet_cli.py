@@ -54,6 +54,13 @@ def test_analyze_stores_the_doors_and_a_failure_then_reruns_idempotently(fleet, 
         assert row["duration_s"] == pytest.approx(25.0, abs=0.01)
     assert main(["fleet", "analyze", str(root), "--db", str(db), "--quiet"]) == 0
     assert "0 analysed, 0 failed, 17 already in the store" in capsys.readouterr().out
+    # a fleet row is what `busdoor analyze FILE` says of that file (one core, one answer)
+    first = rows[0]
+    single = tmp / "single.json"
+    assert main(["analyze", str(root / first["recording"]), "--json", str(single)]) == 0
+    est = json.loads(single.read_text())["sensors"][first["door"]]
+    assert (first["f0_hz"], first["zeta"]) == (est["f0_hz"], est["zeta"])
+    assert [first["f0_lo_hz"], first["f0_hi_hz"]] == est["f0_hz_ci95"]
 
 
 def test_trend_alarms_the_worn_door_only_and_writes_the_report(fleet, tmp_path):

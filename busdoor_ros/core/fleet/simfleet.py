@@ -75,7 +75,9 @@ F0_WANDER_DAY, F0_WANDER_REC = 0.005, 0.001
 ZETA_WANDER_DAY, ZETA_WANDER_REC = 0.03, 0.005
 
 
-def plan_fleet(buses: int, days: int, per_day: int, seed: int, wear: int) -> FleetPlan:
+def plan_fleet(buses: int, days: int, per_day: int, seed: int, wear: int,
+               wander_scale: float = 1.0) -> FleetPlan:
+    """The truth of a fleet; wander_scale multiplies every wander sd (robustness studies)."""
     for name, value, least in (("buses", buses, 1), ("days", days, 4), ("per_day", per_day, 1)):
         if value < least:
             raise ParameterError(f"--{name.replace('_', '-')} must be >= {least}, got {value}")
@@ -97,8 +99,8 @@ def plan_fleet(buses: int, days: int, per_day: int, seed: int, wear: int) -> Fle
     day0 = datetime(FIRST_DAY.year, FIRST_DAY.month, FIRST_DAY.day, 6, tzinfo=timezone.utc)
     for bus in names:
         for day in range(days):
-            wander = {d: (rng.normal(0, F0_WANDER_DAY), rng.normal(0, ZETA_WANDER_DAY))
-                      for d in DOORS}
+            wander = {d: (rng.normal(0, F0_WANDER_DAY * wander_scale),
+                          rng.normal(0, ZETA_WANDER_DAY * wander_scale)) for d in DOORS}
             for r in range(per_day):
                 minutes = int(r * 14 * 60 / per_day + rng.integers(0, 30))
                 start = day0 + timedelta(days=day, minutes=minutes)
@@ -106,8 +108,10 @@ def plan_fleet(buses: int, days: int, per_day: int, seed: int, wear: int) -> Fle
                 for d in DOORS:
                     t = plan.doors[bus][d]
                     wf, wz = t.factors(day, days)
-                    f0[d] = t.f0_hz * wf * (1 + wander[d][0] + rng.normal(0, F0_WANDER_REC))
-                    zeta[d] = t.zeta * wz * (1 + wander[d][1] + rng.normal(0, ZETA_WANDER_REC))
+                    f0[d] = t.f0_hz * wf * (1 + wander[d][0]
+                                            + rng.normal(0, F0_WANDER_REC * wander_scale))
+                    zeta[d] = t.zeta * wz * (1 + wander[d][1]
+                                             + rng.normal(0, ZETA_WANDER_REC * wander_scale))
                 plan.recordings.append(RecordingTruth(
                     bus, day, start.isoformat(), int(rng.integers(0, 2**31 - 1)), f0, zeta))
     return plan

@@ -3,15 +3,16 @@ door's normal day-to-day wander.
 
 Model, per door and quantity q (f0 or zeta), in log units so changes are relative: the day's
 value y_d = ln q is the inverse-variance mean of that day's estimates (variance se_d^2 from
-their 95 % intervals) and y_d = mu + w_d + e_d with w_d the day's wander (sd sigma_w: the prior,
-0.5 % for f0, or what the baseline days show, whichever is larger) and e_d the estimation error.
-mu is the mean of the first baseline days. A two-sided CUSUM on z_d = (y_d - mu) / sd_d with
-reference k = 1.5 and threshold h = 6 (sd units) alarms when the door has moved beyond wander
-and intervals: with a baseline of 7 days, 0 of 540 healthy 60-day door series alarmed on the
-simulated fleets of seeds 0-2 (k = 1: 2.4 %), a 3 % fall of f0 over 40 days found in ~9 days.
-`since` is the CUSUM's change point (the day after its last zero before the alarm);
-`change_rel` the move of the last days against the baseline; `confidence` the two-sided normal
-probability that this move is not wander plus estimation error.
+their 95 % intervals), and y_d = mu + w_d + e_d with e_d the estimation error and w_d the day's
+wander, whose sd is the largest of the prior (0.5 % of f0, 3 % of zeta), the fleet's (the mean
+excess spread of every door's baseline days beyond their intervals) and this door's own.
+mu is the mean of the first baseline days (7, at most a third of the series, at least 3).
+A two-sided CUSUM on z_d = (y_d - mu) / sd_d, reference k = 1.5 and threshold h = 6 (sd units),
+alarms when the door has moved beyond wander and intervals (k, h chosen on the simulated fleets
+of seeds 0-2; k = 1 alarmed 2.4 % of healthy doors there; bench/bench_fleet_detection.py scores
+other seeds). `since` is the CUSUM's change point (the day after its last zero before the
+alarm); `change_rel` the move of the last days against the baseline; `confidence` the
+two-sided normal probability that this move is not wander plus estimation error.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class TrendSettings:
     baseline_days: int = 7  # at most this many first days (and at most a third of the series)
     min_baseline_days: int = 3
     k: float = 1.5  # CUSUM reference, in sd
-    h: float = 6.0  # CUSUM threshold, in sd (k, h chosen on simulated fleets of seeds 0-2)
+    h: float = 6.0  # CUSUM threshold, in sd
     recent_days: int = 3  # days averaged for change_rel
 
 
@@ -111,14 +112,28 @@ def daily_series(rows: list[dict], quantity: str) -> tuple[dict, dict[str, int]]
     return out, dict(unused)
 
 
-def detect(series: Series, y: np.ndarray, var: np.ndarray, s: TrendSettings) -> None:
-    """Fill in baseline, wander, CUSUMs and the alarm of one series (log values y, var)."""
+def baseline_days(n_days: int, s: TrendSettings) -> int:
+    return min(s.baseline_days, max(s.min_baseline_days, n_days // 3))
+
+
+def excess_spread(y: np.ndarray, var: np.ndarray, s: TrendSettings) -> float:
+    """Variance of the baseline days beyond their intervals: an unbiased estimate of the day
+    wander's variance (log units; may come out negative for one door, never for a fleet)."""
+    b = baseline_days(y.size, s)
+    return float(np.var(y[:b], ddof=1)) - float(np.mean(var[:b])) if b > 1 else 0.0
+
+
+def detect(series: Series, y: np.ndarray, var: np.ndarray, s: TrendSettings,
+           fleet_spread: float = 0.0) -> None:
+    """Fill in baseline, wander, CUSUMs and the alarm of one series (log values y, var).
+
+    The wander is the largest of the prior, the fleet's (the mean excess spread of every door's
+    baseline: hundreds of doors, so it is sharp) and this door's own."""
     n = y.size
-    b = min(s.baseline_days, max(s.min_baseline_days, n // 3))
+    b = baseline_days(n, s)
     base_y, base_var = y[:b], var[:b]
     prior = s.wander_rel[series.quantity]
-    spread = float(np.var(base_y, ddof=1)) - float(np.mean(base_var)) if b > 1 else 0.0
-    wander = math.sqrt(max(prior * prior, spread))
+    wander = math.sqrt(max(prior * prior, fleet_spread, excess_spread(y, var, s)))
     w = 1.0 / (wander**2 + base_var)
     mu = float(np.sum(w * base_y) / np.sum(w))
     var_mu = float(1.0 / np.sum(w))
@@ -154,6 +169,10 @@ def trend(rows: list[dict], settings: TrendSettings | None = None) -> TrendResul
     for quantity in QUANTITIES:
         per_door, skipped = daily_series(rows, quantity)
         unused.update(skipped)
+        judged = [(y, var) for _, y, var, _ in per_door.values()
+                  if y.size >= s.min_baseline_days + 1]
+        fleet_spread = float(np.mean([excess_spread(y, var, s) for y, var in judged])
+                             ) if judged else 0.0
         for (bus, door), (days, y, var, n) in sorted(per_door.items()):
             half = Z95 * np.sqrt(var)
             series = Series(bus, door, quantity, days, np.exp(y), np.exp(y - half),
@@ -161,7 +180,7 @@ def trend(rows: list[dict], settings: TrendSettings | None = None) -> TrendResul
             if len(days) < s.min_baseline_days + 1:
                 short.append((bus, door, quantity))
             else:
-                detect(series, y, var, s)
+                detect(series, y, var, s, fleet_spread)
             out.append(series)
             if series.alarm:
                 alarms.append(series.alarm)
