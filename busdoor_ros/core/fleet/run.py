@@ -116,10 +116,15 @@ class _client:
         if self.scheduler:
             self.client = Client(self.scheduler)
         else:
-            self.cluster = LocalCluster(
-                n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                processes=True, dashboard_address=None, silence_logs=40,
-            )
+            import dask
+
+            # No statistical profiler in our workers: its 10 ms stack sampling cost 20-30 % of
+            # a task on a busy 2-core machine (16.9 -> 12.3 s for 40 recordings, same run).
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self.cluster = LocalCluster(
+                    n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                    processes=True, dashboard_address=None, silence_logs=40,
+                )
             self.client = Client(self.cluster)
         return self.client
 
