@@ -54,6 +54,13 @@ def test_analyze_stores_the_doors_and_a_failure_then_reruns_idempotently(fleet, 
         assert row["duration_s"] == pytest.approx(25.0, abs=0.01)
     assert main(["fleet", "analyze", str(root), "--db", str(db), "--quiet"]) == 0
     assert "0 analysed, 0 failed, 17 already in the store" in capsys.readouterr().out
+    # a fleet row is what `busdoor analyze FILE` says of that file (one core, one answer)
+    first = rows[0]
+    single = tmp / "single.json"
+    assert main(["analyze", str(root / first["recording"]), "--json", str(single)]) == 0
+    est = json.loads(single.read_text())["sensors"][first["door"]]
+    assert (first["f0_hz"], first["zeta"]) == (est["f0_hz"], est["zeta"])
+    assert [first["f0_lo_hz"], first["f0_hi_hz"]] == est["f0_hz_ci95"]
 
 
 def test_trend_alarms_the_worn_door_only_and_writes_the_report(fleet, tmp_path):
@@ -106,3 +113,24 @@ def test_a_killed_run_keeps_its_rows_and_the_rerun_does_the_rest(fleet):
     assert already >= seen and analysed + failed + already == 17
     with FleetStore(db, read_only=True) as store:
         assert len(store.analysed()) == 16 and len(store.failed()) == 1
+
+
+def test_a_given_scheduler_runs_the_same_tasks_and_gap_fills_its_columns(tmp_path):
+    from distributed import LocalCluster
+
+    root = tmp_path / "fleet"
+    assert main(["simulate", "fleet", str(root), "--buses", "1", "--days", "4", "--per-day", "1",
+                 "--wear", "0", "--seed", "1", "--duration", "30", "--jobs", "1"]) == 0
+    one = sorted(root.glob("*/*.csv"))
+    for extra in one[1:]:  # one recording is enough to prove the wiring
+        extra.unlink()
+    db = tmp_path / "gap.duckdb"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        assert main(["fleet", "analyze", str(root), "--db", str(db), "--quiet", "--gap",
+                     "--scheduler", cluster.scheduler_address]) == 0
+    with FleetStore(db, read_only=True) as store:
+        rows = store.door_rows()
+    assert [r["door"] for r in rows] == ["left", "right"]
+    for r in rows:
+        assert r["gap_effect"] is not None and r["gap_before"] >= r["gap_after"] >= 0

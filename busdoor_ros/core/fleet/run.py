@@ -20,7 +20,8 @@ class RunSummary:
     analysed: int = 0
     failed: dict[str, str] = field(default_factory=dict)  # key -> reason, this run
     workers: int = 0
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # whole run, cluster start included
+    startup_s: float = 0.0  # until the cluster's workers were up
     per_bus: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
@@ -54,12 +55,16 @@ def run_fleet(
     if todo:
         with _client(scheduler, workers) as client:
             summary.workers = len(client.scheduler_info().get("workers", {}))
+            summary.startup_s = time.perf_counter() - t0
             _collect(client, todo, store, options, summary, progress)
     summary.wall_s = time.perf_counter() - t0
     return summary
 
 
 def _collect(client, todo, store, options, summary, progress) -> None:
+    """Commit results as they arrive, all those finished since the last commit in one
+    transaction (group commit: a commit costs a WAL sync, 60-250 ms on a busy disk, which one
+    commit per recording turned into the bottleneck of the whole run)."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -68,29 +73,32 @@ def _collect(client, todo, store, options, summary, progress) -> None:
     bar = tqdm(total=len(todo), unit="rec", desc="fleet analyze", file=sys.stderr,
                disable=not progress, mininterval=0.5)
     try:
-        for future in as_completed(futures):
-            entry = entry_of[future.key]
-            try:
-                result: TaskResult = future.result()
-            except Exception as exc:  # the task itself died (worker killed, out of memory ...)
-                result = TaskResult(entry.key, entry.bus, str(entry.path),
-                                    error=f"{entry.path}: task failed: {type(exc).__name__}: {exc}")
-            _record(store, result, summary)
-            future.release()
-            bar.update(1)
+        for batch in as_completed(futures).batches():
+            results = [_result(f, entry_of[f.key]) for f in batch]
+            store.add_results(results)
+            for future, result in zip(batch, results, strict=True):
+                _count(result, summary)
+                future.release()
+            bar.update(len(batch))
             bar.set_postfix(failed=len(summary.failed), refresh=False)
     finally:
         bar.close()
 
 
-def _record(store: FleetStore, result: TaskResult, summary: RunSummary) -> None:
+def _result(future, entry: FleetEntry) -> TaskResult:
+    try:
+        return future.result()
+    except Exception as exc:  # the task itself died (worker killed, out of memory ...)
+        return TaskResult(entry.key, entry.bus, str(entry.path),
+                          error=f"{entry.path}: task failed: {type(exc).__name__}: {exc}")
+
+
+def _count(result: TaskResult, summary: RunSummary) -> None:
     bus = summary.per_bus[result.bus]
     if result.error is None:
-        store.add_rows(result.rows)
         summary.analysed += 1
         bus["new"] += 1
     else:
-        store.add_failure(result.key, result.bus, result.path, result.error)
         summary.failed[result.key] = result.error
         bus["failed"] += 1
 
@@ -108,10 +116,15 @@ class _client:
         if self.scheduler:
             self.client = Client(self.scheduler)
         else:
-            self.cluster = LocalCluster(
-                n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                processes=True, dashboard_address=None, silence_logs=40,
-            )
+            import dask
+
+            # No statistical profiler in our workers: its 10 ms stack sampling cost 20-30 % of
+            # a task on a busy 2-core machine (16.9 -> 12.3 s for 40 recordings, same run).
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self.cluster = LocalCluster(
+                    n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                    processes=True, dashboard_address=None, silence_logs=40,
+                )
             self.client = Client(self.cluster)
         return self.client
 
