@@ -68,17 +68,14 @@ def _utf8(raw: bytes) -> bool:
     return True
 
 
-@given(raw=(mutated_csv() | st.binary(max_size=300)).filter(_utf8))
+@given(raw=mutated_csv() | st.binary(max_size=300))
 def test_csv_reader_only_raises_its_own_error_and_invents_no_sample(tmp_path, raw):
     check_csv(tmp_path / "fuzz.csv", raw)
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError,
-                   reason="found by this suite: read_csv raises UnicodeDecodeError on non-UTF-8 "
-                   "bytes; issue 14 owns read_csv's decoding (remove this mark when it lands)")
 @pytest.mark.parametrize("raw", [b"\x80", "time [s],left_y [g]\n0,\xe9\n".encode("latin-1")])
-def test_csv_reader_non_utf8_bytes_known_finding(tmp_path, raw):
-    check_csv(tmp_path / "fuzz.csv", raw)
+def test_csv_reader_non_utf8_bytes_found_by_this_suite(tmp_path, raw):
+    check_csv(tmp_path / "fuzz.csv", raw)  # a UnicodeDecodeError before the fix
 
 
 LINE_PARTS = st.sampled_from(["1000", "0.25", "-1.5", "16.0", "16.5", ",", ";", " ", "\t", "*",
