@@ -168,12 +168,13 @@ def test_unaligned_and_duplicated_messages_are_dropped_and_counted(tmp_path):
     _write_raw(tmp_path / "bag", msgs[:-1])
     rec = read_bag(tmp_path / "bag")
     assert rec.sensors == ("left", "right")
-    np.testing.assert_array_equal(rec.time_s, np.array([0, 1, 2, 4, 5]) * step / 1e9)
-    np.testing.assert_array_equal(rec.accel["left"][:, 0], [0, 1, 2, 4, 5])  # first of a dup
-    np.testing.assert_array_equal(rec.accel["right"][:, 0], [0, -1, -2, -4, -5])
+    np.testing.assert_array_equal(rec.time_s, np.arange(6) * step / 1e9)
+    np.testing.assert_array_equal(rec.accel["left"][:, 0], [0, 1, 2, 3, 4, 5])  # first of a dup
+    # right's one dropped sample is bridged by the cubic on its own stamps (a line stays one)
+    np.testing.assert_allclose(rec.accel["right"][:, 0], [0, -1, -2, -3, -4, -5], atol=1e-12)
     assert rec.skipped_rows == {
         "duplicated stamp (left)": 1,
-        "grid time without a sample of right (edge or gap)": 1,  # nothing invented in a gap
+        "samples right dropped (counted; single ones bridged by the cubic)": 1,
     }
     assert rec.alignment["right"]["gaps"] == 1 and rec.alignment["right"]["missing"] == 1
     _write_raw(tmp_path / "foreign", msgs)

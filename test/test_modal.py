@@ -337,3 +337,21 @@ def test_goodness_of_fit_tail_matches_the_exact_f_distribution(d1, d2):
     for p, rel in ((0.5, 0.01), (0.05, 0.01), (0.01, 0.015), (1e-3, 0.08)):
         assert f_sf(exact.isf(p), d1, d2) == pytest.approx(p, rel=rel)
     assert f_sf(exact.isf(1e-6), d1, d2) >= 1e-6  # conservative in the far tail
+
+
+def test_a_100_ms_delay_is_found_and_called_implausible_not_read_as_zero():
+    rec, truth = _delayed(0.100)
+    for leaf, est in analyze_whole(rec, AnalyzerConfig(input_model="foh")).estimates.items():
+        assert est.delay_s == pytest.approx(0.100, abs=1e-3)  # the phase's 2 pi k is no alias
+        assert est.quality == "suspect" and "implausible sensor delay" in est.reason
+        assert est.zeta == pytest.approx(truth.zeta[leaf], rel=0.1)
+
+
+@pytest.mark.parametrize("noise_g", [0.0002, 0.02])
+def test_a_true_model_on_noisy_sensors_is_not_suspect(noise_g):
+    """The portal's noise is in both residual and regressor: the misfit test compares with its
+    own null distribution, so ten times the default sensor noise is no false alarm."""
+    rec = simulate(Scenario(duration_s=40.0, noise_g=noise_g), seed=8).recording
+    for est in analyze_whole(rec, AnalyzerConfig(input_model="foh")).estimates.values():
+        assert est.quality == "good", est.reason
+        assert est.gof_stat < 1.5 and est.gof_p > 1e-3

@@ -154,6 +154,8 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
         "fs_hz": rec.fs_hz,
         "duration_s": rec.duration_s,
         "skipped_rows": dict(rec.skipped_rows),
+        # per sensor of a bag: how its stream met the common grid (rate, drift, offset, faults)
+        "alignment": json_ready(rec.alignment),
         "config": json_ready(dataclasses.asdict(cfg)),
         "sensors": {d: json_ready(e.as_dict()) for d, e in whole.estimates.items()},
         "counters": {s: dataclasses.asdict(c) for s, c in whole.counters.items()},

@@ -11,8 +11,9 @@ exactly, may run at different rates, jitter, drop or repeat samples, and drift a
   (3/128) (2 pi f / fs)^4 of the amplitude for uniform stamps: 8.5e-5 at 10 Hz and 256 Hz,
   2.1e-3 at 20 Hz, 0.7 % at 30 Hz (tested); a sub-sample clock offset is thus removed, not
   left as a phase ramp that the modal fit would read as damping;
-- no value is made up across a gap: a grid time whose bracketing step is longer than
-  GAP_STEPS median steps of that stream is left out and counted.
+- a single dropped sample is bridged (the cubic over a step of two, counted as missing);
+  no value is made up across a longer gap: a grid time whose bracketing step is longer than
+  FILL_STEPS median steps of that stream is left out and counted.
 
 What the stamps cannot show (a sensor whose data lag its own stamps) is the analyzer's delay
 estimate, not this module's business.
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 GAP_STEPS = 1.5  # a step longer than this many median steps is a gap (dropped samples)
+FILL_STEPS = 2.5  # ... and up to this long the cubic still bridges it: one dropped sample
 SAME_RATE_REL = 1e-3  # rates closer than this are one nominal rate (drift reported in ppm)
 
 
@@ -212,8 +214,12 @@ def align_streams(streams: dict[str, tuple], reference: str | None = None) -> Al
         j = np.clip(np.searchsorted(grid, s), 1, grid.size - 1)
         nearest = np.where(s - grid[j - 1] < grid[j] - s, grid[j - 1], grid[j])
         rep.offset_s = float(np.median(s - nearest)) / 1e9
-        values[name], ok = interpolate(s, v, grid, GAP_STEPS * steps[name])
+        values[name], ok = interpolate(s, v, grid, FILL_STEPS * steps[name])
         rep.interpolated = not np.array_equal(s, grid)
+        if rep.interpolated and rep.missing:
+            skipped[f"samples {name} dropped (counted; single ones bridged by the cubic)"] = (
+                rep.missing
+            )
         lost = keep & ~ok
         if lost.any():
             skipped[f"grid time without a sample of {name} (edge or gap)"] = int(lost.sum())
@@ -249,7 +255,7 @@ class GridResampler:
             if self._src.size < self.PROBE:
                 return np.zeros(0, dtype=np.int64), np.zeros(0)
             step = median_step_ns(self._src[: self.PROBE])
-            self.max_step_ns, self.rate_hz = GAP_STEPS * step, 1e9 / step
+            self.max_step_ns, self.rate_hz = FILL_STEPS * step, 1e9 / step
         if self._next_k is None:
             self._next_k = -(-(int(self._src[0]) - self.origin_ns) // self.dt_ns)  # ceil
         if self._src.size < 4:

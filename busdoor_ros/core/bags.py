@@ -276,6 +276,7 @@ def read_bag(
 MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
 RATE_RANGE_HZ = (0.5, 50_000.0)  # accelerometer rates; outside: stamps in the wrong unit
 GAP_STEPS = 2.0  # a step longer than this many median steps is a gap
+SHORT_GAP_S = 0.1  # gaps up to this long stay (counted): a window marks their slots missing
 
 
 def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
@@ -301,6 +302,11 @@ def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
             "(microseconds written as nanoseconds?)"
         )
     gaps = np.flatnonzero(np.rint(steps / median) > GAP_STEPS)  # in steps: epoch-time floats
+    short = steps[gaps] <= SHORT_GAP_S
+    if short.any():  # a few dropped messages in a row: kept, counted, missing in every window
+        missing = int(np.sum(np.rint(steps[gaps][short] / median) - 1))
+        rec.skipped_rows[f"messages missing in {int(short.sum())} short gap(s) (kept)"] = missing
+        gaps = gaps[~short]
     if gaps.size == 0:
         return rec
     if not lenient:
@@ -395,6 +401,9 @@ def _sensor_topics(path: Path, streams, topics: dict[str, str] | None) -> dict[s
     """sensor -> topic: the map given (every topic in it must be in the bag), else every Imu
     topic under its conventional or flattened name."""
     if topics:
+        twice = sorted({t for t in topics.values() if list(topics.values()).count(t) > 1})
+        if twice:
+            raise BagError(f"{path}: topic map gives topic(s) {twice} to more than one sensor")
         missing = {s: t for s, t in topics.items() if t not in streams}
         if missing:
             raise BagError(

@@ -179,7 +179,8 @@ def fit_transmissibility(
     cov = _covariance(jac) * (cost / dof)
     h = transmissibility_terms(f, theta[0], theta[1])[0]
     regressor = h * x / np.sqrt(sy + (h.real**2 + h.imag**2) * sx)
-    stat, p_value = _misfit_test(f, r, regressor, theta, theta.size)
+    null = _null_draws(h, x, sx, sy)
+    stat, p_value = _misfit_test(f, r, regressor, theta, theta.size, null)
     if fit_delay:
         delay = (float(theta[2] * ms), float(np.sqrt(cov[2, 2]) * ms))
     else:
@@ -195,17 +196,37 @@ def _blocks(f: np.ndarray, f0_hz: float, zeta: float) -> np.ndarray:
     return np.arange(f.size) // width
 
 
-def _misfit_test(f, r, u, theta, n_params) -> tuple[float, float]:
-    """Does the residual still go with the input? (F statistic, p value).
+NULL_DRAWS = 64  # parametric-bootstrap draws of the misfit statistic under the fitted model
+
+
+def _misfit_test(f, r, u, theta, n_params, null) -> tuple[float, float]:
+    """Does the residual still go with the input? (statistic, p value).
 
     Under the model the standardised residuals r_k are independent complex normal, whatever
     their level. A wrong transmissibility leaves r_k = (dH_k / H_k) u_k + noise with dH smooth
-    in frequency: a local regression of r on u = H X / sigma explains a share of the residual.
-    F = (explained / 2B) / (rest / (2n - 2B - p)) ~ F(2B, 2n - 2B - p) is self-normalised, so a
-    misestimated noise level cannot fail it (Pintelon & Schoukens' residual tests, in blocks).
+    in frequency: a local regression of r on u = H X / sigma, in blocks, explains a share of
+    the residual, F = (explained / 2B) / (rest / (2n - 2B - p)) (Pintelon & Schoukens' residual
+    tests). The portal's own noise sits in both r and u, which inflates F under the model by an
+    amount that grows with the noise and the bins per block; so F is compared with its own
+    distribution under the fitted model, `null` = (r, u) draws of the same noise levels
+    (parametric bootstrap, a fixed seed): the statistic is F over the null's mean (~1 when the
+    model fits) and p the normal tail of F against the null's mean and spread.
     """
     block = _blocks(f, theta[0], theta[1])
     n_blocks = int(block[-1]) + 1
+    stat = _block_f(r, u, block, n_blocks, n_params)
+    if not np.isfinite(stat):
+        return float("nan"), float("nan")
+    draws = np.array([_block_f(rn, un, block, n_blocks, n_params) for rn, un in null])
+    draws = draws[np.isfinite(draws)]
+    if draws.size < 8:
+        return float("nan"), float("nan")
+    mean, spread = float(draws.mean()), float(draws.std(ddof=1))
+    z = (stat - mean) / max(spread, 1e-12)
+    return stat / mean, 0.5 * math.erfc(z / math.sqrt(2.0))
+
+
+def _block_f(r, u, block, n_blocks, n_params) -> float:
     ru = r * u.conj()
     cross = np.bincount(block, ru.real, n_blocks) + 1j * np.bincount(block, ru.imag, n_blocks)
     power_u = np.bincount(block, u.real**2 + u.imag**2, n_blocks)
@@ -213,9 +234,22 @@ def _misfit_test(f, r, u, theta, n_params) -> tuple[float, float]:
     total = float(np.vdot(r, r).real)
     dof_rest = 2 * r.size - 2 * n_blocks - n_params
     if dof_rest <= 0 or total <= explained:
-        return float("nan"), float("nan")
-    stat = (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
-    return float(stat), f_sf(stat, 2 * n_blocks, dof_rest)
+        return float("nan")
+    return (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
+
+
+def _null_draws(h, x, sx, sy):
+    """(r, u) as the fitted model makes them: door and portal noise of the measured levels on
+    the measured input (which stands in for the true one)."""
+    rng = np.random.default_rng(20261216)
+    sig = np.sqrt(sy + (h.real**2 + h.imag**2) * sx)
+
+    def cn(scale):  # complex normal, E|.|^2 = scale
+        return np.sqrt(scale / 2) * (rng.standard_normal(h.size) + 1j * rng.standard_normal(h.size))
+
+    for _ in range(NULL_DRAWS):
+        nx, ny = cn(sx), cn(sy)
+        yield (ny - h * nx) / sig, h * (x + nx) / sig
 
 
 def f_sf(x: float, d1: float, d2: float) -> float:

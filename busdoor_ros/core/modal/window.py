@@ -65,11 +65,11 @@ class AnalyzerConfig:
     max_rel_se_f0: float = 0.01  # wider than this: quality 'uncertain'
     max_rel_se_zeta: float = 0.3
     # Goodness of fit: 'suspect' when the p value is below gof_alpha AND the statistic (misfit
-    # power per block over noise, ~1 under the model) exceeds gof_min_stat. The floor is needed
-    # because portal noise shared by residual and regressor inflates it to 1-3 on windows the
-    # model describes (simulated benchmark), while a 3 ms delay left out gives about 35.
+    # F over its mean under the fitted model, a parametric bootstrap: ~1 or below when the
+    # model fits, 0.1-1.6 on simulated windows of 0.0002-0.05 g noise and 20-120 s) exceeds
+    # gof_min_stat; a 3-12 ms delay left out gives 20-50, a second mode of 3 % weight 10-13.
     gof_alpha: float = 1e-3
-    gof_min_stat: float = 4.0
+    gof_min_stat: float = 3.0
     max_delay_s: float = 0.05  # |door - portal delay| a fit may find (beyond: suspect)
     fit_delay: bool = True  # False: delay held at 0, the estimator before delays were modelled
 
@@ -308,7 +308,7 @@ def estimate_door(
             gain = np.sinc(freq_hz / fs_hz) ** 2 if cfg.input_model == "foh" else None
             tau0 = 0.0
             if cfg.fit_delay:
-                tau0 = _delay_init_s(spec, f_init, zeta_init, fit_band, cfg.max_delay_s)
+                tau0 = _delay_init_s(spec, f_init, zeta_init, fit_band, 10 * cfg.max_delay_s)
             fit = fit_transmissibility(
                 freq_hz,
                 ref.dft,
@@ -353,8 +353,10 @@ def estimate_door(
 
 
 def _delay_init_s(spec: Spectrum, f0_hz, zeta, band, max_delay_s) -> float:
-    """Start for the joint delay: slope through the origin of the phase of the smoothed
-    transmissibility over the initial SDOF, weighted by coherence, in the fit band."""
+    """Start for the joint delay: the slope of the unwrapped phase of the smoothed
+    transmissibility over the initial SDOF across the fit band, weighted by coherence. The
+    slope, not the phase itself: the band's first phase is known only modulo 2 pi (a 100 ms
+    delay turns it by 4 rad at 6.5 Hz), so the line has its own intercept."""
     sel = (spec.freq_hz >= band[0]) & (spec.freq_hz <= band[1])
     if np.count_nonzero(sel) < 3:
         return 0.0
@@ -362,7 +364,10 @@ def _delay_init_s(spec: Spectrum, f0_hz, zeta, band, max_delay_s) -> float:
     phase = np.unwrap(np.angle(spec.transmissibility[sel] / transmissibility(f, f0_hz, zeta)))
     weight = spec.coherence[sel]
     w = TWO_PI * f
-    tau = -float(np.sum(weight * w * phase) / max(np.sum(weight * w * w), 1e-300))
+    w_mean = np.sum(weight * w) / max(np.sum(weight), 1e-300)
+    p_mean = np.sum(weight * phase) / max(np.sum(weight), 1e-300)
+    dw = w - w_mean
+    tau = -float(np.sum(weight * dw * (phase - p_mean)) / max(np.sum(weight * dw * dw), 1e-300))
     return float(np.clip(tau, -max_delay_s, max_delay_s))
 
 
