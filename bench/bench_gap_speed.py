@@ -1,0 +1,64 @@
+"""Speed of `busdoor gap diagnose` on a 120 s, 3-sensor recording: this tree with the floor,
+combinations and discovery against the single-effect search, and (--main DIR, e.g. from
+`git archive main | tar -x -C DIR`) today's main in the same run. CPU and wall seconds of each
+diagnosis in its own process (the machine's load is printed beside them).
+
+    .venv/bin/python bench/bench_gap_speed.py [--main /tmp/main_tree] [--dir /tmp/gap_speed]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CLI = "import sys; from busdoor_ros.cli import main; sys.exit(main(sys.argv[1:]))"
+RECORDINGS = {
+    "impacts": ["--seed", "3", "--effect", "impacts", "--set", "gap_m=2.5e-4",
+                "--set", "k_stop_n_per_m=2e6"],
+    "linear": ["--seed", "4"],
+}
+
+
+def run(args: list[str], env=None) -> tuple[float, float]:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", CLI, *args], check=True, env=env,
+                   stdout=subprocess.DEVNULL)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return cpu, time.perf_counter() - t0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--main", help="a checkout of main to compare with (PYTHONPATH)")
+    ap.add_argument("--dir", default="gap_speed", help="where the recordings go")
+    args = ap.parse_args()
+    out = Path(args.dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, sim_args in RECORDINGS.items():
+        csv = out / f"{name}120.csv"
+        run(["simulate", "--duration", "120", *sim_args, "--csv", str(csv)])
+        rows = []
+        if args.main:
+            env = {**os.environ, "PYTHONPATH": args.main}
+            rows.append(("main (single-effect search)",
+                         run(["gap", "diagnose", str(csv), "--json", str(out / "m.json")], env)))
+        rows.append(("this tree, --no-combos --no-discovery",
+                     run(["gap", "diagnose", str(csv), "--json", str(out / "s.json"),
+                          "--no-combos", "--no-discovery"])))
+        rows.append(("this tree, combinations + discovery",
+                     run(["gap", "diagnose", str(csv), "--json", str(out / "f.json")])))
+        print(f"{name} 120 s (load average {os.getloadavg()[0]:.1f}):")
+        for label, (cpu, wall) in rows:
+            print(f"  {label:40s} cpu {cpu:6.1f} s  wall {wall:6.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
