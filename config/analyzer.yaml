@@ -1,6 +1,6 @@
 # analyzer_node parameters (ros2 run busdoor_ros analyzer_node --ros-args --params-file config/analyzer.yaml)
-# Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, stale_timeout_s change live.
-analyzer_node:
+# Read-only ones need a restart; baseline_f0_hz, f0_warn_band_rel, delay_warn_s, stale_timeout_s change live.
+/**/analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]    # /busdoor/<sensor>/imu
     reference_sensor: portal          # input of the transmissibility fit; '' = output-only
@@ -17,8 +17,10 @@ analyzer_node:
     search_band_hz: [5.0, 20.0]       # where the eigenfrequency may be [Hz]
     excitation_band_hz: [0.5, 5.0]    # where the road / body excitation peak is [Hz]
     input_model: continuous           # portal between samples: continuous | foh
-    clip_level_ms2: 19.6133           # |a| at or above this counts as clipped (+-2 g sensor)
+    clip_level_ms2: 0.0               # sensor full scale in m/s^2 (0 = unknown: flat tops only)
     max_gap_fraction: 0.02            # more missing in a window: ERROR, no estimate
     baseline_f0_hz: 10.44             # healthy f0 (thesis ch. 5.1); 0 = no drift check
     f0_warn_band_rel: 0.05            # WARN when |f0 - baseline| > 5 % of baseline
+    delay_warn_s: 0.002               # WARN when a door sensor lags or leads the portal by more [s]
     stale_timeout_s: 3.0              # STALE after this long without messages [s]
+    frame_prefix: busdoor_            # estimates' frame_id: <frame_prefix><door> (REP 145)

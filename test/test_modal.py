@@ -26,6 +26,7 @@ from busdoor_ros.core.modal.baselines import thesis_app_a, welch_half_power
 from busdoor_ros.core.modal.sdof import peak_gain, transmissibility_terms
 from busdoor_ros.core.recording import G_MS2, Recording, stamps_ns
 from busdoor_ros.core.sim import LeafParams, Scenario, simulate
+from busdoor_ros.core.sim.sensor import delay
 
 FS = 256.0
 
@@ -232,8 +233,14 @@ def test_dead_saturated_and_gappy_sensors_are_faults(short):
     dead = _left(_with(short, "left", np.full(short.n_samples, 0.01)))
     assert dead.quality == "fault" and "dead" in dead.reason and not dead.has_estimate
     y = short.accel["left"][:, 1].copy()
-    clipped = _left(_with(short, "left", np.clip(y, -0.05, 0.05)), clip_level_ms2=0.05 * G_MS2)
-    assert clipped.quality == "fault" and "saturated" in clipped.reason
+    clipped = _left(_with(short, "left", np.clip(y, -0.05, 0.05)))  # flat tops, no level given
+    assert (
+        clipped.quality == "fault"
+        and "saturated" in clipped.reason
+        and "flat tops" in clipped.reason
+    )
+    rail = _left(_with(short, "left", y), clip_level_ms2=0.9 * np.abs(y).max() * G_MS2)
+    assert rail.quality == "fault" and "full scale" in rail.reason
     keep = np.ones(short.n_samples, dtype=bool)
     keep[1000 : 1000 + int(0.05 * short.n_samples)] = False  # 5 % of the window missing
     gappy = Recording(short.time_s[keep], {s: v[keep] for s, v in short.accel.items()}, "g")
@@ -241,16 +248,55 @@ def test_dead_saturated_and_gappy_sensors_are_faults(short):
     assert est.quality == "fault" and "gaps" in est.reason
 
 
+def test_large_free_peaks_are_not_saturation(short):
+    gain = 3.0 / np.abs(short.accel["left"][:, 1]).max()  # door peaks of 3 g, never flat
+    loud = Recording(short.time_s, {s: v * gain for s, v in short.accel.items()}, "g", "loud")
+    est = _left(loud)
+    plain = _left(short)
+    assert est.quality == plain.quality == "good"
+    assert est.f0_hz == pytest.approx(plain.f0_hz, rel=1e-3)
+
+
+def _delayed(delay_s: float, seed: int = 5):
+    """A 40 s recording whose door sensors lag the portal by delay_s (pre-roll cut)."""
+    sim = simulate(Scenario(duration_s=42.0), seed=seed)
+    rec = sim.recording
+    for leaf in ("left", "right"):
+        rec.accel[leaf][:, 1] = delay(rec.accel[leaf][:, 1], delay_s, rec.fs_hz)
+    return rec.select(2.0), sim.truth
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.0098, -0.004])
+def test_sensor_delay_is_estimated_and_damping_stays_unbiased(delay_s):
+    rec, truth = _delayed(delay_s)
+    for leaf, est in analyze_whole(rec, AnalyzerConfig(input_model="foh")).estimates.items():
+        assert est.quality == "good", est.reason
+        assert est.delay_s == pytest.approx(delay_s, abs=5e-4)
+        lo, hi = est.delay_s_ci95
+        assert lo < delay_s < hi
+        assert est.zeta == pytest.approx(truth.zeta[leaf], rel=0.1)
+        assert est.f0_hz == pytest.approx(truth.f0_hz[leaf], rel=3e-3)
+
+
+def test_unmodelled_delay_makes_the_fit_suspect_not_good():
+    rec, truth = _delayed(0.0098)
+    cfg = AnalyzerConfig(input_model="foh", fit_delay=False)  # the estimator before delays
+    for leaf, est in analyze_whole(rec, cfg).estimates.items():
+        assert est.zeta < 0.8 * truth.zeta[leaf]  # the phase ramp read as damping
+        assert est.quality == "suspect" and "misfit" in est.reason
+        assert est.gof_stat > cfg.gof_min_stat and est.gof_p < cfg.gof_alpha
+
+
 def test_held_door_has_no_resonance(short):
     portal_y = short.accel["portal"][:, 1]
     noise = np.random.default_rng(1).standard_normal(short.n_samples) * 0.002
     est = _left(_with(short, "left", portal_y + noise))  # leaf moves with the portal
     assert not est.has_estimate and "no resonance" in est.reason
-    assert diagnostic_level(est, 10.44, 0.05) == "WARN"
+    assert diagnostic_level(est, 10.44, 0.05)[0] == "WARN"
 
 
 def test_counters_and_nan_handling(short):
-    cfg = AnalyzerConfig(window_s=20.0, min_window_s=10.0)
+    cfg = AnalyzerConfig(window_s=20.0, min_window_s=10.0, clip_level_ms2=2 * G_MS2)
     an = Analyzer(cfg)
     ns = stamps_ns(short.time_s)
     y = short.accel_ms2("left").copy()
@@ -259,7 +305,9 @@ def test_counters_and_nan_handling(short):
     for s in short.sensors:
         an.push(s, ns, y if s == "left" else short.accel_ms2(s))
     an.push("left", ns[-5:], y[-5:])  # 4 stamps older than the newest, 1 equal to it
-    an.push("left", ns[-1:] + 10**9 // 256 * 5, y[-1:])  # a gap of 4 missing samples
+    step = 10**9 // 256
+    after = ns[-1] + step * (5 + np.arange(4))  # a gap of 4 missing samples, then 4 more
+    an.push("left", after, y[-4:])  # (the grid is given 3 samples behind the newest)
     c = an.channels["left"].counters
     assert c.nan == 10 and c.clipped == 1
     assert c.duplicates == 1 and c.out_of_order == 4
@@ -271,6 +319,21 @@ def test_counters_and_nan_handling(short):
 def test_diagnostic_levels(sim60):
     est = analyze_whole(sim60.recording, AnalyzerConfig()).estimates["left"]
     f0 = est.f0_hz
-    assert diagnostic_level(est, f0, 0.05) == "OK"
-    assert diagnostic_level(est, f0 * 1.2, 0.05) == "WARN"  # drifted from the baseline
-    assert diagnostic_level(replace(est, quality="fault"), f0, 0.05) == "ERROR"
+    assert diagnostic_level(est, f0, 0.05)[0] == "OK"
+    assert diagnostic_level(est, f0 * 1.2, 0.05)[0] == "WARN"  # drifted from the baseline
+    assert diagnostic_level(replace(est, quality="fault"), f0, 0.05)[0] == "ERROR"
+    level, text = diagnostic_level(replace(est, delay_s=0.0031), f0, 0.05, delay_warn_s=0.002)
+    assert level == "WARN" and "left sensor lags the portal by 3.1 ms" in text
+    assert diagnostic_level(replace(est, delay_s=-0.0015), f0, 0.05, 0.002)[0] == "OK"
+
+
+@pytest.mark.parametrize(("d1", "d2"), [(8, 200), (20, 800), (60, 1500), (16, np.inf)])
+def test_goodness_of_fit_tail_matches_the_exact_f_distribution(d1, d2):
+    import scipy.stats
+
+    from busdoor_ros.core.modal.fit import f_sf
+
+    exact = scipy.stats.chi2(d1, scale=1 / d1) if np.isinf(d2) else scipy.stats.f(d1, d2)
+    for p, rel in ((0.5, 0.01), (0.05, 0.01), (0.01, 0.015), (1e-3, 0.08)):
+        assert f_sf(exact.isf(p), d1, d2) == pytest.approx(p, rel=rel)
+    assert f_sf(exact.isf(1e-6), d1, d2) >= 1e-6  # conservative in the far tail

@@ -13,7 +13,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.recording import SENSORS, read_csv, stamps_ns
-from busdoor_ros.nodes.common import imu_topic, ns_from_time
+from busdoor_ros.nodes.common import NAMESPACE, imu_topic, ns_from_time
 from busdoor_ros.nodes.replay_node import ReplayNode
 
 
@@ -22,7 +22,7 @@ class Listener(Node):
 
     def __init__(self, sensors=SENSORS, **kwargs) -> None:
         kwargs.setdefault("start_parameter_services", False)  # fewer waitables per turn
-        super().__init__("listener", **kwargs)
+        super().__init__("listener", namespace=NAMESPACE, **kwargs)
         self.got = {s: [] for s in sensors}
         self.diagnostics: list[DiagnosticArray] = []
         for s in sensors:
@@ -69,10 +69,14 @@ def test_flat_out_whole_sample_arrives_exact(ros_graph, bundled_sample):
     ros_graph.spin_until(lambda: listener.diagnostics, timeout_s=5)
     ros_graph.spin_for(0.1)  # nothing extra arrives afterwards
     assert node.error is None
-    assert node.counts == {imu_topic(s): expected.n_samples for s in SENSORS}
+    assert node.counts == {f"/busdoor/{s}/imu": expected.n_samples for s in SENSORS}
     assert_exact(listener, expected)
     status = listener.diagnostics[-1].status[0]
-    assert status.level == DiagnosticStatus.OK
+    assert status.level == DiagnosticStatus.OK and "done" in status.message
+    assert {s.name for s in listener.diagnostics[-1].status} == {
+        f"busdoor/replay_node: {s}" for s in SENSORS}
+    assert {s.hardware_id for s in listener.diagnostics[-1].status} == {
+        f"busdoor_{s}" for s in SENSORS}
 
 
 def test_rate_one_slice_from_bag_keeps_time(ros_graph, bundled_sample):
@@ -90,6 +94,20 @@ def test_rate_one_slice_from_bag_keeps_time(ros_graph, bundled_sample):
     assert elapsed_s >= 0.9 * expected.duration_s
 
 
+def test_frame_ids_and_acceleration_noise_are_parameters(ros_graph, bundled_sample):
+    """REP 145: frame_id <frame_prefix><sensor>; covariance diagonal = stddev^2, the rest 0."""
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(bundled_sample.csv), stop_s=0.05, rate_factor=0.0,
+                  frame_prefix="bus7_", accel_stddev_ms2=0.05)
+    assert ros_graph.spin_until(lambda: node.done and listener.count() >= 3, timeout_s=20)
+    for sensor in SENSORS:
+        msg = listener.got[sensor][-1]
+        assert msg.header.frame_id == f"bus7_{sensor}"
+        cov = np.asarray(msg.linear_acceleration_covariance).reshape(3, 3)
+        np.testing.assert_allclose(cov, np.eye(3) * 0.05**2, rtol=1e-12, atol=0.0)
+        assert msg.orientation_covariance[0] == -1.0 and msg.angular_velocity_covariance[0] == -1.0
+
+
 def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
     rec = read_csv(bundled_sample.csv).select(None, 0.1)  # 26 samples
     listener = ros_graph.add(Listener(sensors=("left",), context=ros_graph.context))
@@ -100,7 +118,7 @@ def test_stamps_now_loop_and_sensor_subset(ros_graph, bundled_sample):
     )
     n = rec.n_samples
     assert ros_graph.spin_until(lambda: len(listener.got["left"]) >= 3 * n, timeout_s=10)
-    assert not node.done and list(node.counts) == [imu_topic("left")]
+    assert not node.done and list(node.counts) == ["/busdoor/left/imu"]
     stamps = listener.stamps("left")[: 3 * n]
     assert np.all(np.diff(stamps) > 0)  # each pass continues after the last one
     own = stamps_ns(rec.time_s)
@@ -175,7 +193,8 @@ def test_demo_prints_what_arrived_per_topic(tmp_path, bundled_sample, capsys):
     assert busdoor(["demo", "--recording", str(short)]) == 0
     out = capsys.readouterr().out
     for s in SENSORS:
-        row = next(line.split() for line in out.splitlines() if line.startswith(imu_topic(s)))
+        topic = f"/busdoor/{s}/imu"
+        row = next(line.split() for line in out.splitlines() if line.startswith(topic))
         assert int(row[1]) == rec.n_samples
         assert float(row[2]) == pytest.approx(rec.fs_hz)
         assert float(row[3]) == pytest.approx(np.sqrt(np.mean(rec.axis_ms2(s, "y") ** 2)), abs=1e-4)
@@ -193,3 +212,36 @@ def test_rate_change_mid_replay_loses_nothing(ros_graph, bundled_sample):
     total = 3 * expected.n_samples
     assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=30)
     assert_exact(listener, expected)
+
+
+def test_a_bag_of_other_drivers_on_their_own_clocks_replays_on_one_grid(ros_graph, tmp_path):
+    """Topics /imu_front/data, /door_l/imu, /door_r/imu stamped 0, 1.3 and 2.7 ms apart, the
+    door normal on -x of the left sensor: with the topic and axis maps the replay publishes
+    /busdoor/<sensor>/imu on one grid, the values read_recording aligns (the same function)."""
+    from busdoor_ros.core.bags import read_recording, write_imu_streams
+
+    n, step = 400, 3_906_250
+    t = np.arange(n) * step
+    streams = {}
+    for name, offset_ns in (("imu_front/data", 0), ("door_l/imu", 1_300_000),
+                            ("door_r/imu", 2_700_000)):  # fmt: skip
+        ns = t + offset_ns
+        y = np.sin(2 * np.pi * 3.0 * ns / 1e9)
+        streams[name] = (ns, np.column_stack([-y if name == "door_l/imu" else y, y, y]))
+    write_imu_streams(streams, tmp_path / "foreign")
+    topics = "portal=/busdoor/imu_front/data/imu,left=/busdoor/door_l/imu/imu," \
+             "right=/busdoor/door_r/imu/imu"  # fmt: skip
+    expected = read_recording(tmp_path / "foreign", topics=dict(
+        kv.split("=") for kv in topics.split(",")), axes={"left": "-x"})  # fmt: skip
+    assert expected.n_samples == n - 1  # the last portal stamp is past the doors' last ones
+    listener = ros_graph.add(Listener(context=ros_graph.context))
+    node = replay(ros_graph, recording=str(tmp_path / "foreign"), topics=topics,
+                  axes="left=-x", rate_factor=0.0)  # fmt: skip
+    total = expected.n_samples * 3
+    assert ros_graph.spin_until(lambda: node.done and listener.count() == total, timeout_s=60)
+    assert node.error is None
+    assert_exact(listener, expected)
+    grid = listener.stamps("portal")
+    assert np.array_equal(listener.stamps("left"), grid)
+    np.testing.assert_allclose(listener.accel("left")[:, 1], np.sin(2 * np.pi * 3.0 * grid / 1e9),
+                               atol=1e-6)  # fmt: skip

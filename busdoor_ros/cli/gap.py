@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from busdoor_ros.cli.options import add_source_maps, count, non_negative, source_maps
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
@@ -35,7 +36,8 @@ def register(subparsers) -> None:
     d.add_argument("--baseline", choices=BASELINES, default="base",
                    help="base: base-excited SDOF (default); thesis: forced SDOF of ch. 5")
     d.add_argument("--units", default=None, help="units of a CSV without a unit header (g, m/s^2)")
-    d.add_argument("--margin", type=float, default=Settings.margin_rel,
+    add_source_maps(d)
+    d.add_argument("--margin", type=non_negative, default=Settings.margin_rel,
                    help="share of the gap above the floor an effect must remove "
                    "(default %(default)s)")
     d.add_argument("--no-combos", action="store_true", help="single effects only (faster)")
@@ -43,13 +45,14 @@ def register(subparsers) -> None:
                    help="no sparse-regression term discovery for unexplained gaps")
     d.add_argument("--without", default="", metavar="A,B",
                    help="effects left out of the library (comma list)")
-    d.set_defaults(run=run_diagnose)
+    d.set_defaults(run=run_diagnose, inputs=("recording",), outputs=("json", "report"),
+                   positional=("recording",))
 
     b = sub.add_parser(
         "benchmark", help="diagnose N simulated recordings with hidden effects; confusion matrix",
     )
-    b.add_argument("--n", type=int, default=70, help="number of recordings (default 70)")
-    b.add_argument("--seed", type=int, default=0, help="random seed")
+    b.add_argument("--n", type=count, default=70, help="number of recordings (default 70)")
+    b.add_argument("--seed", type=count, default=0, help="random seed")
     b.add_argument("--base-data", metavar="DIR",
                    help="real bus floor CSVs (x y z, 500 Hz) as portal motion instead of the road")
     b.add_argument("--json", metavar="OUT.json", help="write the scores and every case here")
@@ -59,7 +62,7 @@ def register(subparsers) -> None:
     b.add_argument("--no-discovery", action="store_true", default=True,
                    help=argparse_suppress())
     b.add_argument("--quiet", action="store_true", help="no line per recording")
-    b.set_defaults(run=run_benchmark)
+    b.set_defaults(run=run_benchmark, inputs=("base_data",), outputs=("json",))
 
 
 def argparse_suppress():
@@ -69,7 +72,7 @@ def argparse_suppress():
 
 
 def run_diagnose(args) -> int:
-    rec = read_recording(args.recording, args.units)
+    rec = read_recording(args.recording, args.units, False, *source_maps(args))
     without = {w.strip() for w in args.without.split(",") if w.strip()}
     bad = sorted(without - set(NAMED))
     if bad:

@@ -3,21 +3,23 @@
 Written: rosbag2 (format 9, as ROS 2 Jazzy writes it) in mcap (zstd chunks) or sqlite3, one
 topic /busdoor/<sensor>/imu per sensor, m/s^2, header stamp = log time = the recording's time.
 Read: rosbag2 directories, bare .mcap / .db3 files and ROS 1 .bag files. Every Imu topic
-becomes a sensor; samples are aligned by header stamp and messages whose stamp is not on every
-topic are dropped and counted in Recording.skipped_rows.
+becomes a sensor (or the topics a topic map names); topics with their own clocks are put on one
+time grid by core.align, and what cannot be aligned is counted in Recording.skipped_rows.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import struct
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BagError, RecordingError
+from busdoor_ros.core.imu_cdr import stamp_accel
 from busdoor_ros.core.recording import (
     SENSORS,
     Recording,
@@ -82,7 +84,8 @@ def find_recordings(folder: str | Path) -> list[Path]:
     if not folder.is_dir() or (folder / "metadata.yaml").exists():
         raise RecordingError(f"{folder}: not a folder of recordings")
     found = [
-        p for p in sorted(folder.iterdir())
+        p
+        for p in sorted(folder.iterdir())
         if (p.is_dir() and (p / "metadata.yaml").exists())
         or (p.is_file() and (p.suffix.lower() == ".csv" or p.suffix.lower() in BAG_SUFFIXES))
     ]
@@ -91,54 +94,117 @@ def find_recordings(folder: str | Path) -> list[Path]:
     return found
 
 
-def read_recording(path: str | Path, units: str | None = None, lenient: bool = False) -> Recording:
+def read_recording(
+    path: str | Path,
+    units: str | None = None,
+    lenient: bool = False,
+    topics: dict[str, str] | None = None,
+    axes: dict[str, str] | None = None,
+) -> Recording:
     """Read a CSV or a bag, whichever `path` is; every command that takes a recording uses this.
 
     units and lenient are the CSV reader's (units of the file's values). A bag's Imu values are
     m/s^2 by definition, so asking for other units there is an error rather than a silent
-    reinterpretation; unaligned bag messages are always dropped and counted.
+    reinterpretation; a bag's topics are put on one time grid (core.align), what cannot be
+    aligned is dropped and counted. topics: sensor -> Imu topic of a bag from another driver.
+    axes: sensor -> its axis along the door normal, with sign ('-x'), made the y axis.
     """
     if not is_bag_path(path):
-        return read_csv(path, units, lenient=lenient)
-    if units is not None and parse_units(units, "units option") != "m/s^2":
-        raise RecordingError(
-            f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
-            f"units {units!r} only applies to CSV input"
-        )
-    return read_bag(path)
+        if topics:
+            raise RecordingError(f"{path}: a topic map only applies to bags, not to a CSV")
+        rec = read_csv(path, units, lenient=lenient)
+    else:
+        if units is not None and parse_units(units, "units option") != "m/s^2":
+            raise RecordingError(
+                f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
+                f"units {units!r} only applies to CSV input"
+            )
+        rec = read_bag(path, topics, lenient)
+    return rec.with_axes(axes) if axes else rec
 
 
 # ---------------------------------------------------------------- writing
 
 
-def write_bag(rec: Recording, path: str | Path, storage: str = "mcap") -> None:
-    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`."""
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+def write_bag(
+    rec: Recording, path: str | Path, storage: str = "mcap", time_origin_ns: int = 0
+) -> None:
+    """Write one Imu topic per sensor of `rec` (m/s^2) as a new rosbag2 directory at `path`.
+
+    Stamps are time_origin_ns + the recording's time (recorded in the metadata, so that
+    read_bag(..., time_origin_ns=csv_time_origin_ns(path)) gives the recording's time back
+    exactly); each topic is offered with replay_node's QoS; ros_distro is jazzy.
+    """
+    stamps = stamps_ns(rec.time_s) + int(time_origin_ns)
+    if stamps.size and stamps[0] < 0:
+        raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    streams = {s: (stamps, rec.accel_ms2(s)) for s in rec.sensors}
+    write_imu_streams(streams, path, storage, time_origin_ns)
+
+
+def write_imu_streams(
+    streams: dict[str, tuple], path: str | Path, storage: str = "mcap", time_origin_ns: int = 0
+) -> None:
+    """sensor -> (stamps_ns (n,), accel_ms2 (n, 3)), each sensor on its own clock, as a new
+    rosbag2 directory: one Imu topic per sensor, messages in stamp order as a recorder of
+    several drivers writes them (stamp = log time). A complete bag or none."""
+    from busdoor_ros.core.outputs import atomic_output
 
     path = Path(path)
     if storage not in STORAGES:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
     if path.exists():
         raise BagError(f"{path}: exists already, not overwriting")
-    stamps = stamps_ns(rec.time_s)
-    if stamps.size and stamps[0] < 0:
-        raise BagError(f"{path}: recording starts at {rec.time_s[0]!r} s; stamps must be >= 0")
+    if any(np.asarray(st).size and np.min(st) < 0 for st, _ in streams.values()):
+        raise BagError(f"{path}: stamps must be >= 0")
+    with atomic_output(path, directory=True) as tmp:
+        _write_streams_to(streams, tmp, storage, time_origin_ns)
+        _rename_storage(tmp, path)
+
+
+def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str, time_origin_ns):
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from busdoor_ros.core.bag_meta import REPLAY_QOS, TIME_ORIGIN_KEY, rosbags_qos, stamp_distro
+
+    sensors = list(streams)
+    stamps = [np.asarray(streams[s][0], dtype=np.int64) for s in sensors]
     store = get_typestore(Stores.ROS2_JAZZY)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=_ROSBAG2_VERSION, storage_plugin=plugin)
     if storage == "mcap":  # zstd chunks: the sample shrinks ~5x and every mcap reader takes it
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    serializers = {s: _imu_serializer(store, frame_id(s)) for s in rec.sensors}
-    values = {s: rec.accel_ms2(s) for s in rec.sensors}
+    if time_origin_ns:
+        writer.set_custom_data(TIME_ORIGIN_KEY, str(int(time_origin_ns)))
+    serializers = [_imu_serializer(store, frame_id(s)) for s in sensors]
+    values = [np.asarray(streams[s][1], dtype=np.float64) for s in sensors]
+    offered = [rosbags_qos(REPLAY_QOS)]
+    # time order across topics; sensor order breaks ties (shared stamps: portal, left, right)
+    which = np.concatenate([np.full(st.size, k) for k, st in enumerate(stamps)])
+    row = np.concatenate([np.arange(st.size) for st in stamps])
+    order = np.lexsort((which, np.concatenate(stamps)))
     with writer:
-        conns = {
-            s: writer.add_connection(imu_topic(s), IMU_MSGTYPE, typestore=store)
-            for s in rec.sensors
-        }
-        for i, stamp in enumerate(stamps.tolist()):  # time order, as a recorder writes
-            for s in rec.sensors:
-                writer.write(conns[s], stamp, serializers[s](stamp, values[s][i]))
+        conns = [
+            writer.add_connection(
+                imu_topic(s), IMU_MSGTYPE, typestore=store, offered_qos_profiles=offered
+            )
+            for s in sensors
+        ]
+        for k, i in zip(which[order].tolist(), row[order].tolist(), strict=True):
+            stamp = int(stamps[k][i])
+            writer.write(conns[k], stamp, serializers[k](stamp, values[k][i]))
+    stamp_distro(path)
+
+
+def _rename_storage(tmp: Path, final: Path) -> None:
+    """rosbags names the storage file after its folder: give it the final folder's name."""
+    for storage_file in tmp.iterdir():
+        if storage_file.name.startswith(tmp.name + "."):
+            target = tmp / (final.name + storage_file.name[len(tmp.name) :])
+            storage_file.rename(target)
+    meta = tmp / "metadata.yaml"
+    meta.write_text(meta.read_text().replace(tmp.name + ".", final.name + "."))
 
 
 def _imu_serializer(store, frame: str):
@@ -173,8 +239,18 @@ def _imu_serializer(store, frame: str):
 # ---------------------------------------------------------------- reading
 
 
-def read_bag(path: str | Path) -> Recording:
-    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2."""
+def read_bag(
+    path: str | Path,
+    topics: dict[str, str] | None = None,
+    lenient: bool = False,
+    time_origin_ns: int = 0,
+) -> Recording:
+    """Every Imu topic of a rosbag2 (dir, .mcap, .db3) or ROS 1 bag as a sensor, in m/s^2, or
+    the topics of `topics` (sensor -> topic) under those sensor names; on one time grid;
+    time = stamp - time_origin_ns (in integer ns, so csv2bag's origin comes off exactly).
+
+    Checked (check_bag_samples): values finite and physical, a plausible rate, no gap; lenient
+    keeps the longest gap-free stretch and counts the rest instead of refusing."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -187,12 +263,64 @@ def read_bag(path: str | Path) -> Recording:
         streams = _read_imu_streams(path, where)
     except BagError:
         raise
+    except PermissionError as exc:
+        raise BagError(f"{exc.filename or path}: permission denied") from None
     except Exception as exc:  # rosbags, sqlite3, zstd, struct: damaged files fail in many ways
         topic = f", topic {where[-1]}" if where else ""
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return _align(path, streams)
+    return check_bag_samples(_align(path, streams, topics, time_origin_ns), lenient)
+
+
+MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
+RATE_RANGE_HZ = (0.5, 50_000.0)  # accelerometer rates; outside: stamps in the wrong unit
+GAP_STEPS = 2.0  # a step longer than this many median steps is a gap
+
+
+def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
+    """Refuse what would be silently wrong downstream, naming sensor, axis, sample and time."""
+    where = rec.source
+    for sensor, values in rec.accel.items():
+        bad = ~np.isfinite(values) | (np.abs(values) > MAX_ACCEL_MS2)
+        if bad.any():
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            t_s, value = float(rec.time_s[i]), float(values[i, j])
+            raise BagError(
+                f"{where}: topic {imu_topic(sensor)}, message {i + 1} (t = {t_s!r} s), "
+                f"linear_acceleration.{'xyz'[j]} = {value!r}: not a finite acceleration "
+                f"within +-{MAX_ACCEL_MS2:g} m/s^2 ({int(bad.any(axis=1).sum())} such message(s))"
+            )
+    steps = np.diff(rec.time_s)
+    median = float(np.median(steps))
+    rate_hz = 1.0 / median
+    if not RATE_RANGE_HZ[0] <= rate_hz <= RATE_RANGE_HZ[1]:
+        raise BagError(
+            f"{where}: header stamps {median * 1e9:.6g} ns apart (rate {rate_hz:.6g} Hz), outside "
+            f"{RATE_RANGE_HZ[0]:g}-{RATE_RANGE_HZ[1]:g} Hz: stamps in the wrong unit "
+            "(microseconds written as nanoseconds?)"
+        )
+    gaps = np.flatnonzero(np.rint(steps / median) > GAP_STEPS)  # in steps: epoch-time floats
+    if gaps.size == 0:
+        return rec
+    if not lenient:
+        i = int(gaps[0])
+        t_s = float(rec.time_s[i])
+        raise BagError(
+            f"{where}: {gaps.size} gap(s) in the data; the first, {steps[i]:.6g} s, after "
+            f"message {i + 1} at t = {t_s!r} s (rate {rate_hz:.6g} Hz); split the bag "
+            "there, or --lenient keeps the longest stretch without a gap"
+        )
+    edges = np.concatenate(([0], gaps + 1, [rec.n_samples]))
+    k = int(np.argmax(np.diff(edges)))
+    lo, hi = int(edges[k]), int(edges[k + 1])
+    out = Recording(rec.time_s[lo:hi], {s: v[lo:hi] for s, v in rec.accel.items()}, rec.units,
+                    rec.source, dict(rec.skipped_rows))  # fmt: skip
+    out.skipped_rows[f"outside the longest stretch without a gap ({gaps.size} gap(s))"] = (
+        rec.n_samples - (hi - lo)
+    )
+    out.alignment = rec.alignment
+    return out
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -236,55 +364,63 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
     return streams
 
 
-_STAMP_LE, _XYZ_LE = struct.Struct("<iII"), struct.Struct("<3d")
+_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
 
 
-def _imu_fields_cdr_le(raw) -> tuple[int, float, float, float] | None:
-    """(stamp ns, x, y, z) straight from a little-endian CDR Imu, 5x faster than deserialising.
-
-    Layout after the 4-byte encapsulation header: stamp sec, nanosec, frame_id (uint32 length
-    with NUL, chars), pad to 8, then orientation (4 f8), its covariance (9), angular velocity
-    (3), its covariance (9), linear acceleration (3), its covariance (9). None (use the full
-    deserialiser) for any other encoding or size.
-    """
-    if len(raw) < 16 or raw[1] != 1:  # encapsulation 0x0001 = CDR little-endian
-        return None
-    sec, nanosec, n_chars = _STAMP_LE.unpack_from(raw, 4)
-    start = (12 + n_chars + 7) & ~7
-    if len(raw) != 4 + start + 296:
-        return None
-    x, y, z = _XYZ_LE.unpack_from(raw, 4 + start + 200)
-    return sec * 1_000_000_000 + nanosec, x, y, z
+_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
 
 
-def _align(path: Path, streams: dict[str, tuple[np.ndarray, np.ndarray]]) -> Recording:
-    """Keep the stamps every topic has, once each, in time order; count what is dropped."""
-    skipped: dict[str, int] = {}
-    unique = {}
-    for topic, (stamps, accel) in streams.items():
-        order = np.argsort(stamps, kind="stable")
-        stamps, accel = stamps[order], accel[order]
-        first = np.concatenate(([True], np.diff(stamps) != 0))
-        if not first.all():
-            skipped[f"duplicated stamp on {topic}"] = int((~first).sum())
-        unique[topic] = (stamps[first], accel[first])
-    common = None
-    for stamps, _ in unique.values():
-        common = stamps if common is None else np.intersect1d(common, stamps, assume_unique=True)
-    accel_by_sensor = {}
-    for topic, (stamps, accel) in unique.items():
-        keep = np.isin(stamps, common, assume_unique=True)
-        if not keep.all():
-            skipped[f"stamp not on every topic ({topic})"] = int((~keep).sum())
-        sensor = sensor_from_topic(topic)
-        if sensor in accel_by_sensor:
-            raise BagError(f"{path}: topic {topic}: a second topic for sensor {sensor!r}")
-        accel_by_sensor[sensor] = accel[keep]
-    if common.size < 2:
+def _align(path: Path, streams, topics=None, time_origin_ns: int = 0) -> Recording:
+    """One sensor per topic (the topic map's, else /busdoor/<sensor>/imu), put on one time
+    grid by core.align (exact when the topics share stamps); what is dropped is counted."""
+    by_sensor = {}
+    for sensor, topic in _sensor_topics(path, streams, topics).items():
+        by_sensor[sensor] = streams[topic]
+    aligned = align_streams(by_sensor, reference="portal")
+    if aligned.time_ns.size < 2:
         raise BagError(
-            f"{path}: topics {sorted(streams)} share {common.size} stamp(s); need at least 2"
+            f"{path}: topics {sorted(streams)} overlap in {aligned.time_ns.size} grid time(s) "
+            "once aligned; need at least 2"
         )
-    known = [s for s in SENSORS if s in accel_by_sensor]
-    order = known + sorted(set(accel_by_sensor) - set(known))
-    accel = {s: accel_by_sensor[s] for s in order}
-    return Recording(time_s_from_ns(common), accel, "m/s^2", str(path), skipped)
+    known = [s for s in SENSORS if s in aligned.values]
+    order = known + sorted(set(aligned.values) - set(known))
+    accel = {s: aligned.values[s] for s in order}
+    time_s = time_s_from_ns(aligned.time_ns - int(time_origin_ns))
+    rec = Recording(time_s, accel, "m/s^2", str(path), aligned.skipped)
+    rec.alignment = {s: asdict(aligned.reports[s]) for s in order}
+    return rec
+
+
+def _sensor_topics(path: Path, streams, topics: dict[str, str] | None) -> dict[str, str]:
+    """sensor -> topic: the map given (every topic in it must be in the bag), else every Imu
+    topic under its conventional or flattened name."""
+    if topics:
+        missing = {s: t for s, t in topics.items() if t not in streams}
+        if missing:
+            raise BagError(
+                f"{path}: topic map names {missing}, not Imu topics of the bag; it has "
+                f"{sorted(streams)}"
+            )
+        return dict(topics)
+    out: dict[str, str] = {}
+    for topic in sorted(streams):
+        sensor = sensor_from_topic(topic)
+        if sensor in out:
+            raise BagError(f"{path}: topic {topic}: a second topic for sensor {sensor!r}")
+        out[sensor] = topic
+    return out
+
+
+def parse_sensor_map(text: str, what: str) -> dict[str, str]:
+    """'portal=/imu_front/data,left=/door_l/imu' -> {sensor: value}; errors name `what`."""
+    out: dict[str, str] = {}
+    for item in (part.strip() for part in text.split(",")):
+        if not item:
+            continue
+        sensor, sep, value = (x.strip() for x in item.partition("="))
+        if not sep or not sensor or not value:
+            raise RecordingError(f"{what}: {item!r} is not sensor=value (e.g. left=/door_l/imu)")
+        if sensor in out:
+            raise RecordingError(f"{what}: sensor {sensor!r} given twice")
+        out[sensor] = value
+    return out

@@ -3,6 +3,10 @@
 Subscribes /busdoor/<sensor>/imu (sensor_msgs/Imu, m/s^2) and feeds busdoor_ros.core.modal's
 Analyzer, the same object `busdoor analyze` uses. Per door sensor it publishes, stamped with the
 window's end in data time:
+  /busdoor/<door>/estimate    busdoor_interfaces/ModalEstimate  f0, zeta, delay, excitation with
+                              their 95 % intervals, quality and reason (NaN where none)
+  /busdoor/<door>/spectra     busdoor_interfaces/Spectrum  freq [Hz], PSD, |transmissibility|
+and, deprecated (kept for one release):
   /busdoor/<door>/f0          geometry_msgs/Vector3Stamped  x = f0 [Hz], y/z = 95 % interval
   /busdoor/<door>/zeta        geometry_msgs/Vector3Stamped  x = damping ratio [-], y/z = 95 %
   /busdoor/<door>/excitation  geometry_msgs/Vector3Stamped  x = excitation [Hz], y/z = -3 dB band
@@ -19,12 +23,10 @@ import collections
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from busdoor_interfaces.msg import ModalEstimate, Spectrum
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -40,15 +42,10 @@ from busdoor_ros.core.modal import (
     summary_table,
 )
 from busdoor_ros.core.modal.window import FAULT
-from busdoor_ros.nodes import common
+from busdoor_ros.nodes import common, estimates
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 BATCH_SAMPLES = 64  # messages per sensor handed to the core at once (results do not depend on it)
-LEVELS = {
-    "OK": DiagnosticStatus.OK,
-    "WARN": DiagnosticStatus.WARN,
-    "ERROR": DiagnosticStatus.ERROR,
-    "STALE": DiagnosticStatus.STALE,
-}
 
 # name -> (default, description, read_only, range (lo, hi) or None)
 PARAMETERS = {
@@ -72,7 +69,12 @@ PARAMETERS = {
     "search_band_hz": ([5.0, 20.0], "band searched for the eigenfrequency [Hz]", True, None),
     "excitation_band_hz": ([0.5, 5.0], "band of the excitation peak [Hz]", True, None),
     "input_model": ("continuous", "portal between samples: continuous | foh", True, None),
-    "clip_level_ms2": (2.0 * 9.80665, "|a| counted as clipped [m/s^2]", True, (0.0, 10000.0)),
+    "clip_level_ms2": (
+        0.0,
+        "sensor full scale, |a| there is clipped; 0 = unknown, flat tops only [m/s^2]",
+        True,
+        (0.0, 10000.0),
+    ),
     "max_gap_fraction": (
         0.02,
         "missing share of a window that makes it unusable",
@@ -86,6 +88,14 @@ PARAMETERS = {
         (0.0, 1000.0),
     ),
     "f0_warn_band_rel": (0.05, "WARN when |f0 - baseline| > this x baseline", False, (0.0, 1.0)),
+    "delay_warn_s": (
+        0.002,
+        "WARN when a door sensor lags or leads the portal by more than this [s]",
+        False,
+        (0.0, 1.0),
+    ),
+    "frame_prefix": (common.FRAME_PREFIX, "estimates' frame_id = <frame_prefix><door> (REP 145)",
+                     True, None),
     "stale_timeout_s": (
         3.0,
         "STALE after this long without messages [s] (wall time)",
@@ -100,10 +110,9 @@ HISTORY_LEN = 120  # results kept in memory: 2 min at the default hop
 
 class AnalyzerNode(Node):
     def __init__(self, **kwargs) -> None:
-        super().__init__("analyzer_node", **kwargs)
+        super().__init__("analyzer_node", **common.with_namespace(kwargs))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        for name, (default, text, read_only, rng) in PARAMETERS.items():
-            self.declare_parameter(name, default, _descriptor(default, text, read_only, rng))
+        common.declare_parameters(self, PARAMETERS)
         self.cfg = self._config()
         self.analyzer = Analyzer(self.cfg)
         # the latest results for in-process readers (demo, tests); each holds its spectra
@@ -118,16 +127,22 @@ class AnalyzerNode(Node):
         self._pub = {}
         for door in self.cfg.doors:
             self._pub[door] = {
-                "f0": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/f0", 10),
-                "zeta": self.create_publisher(Vector3Stamped, f"/busdoor/{door}/zeta", 10),
+                "f0": self.create_publisher(Vector3Stamped, common.topic(door, "f0"), 10),
+                "zeta": self.create_publisher(Vector3Stamped, common.topic(door, "zeta"), 10),
                 "excitation": self.create_publisher(
-                    Vector3Stamped, f"/busdoor/{door}/excitation", 10
+                    Vector3Stamped, common.topic(door, "excitation"), 10
                 ),
                 "spectrum": self.create_publisher(
-                    Float64MultiArray, f"/busdoor/{door}/spectrum", 10
+                    Float64MultiArray, common.topic(door, "spectrum"), 10
+                ),  # f0 .. spectrum: deprecated, dropped in the next release (docs/analyzer.md)
+                "estimate": self.create_publisher(
+                    ModalEstimate, common.topic(door, "estimate"), 10
                 ),
+                "spectra": self.create_publisher(Spectrum, common.topic(door, "spectra"), 10),
             }
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = Diagnostics(self)  # 1 Hz wall clock: '<ns>/analyzer_node: <sensor>'
+        for sensor in self.cfg.sensors:
+            self._set_status(sensor, "STALE", f"no data on {common.imu_topic(sensor)} yet", {})
         for sensor in self.cfg.sensors:
             # raw=True: the stamp and acceleration are read straight from the CDR bytes, which
             # costs ~1 us instead of ~50 us for a full Imu message with its covariance arrays.
@@ -237,9 +252,9 @@ class AnalyzerNode(Node):
         stamp = common.time_from_ns(int(round(result.t_end_s * 1e9)))
         baseline = self.get_parameter("baseline_f0_hz").value
         band_rel = self.get_parameter("f0_warn_band_rel").value
-        statuses = []
+        delay_warn = self.get_parameter("delay_warn_s").value
         for door, est in result.estimates.items():
-            pubs, frame = self._pub[door], common.frame_id(door)
+            pubs, frame = self._pub[door], self._frame(door)
             if est.has_estimate:
                 pubs["f0"].publish(_vector(stamp, frame, est.f0_hz, est.f0_hz_ci95))
                 pubs["zeta"].publish(_vector(stamp, frame, est.zeta, est.zeta_ci95))
@@ -249,50 +264,34 @@ class AnalyzerNode(Node):
                 )
             if est.spectrum is not None:
                 pubs["spectrum"].publish(_spectrum(est.spectrum))
-            level = diagnostic_level(est, baseline, band_rel)
-            if level == "WARN" and est.has_estimate:
-                text = f"f0 {est.f0_hz:.3f} Hz outside {baseline:g} Hz +- {100 * band_rel:g} %"
-            elif est.has_estimate:
-                text = f"f0 {est.f0_hz:.3f} Hz, zeta {est.zeta:.4f} ({est.quality})"
-            else:
-                text = f"no estimate: {est.reason}"
+                pubs["spectra"].publish(estimates.spectrum(stamp, frame, door, est.spectrum))
+            pubs["estimate"].publish(estimates.modal_estimate(stamp, frame, est))
+            level, text = diagnostic_level(est, baseline, band_rel, delay_warn)
             values = {k: v for k, v in est.as_dict().items() if k != "sensor"}
             values.update(vars(result.counters[door]))
-            statuses.append(_status(door, level, text, values))
+            self._set_status(door, level, text, values)
         ref = self.cfg.reference
         if ref:
             quality, reason = result.inputs.get(ref, ("", ""))
             level = "ERROR" if quality == FAULT else "OK"
-            statuses.append(_status(ref, level, reason or "input OK", vars(result.counters[ref])))
-        self._send(stamp, statuses)
+            self._set_status(ref, level, reason or "input OK", vars(result.counters[ref]))
 
     def _check_stale(self) -> None:
         now = time.monotonic()
         timeout = self.get_parameter("stale_timeout_s").value
-        statuses = []
         for sensor, last in self._last_rx_s.items():
+            topic = common.imu_topic(sensor)
             if last is None or now - last > timeout:
                 since = "never" if last is None else f"for {now - last:.1f} s"
-                statuses.append(
-                    _status(sensor, "STALE", f"no data on {common.imu_topic(sensor)} ({since})", {})
-                )
-        if statuses:
-            self._send(self.get_clock().now().to_msg(), statuses)
+                self._set_status(sensor, "STALE", f"no data on {topic} ({since})", {})
+            elif self.diagnostics.statuses[sensor].level == DiagnosticStatus.STALE:
+                self._set_status(sensor, "OK", f"receiving {topic}; no window yet", {})
 
-    def _send(self, stamp, statuses) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = stamp
-        msg.status = statuses
-        self._diagnostics.publish(msg)
+    def _set_status(self, sensor: str, level: str, message: str, values: dict) -> None:
+        self.diagnostics.set(sensor, level, message, self._frame(sensor), values)
 
-
-def _descriptor(default, text, read_only, rng) -> ParameterDescriptor:
-    desc = ParameterDescriptor(description=text, read_only=read_only)
-    if rng is not None and isinstance(default, float):
-        desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
-    elif rng is not None and isinstance(default, int):
-        desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
-    return desc
+    def _frame(self, sensor: str) -> str:
+        return common.frame_id(sensor, self.get_parameter("frame_prefix").value)
 
 
 def _vector(stamp, frame: str, value: float, ci) -> Vector3Stamped:
@@ -315,24 +314,6 @@ def _spectrum(spec) -> Float64MultiArray:
     ]
     msg.data = np.concatenate([spec.freq_hz, spec.psd, gain]).tolist()
     return msg
-
-
-def _status(sensor: str, level: str, message: str, values: dict) -> DiagnosticStatus:
-    status = DiagnosticStatus()
-    status.level = LEVELS[level]
-    status.name = f"busdoor analyzer: {sensor}"
-    status.hardware_id = common.frame_id(sensor)
-    status.message = message
-    status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
-    return status
-
-
-def _text(value) -> str:
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_text(v) for v in value) + "]"
-    return "" if value is None else str(value)
 
 
 def demo_factory(setup):

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import faulthandler
-import struct
+import signal
 import sys
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
@@ -24,7 +24,12 @@ from rclpy.qos import (
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.bags import frame_id, imu_topic  # noqa: F401 (the names bags are written with)
+from busdoor_ros.core import imu_cdr
+from busdoor_ros.core.bags import frame_id as _bag_frame_id
+
+# Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
+# `-r __ns:=/bus7` (or graph.yaml's namespace) moves every topic of a node; /diagnostics stays.
+NAMESPACE = "/busdoor"
 
 # REP 2003: live drivers publish with sensor data QoS (best effort, shallow).
 SENSOR_QOS = qos_profile_sensor_data
@@ -38,8 +43,80 @@ ANALYSIS_QOS = QoSProfile(
 )
 
 
+def qos_dict(profile: QoSProfile) -> dict:
+    """An rclpy QoS profile as core.bag_meta's plain dict (what a bag records as offered)."""
+    return {
+        "reliability": profile.reliability.name.lower(),
+        "durability": profile.durability.name.lower(),
+        "history": profile.history.name.lower(),
+        "depth": int(profile.depth),
+    }
+
+
+FRAME_PREFIX = _bag_frame_id("")  # busdoor_: frame ids are <frame_prefix><sensor>, as in bags
+
+# Parameters: every node declares a table name -> (default, description, read_only, range),
+# range None, (low, high) or, for integers, (low, high, step); a default that is a
+# Parameter.Type declares the parameter without a value (left unset unless given).
+# REP 145 parameters of the nodes that publish sensor_msgs/Imu:
+IMU_PARAMETERS = {
+    "frame_prefix": (FRAME_PREFIX, "header.frame_id = <frame_prefix><sensor> (REP 145; "
+                     "config/frames.yaml has their static transforms)", True, None),
+    "accel_stddev_ms2": (0.0, "linear-acceleration noise std dev [m/s^2]: the covariance "
+                         "diagonal is its square; 0 = unknown (all zeros, REP 145)", True,
+                         (0.0, 1000.0)),
+}
+
+
+def descriptor(default, text: str, read_only: bool = False, rng=None) -> ParameterDescriptor:
+    """A ParameterDescriptor with the range of a float or int parameter."""
+    desc = ParameterDescriptor(description=text, read_only=read_only)
+    if rng is not None and isinstance(default, float):
+        desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1])]
+    elif rng is not None and isinstance(default, int) and not isinstance(default, bool):
+        step = rng[2] if len(rng) > 2 else 0
+        desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=step)]
+    return desc
+
+
+def declare_parameters(node, table: dict) -> dict:
+    """Declare every parameter of `table` on `node`; returns name -> value (None if unset)."""
+    for name, (default, text, read_only, rng) in table.items():
+        node.declare_parameter(name, default, descriptor(default, text, read_only, rng))
+    return parameter_values(node, table)
+
+
+def parameter_values(node, names) -> dict:
+    values = {}
+    for name in names:
+        try:
+            values[name] = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            values[name] = None
+    return values
+
+
+def frame_id(sensor: str, prefix: str = FRAME_PREFIX) -> str:
+    return f"{prefix}{sensor}"
+
+
+def with_namespace(node_kwargs: dict) -> dict:
+    """A node's keyword arguments with the default namespace unless the caller gave one."""
+    return {"namespace": NAMESPACE, **node_kwargs}
+
+
+def topic(*parts: str) -> str:
+    """A busdoor topic name, relative to the node's namespace: topic('left', 'estimate') ->
+    'left/estimate' (/busdoor/left/estimate by default). Every node names its topics here."""
+    return "/".join(parts)
+
+
+def imu_topic(sensor: str) -> str:
+    return topic(sensor, "imu")
+
+
 def model_imu_topic(sensor: str) -> str:
-    return f"/busdoor/model/{sensor}/imu"
+    return topic("model", sensor, "imu")
 
 
 def time_from_ns(stamp_ns: int) -> Time:
@@ -51,9 +128,14 @@ def ns_from_time(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def make_imu(stamp_ns: int, accel_ms2, frame: str) -> Imu:
-    """An Imu carrying only linear acceleration (m/s^2); orientation and rates marked absent."""
+def make_imu(stamp_ns: int, accel_ms2, frame: str, accel_stddev_ms2: float = 0.0) -> Imu:
+    """An Imu carrying only linear acceleration (m/s^2); orientation and rates marked absent
+    (REP 145: covariance[0] = -1); the acceleration covariance diagonal is the noise variance
+    (all zeros when accel_stddev_ms2 is 0: unknown)."""
     msg = Imu()
+    variance = float(accel_stddev_ms2) ** 2
+    msg.linear_acceleration_covariance[0] = msg.linear_acceleration_covariance[4] = variance
+    msg.linear_acceleration_covariance[8] = variance
     msg.header.stamp = time_from_ns(stamp_ns)
     msg.header.frame_id = frame
     msg.orientation_covariance[0] = -1.0
@@ -72,17 +154,13 @@ def imu_accel(msg: Imu) -> np.ndarray:
 
 
 def imu_stamp_accel(msg: bytes | Imu) -> tuple[int, float, float, float]:
-    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu.
-
-    Serialized little-endian CDR (what Fast DDS delivers) is read in place: stamp at byte 4,
-    frame_id's length at 12, then, 8-aligned from byte 4, orientation (4), its covariance (9),
-    angular velocity (3) and its covariance (9) doubles before the linear acceleration.
-    Anything else is deserialized the ordinary way.
-    """
-    if isinstance(msg, bytes | bytearray | memoryview) and bytes(msg[:2]) == b"\x00\x01":
-        sec, nanosec, n_frame = struct.unpack_from("<iII", msg, 4)
-        offset = (12 + n_frame + 7) & ~7
-        return (sec * 1_000_000_000 + nanosec, *struct.unpack_from("<3d", msg, 4 + offset + 200))
+    """(header stamp in ns, linear acceleration x, y, z) of a sensor_msgs/Imu: serialized
+    little-endian CDR (what Fast DDS delivers) is read in place (core.imu_cdr), anything else
+    deserialized the ordinary way."""
+    if isinstance(msg, bytes | bytearray | memoryview):
+        fields = imu_cdr.stamp_accel(msg)
+        if fields is not None:
+            return fields
     if not isinstance(msg, Imu):
         msg = deserialize_message(bytes(msg), Imu)
     a = msg.linear_acceleration
@@ -109,13 +187,18 @@ def make_executor(kind: str = "events", context=None, threads: int = 0):
 
 
 def _events_executor(context):
-    """rclpy.experimental.EventsExecutor(), whose faulthandler.enable() on sys.stderr fails
-    where that has no file descriptor (captured output, pytest): here on the process's own."""
-    if sys.__stderr__ is not None:
-        faulthandler.enable(file=sys.__stderr__)  # a crash in C++ still shows a Python trace
-    executor = rclpy_implementation.EventsExecutor(context)
-    context.on_shutdown(executor.wake)
-    return executor
+    """rclpy.experimental.EventsExecutor, whose faulthandler.enable() writes to sys.stderr and
+    fails where that has no file descriptor (captured output, pytest): the process's own
+    stderr stands in for the call, so a crash in C++ still shows a Python trace there."""
+    from rclpy.experimental import EventsExecutor
+
+    captured = sys.stderr
+    try:
+        if sys.__stderr__ is not None:
+            sys.stderr = sys.__stderr__
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = captured
 
 
 def run(node_class, args=None) -> None:
@@ -123,8 +206,17 @@ def run(node_class, args=None) -> None:
 
     A node that ends on a failure it recorded in `node.error` exits with status 1.
     """
+    # SIGINT: rclpy's handler (installed by init, chaining to the one before it) shuts the
+    # context down and the loop below ends; Python's own would also raise KeyboardInterrupt at
+    # whatever line runs, mid-cleanup included (a traceback on every Ctrl-C).
+    signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
-    node = node_class()
+    try:
+        node = node_class()
+    except Exception:
+        if rclpy.ok():
+            raise
+        return  # a signal during start-up: the context is gone, nothing to clean up
     executor = make_executor()
     try:
         executor.add_node(node)
@@ -134,6 +226,9 @@ def run(node_class, args=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if node.context.ok():
+            raise  # a real failure; a publish on a context a signal shut down is none
     finally:
         error = getattr(node, "error", None)
         executor.shutdown()

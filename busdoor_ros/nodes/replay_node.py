@@ -16,28 +16,55 @@ import functools
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.bags import bundled_sample, read_recording
+from busdoor_ros.core.bags import bundled_sample, parse_sensor_map, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
+from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recording import stamps_ns
 from busdoor_ros.nodes import common
+from busdoor_ros.nodes.diagnostics import Diagnostics
 
 STAMPS = ("keep", "now")
 _WAIT_POLL_S = 0.01
 _DISCOVERY_S = 0.5  # lets /diagnostics subscribers match before an error from __init__ goes out
+
+
+PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's table
+    "recording": ("", "CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
+                  True, None),
+    "allowed_roots": (Parameter.Type.STRING_ARRAY, "recording must lie inside one of these "
+                      "folders (resolved); unset = anywhere", True, None),
+    "units": ("", "units of a CSV's values, 'g' or 'm/s^2'; '' = from its header (thesis "
+              "layout: g). Bags are m/s^2.", True, None),
+    "topics": ("", "bags from other drivers: sensor=topic pairs, e.g. 'portal=/imu_front/data,"
+               "left=/door_l/imu,right=/door_r/imu'; '' = /busdoor/<sensor>/imu", True, None),
+    "axes": ("", "sensor=axis pairs: the sensor axis along the door normal, with sign (e.g. "
+             "'left=-x'), published as y; '' = y everywhere", True, None),
+    "lenient": (False, "skip bad CSV rows (counted in the log) instead of failing", True, None),
+    "rate_factor": (1.0, "replay speed x real time; 0 = as fast as subscribers take it", False,
+                    (0.0, 1000.0)),
+    "stamps": ("keep", "header stamps: 'keep' the recording's time, or shift it to 'now'",
+               True, None),
+    "loop": (False, "start over at the end (never done)", False, None),
+    "start_s": (0.0, "start this many s after the recording's first sample", True, (0.0, 1e9)),
+    "stop_s": (-1.0, "stop this many s after the first sample (exclusive); < 0 = at the end",
+               True, None),
+    "sensors": (Parameter.Type.STRING_ARRAY, "sensors to publish; empty = every sensor of the "
+                "recording", True, None),
+    "wait_for_subscribers_s": (5.0, "wait up to this long (wall time) for min_subscribers on "
+                               "every topic", True, (0.0, 3600.0)),
+    "min_subscribers": (1, "subscribers each topic needs before the replay starts", True,
+                        (0, 1000)),
+    **common.IMU_PARAMETERS,
+}
 
 
 class ReplayNode(Node):
@@ -47,14 +74,15 @@ class ReplayNode(Node):
     """
 
     def __init__(self, *, exit_when_done: bool = False, **kwargs) -> None:
-        super().__init__("replay_node", **kwargs)
+        super().__init__("replay_node", **common.with_namespace(kwargs))
         self._exit_when_done = exit_when_done
         self.done = False
         self.error: str | None = None
         self.counts: dict[str, int] = {}
         self._timer = None
         self._declare()
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # 1 Hz wall clock: '<ns>/replay_node: <sensor>' per sensor ('replay' before loading)
+        self.diagnostics = Diagnostics(self, update=self._update_diagnostics)
         try:
             self._check(self._parameters_now())
             self._load()
@@ -70,84 +98,12 @@ class ReplayNode(Node):
     # ---------------------------------------------------------------- parameters
 
     def _declare(self) -> None:
-        ro = {"read_only": True}
-        self.declare_parameter(
-            "recording", "", ParameterDescriptor(
-                description="CSV or bag (rosbag2 dir, .mcap, .db3, ROS 1 .bag); ''=bundled sample",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "units", "", ParameterDescriptor(
-                description="units of a CSV's values, 'g' or 'm/s^2'; '' = from its header "
-                "(thesis layout: g). Bags are m/s^2.",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "lenient", False, ParameterDescriptor(
-                description="skip bad CSV rows (counted in the log) instead of failing", **ro
-            )
-        )
-        self.declare_parameter(
-            "rate_factor", 1.0, ParameterDescriptor(
-                description="replay speed x real time; 0 = as fast as subscribers take it",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)],
-            )
-        )
-        self.declare_parameter(
-            "stamps", "keep", ParameterDescriptor(
-                description="header stamps: 'keep' the recording's time, or shift it to 'now'",
-                additional_constraints="keep | now",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "loop", False, ParameterDescriptor(description="start over at the end (never done)")
-        )
-        self.declare_parameter(
-            "start_s", 0.0, ParameterDescriptor(
-                description="start this many s after the recording's first sample",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)],
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "stop_s", -1.0, ParameterDescriptor(
-                description="stop this many s after the first sample (exclusive); < 0 = at the end",
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "sensors", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-                description="sensors to publish; empty = every sensor of the recording", **ro
-            )
-        )
-        self.declare_parameter(
-            "wait_for_subscribers_s", 5.0, ParameterDescriptor(
-                description="wait up to this long (wall time) for min_subscribers on every topic",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-                **ro,
-            )
-        )
-        self.declare_parameter(
-            "min_subscribers", 1, ParameterDescriptor(
-                description="subscribers each topic needs before the replay starts",
-                integer_range=[IntegerRange(from_value=0, to_value=1000)],
-                **ro,
-            )
-        )
+        common.declare_parameters(self, PARAMETERS)
 
     def _parameters_now(self) -> dict:
-        names = ("recording", "units", "lenient", "rate_factor", "stamps", "loop", "start_s",
-                 "stop_s", "sensors", "wait_for_subscribers_s", "min_subscribers")
-        values = {}
-        for n in names:
-            try:
-                values[n] = self.get_parameter(n).value
-            except ParameterUninitializedException:  # 'sensors' left unset: every sensor
-                values[n] = []
-        values["sensors"] = list(values["sensors"])
+        values = common.parameter_values(self, PARAMETERS)
+        values["sensors"] = list(values["sensors"] or [])  # unset: every sensor
+        values["allowed_roots"] = list(values["allowed_roots"] or [])  # unset: anywhere
         return values
 
     @staticmethod
@@ -172,8 +128,12 @@ class ReplayNode(Node):
 
     def _load(self) -> None:
         p = self._parameters_now()
+        if p["recording"]:
+            check_inside_roots(p["recording"], p["allowed_roots"], "recording")
         path = p["recording"] or str(bundled_sample("bag"))
-        rec = read_recording(path, p["units"] or None, lenient=p["lenient"])
+        topics = parse_sensor_map(p["topics"], "parameter topics") or None
+        axes = parse_sensor_map(p["axes"], "parameter axes") or None
+        rec = read_recording(path, p["units"] or None, p["lenient"], topics, axes)
         for reason, count in rec.skipped_rows.items():
             self.get_logger().warning(f"{path}: skipped {count} row(s): {reason}")
         t0 = rec.time_s[0]
@@ -197,10 +157,13 @@ class ReplayNode(Node):
         self._imu_pubs = {
             s: self.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in sensors
         }
-        self.counts = {common.imu_topic(s): 0 for s in sensors}
+        self.counts = {pub.topic_name: 0 for pub in self._imu_pubs.values()}  # resolved names
         # one message per sensor, refilled per row: publish() serialises at once, and building
         # a fresh Imu costs more than the rest of the publish path
-        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), common.frame_id(s)) for s in sensors}
+        prefix, stddev = p["frame_prefix"], p["accel_stddev_ms2"]
+        self.frames = {s: common.frame_id(s, prefix) for s in sensors}
+        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), self.frames[s], stddev)
+                      for s in sensors}
         self._rows_started = False
         self.get_logger().info(
             f"replaying {path}: {rec.n_samples} samples x {len(sensors)} sensors "
@@ -260,6 +223,8 @@ class ReplayNode(Node):
             self._anchor_row = 0
 
     def _publish_row(self) -> None:
+        if not self.context.ok():  # SIGINT/SIGTERM shut the context down: stop quietly
+            return
         i = self._row
         stamp_ns = int(self._stamps_ns[i]) + self._shift_ns + self._pass * self._pass_ns
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
@@ -268,7 +233,12 @@ class ReplayNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             accel = msg.linear_acceleration
             accel.x, accel.y, accel.z = self._rows[s][i]
-            pub.publish(msg)
+            try:
+                pub.publish(msg)
+            except Exception:
+                if self.context.ok():
+                    raise
+                return  # a signal shut the context down between the check and the publish
             self.counts[pub.topic_name] += 1
         self._row += 1
         if self._row < len(self._stamps_ns):
@@ -297,22 +267,30 @@ class ReplayNode(Node):
 
     def _farewell(self) -> None:
         self._drop_timer()
-        self._publish_diagnostics()
+        self.diagnostics.publish()  # the final status at once (the process may end now)
         if self._exit_when_done:
             for pub in getattr(self, "_imu_pubs", {}).values():
                 pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
             self.context.try_shutdown()
 
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_name()}: replay", hardware_id="busdoor")
-        if self.error:
-            status.level, status.message = DiagnosticStatus.ERROR, self.error
-        else:
-            status.level, status.message = DiagnosticStatus.OK, f"replay of {self.path} done"
-        status.values = [KeyValue(key=t, value=str(n)) for t, n in self.counts.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(msg)
+    def _update_diagnostics(self) -> None:
+        pubs = getattr(self, "_imu_pubs", {})
+        if self.error or not pubs:
+            self.diagnostics.set("replay", "ERROR" if self.error else "OK",
+                                 self.error or "loading", "busdoor")
+            return
+        rows = len(self._stamps_ns)
+        for sensor, pub in pubs.items():
+            sent = self.counts[pub.topic_name]
+            if self.done:
+                message = f"replay of {self.path} done"
+            elif not self._rows_started:
+                message = f"waiting for subscribers on {pub.topic_name}"
+            else:
+                message = f"replaying {self.path}: row {self._row} of {rows}"
+            self.diagnostics.set(sensor, "OK", message, self.frames[sensor],
+                                 {"topic": pub.topic_name, "published": sent, "rows": rows,
+                                  "loop": self.get_parameter("loop").value})
 
 
 def main(args=None) -> None:

@@ -24,14 +24,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from busdoor_ros.core.effects import NAMED
-from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidates import EFFECTS, MASS_KG, Fit
 from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
-from busdoor_ros.core.gap.prepare import GapData
+from busdoor_ros.core.gap.prepare import PORTAL, GapData
 from busdoor_ros.core.gap.search import Search, search
 from busdoor_ros.core.gap.split import BlockSplit
+from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
 
 THESIS_F_N = 25.0  # ch. 5.2
@@ -94,6 +95,7 @@ class Diagnosis:
     signature: list[dict] = field(default_factory=list)
     discovered: list[dict] = field(default_factory=list)
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
+    excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
 
     @property
     def gap_floor(self) -> float:
@@ -148,9 +150,31 @@ class Diagnosis:
             "unmodelled_axes": self.axes,
             "decision": decision_rule(self.settings, self.split),
             "source": self.source,
+            "excluded_sensors": self.excluded,
             "elapsed_s": self.elapsed_s,
             "timing_s": self.timing_s,
         }
+
+
+def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
+    """Drop dead, stuck or spiking door sensors (named); refuse when the portal or every door
+    is bad: a diagnosis of a dead sensor would be a perfect fit of nothing."""
+    where = rec.source or "recording"
+    if PORTAL not in rec.sensors:  # the more basic fault comes first
+        raise RecordingError(f"{where}: no 'portal' sensor; the gap needs the base motion")
+    problems = sensor_problems(rec)
+    if PORTAL in problems:
+        raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
+    doors = [s for s in rec.sensors if s != PORTAL]
+    good = [s for s in doors if s not in problems]
+    if doors and not good:
+        what = "; ".join(f"{s} is {problems[s]}" for s in doors)
+        raise RecordingError(f"{where}: no usable door sensor: {what}")
+    excluded = {s: problems[s] for s in doors if s in problems}
+    if not excluded:
+        return rec, {}
+    accel = {s: v for s, v in rec.accel.items() if s not in excluded}
+    return Recording(rec.time_s, accel, rec.units, rec.source, dict(rec.skipped_rows)), excluded
 
 
 def decision_rule(settings: Settings, split: BlockSplit) -> dict:
@@ -202,6 +226,9 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     settings.validate()
     if baseline not in BASELINES:
         raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
+    excluded: dict[str, str] = {}
+    if engine is None:  # a reused engine has its sensors checked already
+        rec, excluded = exclude_bad_sensors(rec)
     timing = {}
     engine = engine or Engine(rec, settings)
     floor = floor or estimate_floor(engine, settings.n_boot)
@@ -232,6 +259,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         source=rec.source, thesis_phase_rad=thesis_phase,
         signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
                  "engine": engine},
+        excluded=excluded,
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()

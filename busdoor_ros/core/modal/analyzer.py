@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from busdoor_ros.core.align import GridResampler
 from busdoor_ros.core.dsp import RingBuffer, StreamingDecimator, StreamingSOS
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.window import (
@@ -36,8 +37,9 @@ class StreamCounters:
     missing: int = 0  # samples missing in those gaps
     out_of_order: int = 0  # stamps older than the newest seen (dropped)
     duplicates: int = 0  # stamps equal to the newest seen (dropped)
-    nan: int = 0  # non-finite values (treated as missing)
-    clipped: int = 0  # |a| at or above the clip level
+    nan: int = 0  # grid slots without a finite value (NaN input, a spike's neighbours)
+    spikes: int = 0  # |a| beyond spike_level_ms2 (treated as missing)
+    clipped: int = 0  # |a| at or above the configured full scale
 
 
 @dataclass
@@ -53,8 +55,10 @@ class _Channel:
         self.counters = StreamCounters()
         self.probe_ns: list[np.ndarray] = []
         self.probe_v: list[np.ndarray] = []
-        self.last_ns: int | None = None
+        self.last_raw_ns: int | None = None  # newest stamp received (the stream's own clock)
+        self.last_ns: int | None = None  # newest grid time ingested
         self.last_value = 0.0
+        self.resampler: GridResampler | None = None
         self.filters: list[StreamingSOS] = []
         self.decimator: StreamingDecimator | None = None
         self.values: RingBuffer | None = None  # filtered, raw, valid, clipped
@@ -73,6 +77,7 @@ class Analyzer:
         self._hop_ns = int(round(self.cfg.hop_s * 1e9))
         self._next_ns: int | None = None
         self._last_done_ns: int | None = None
+        self._origin_ns: int | None = None  # grid: origin + k dt_ns
         if self.cfg.fs_hz > 0:
             self._start(int(round(1e9 / self.cfg.fs_hz)))
 
@@ -88,17 +93,38 @@ class Analyzer:
         values = accel[:, self._axis] if accel.ndim == 2 else np.atleast_1d(accel)
         if values.shape != stamps.shape:
             raise ParameterError(f"analyzer: {sensor}: {stamps.size} stamps, {values.size} values")
+        if stamps.size == 0:
+            return
         ch.counters.received += stamps.size
         if self.dt_ns is None:
             ch.probe_ns.append(stamps)
             ch.probe_v.append(values)
-            probe = np.concatenate(ch.probe_ns)
-            steps = np.diff(probe)
-            steps = steps[steps > 0]
-            if steps.size >= RATE_PROBE_SAMPLES - 1:
-                self._start(int(np.median(steps)))
+            dt_ns = self._probe_rate()
+            if dt_ns is not None:
+                self._start(dt_ns)
             return
         self._ingest(ch, stamps, values)
+
+    def _probe_rate(self) -> int | None:
+        """The grid step once every sensor has sent RATE_PROBE_SAMPLES (or one has sent LAG_S
+        worth, the others being silent): the fastest sensor's median step (the reference's
+        among equally fast ones), so no stream is decimated by the grid. It depends on the
+        data only, not on how they arrive."""
+        steps = {}
+        for name, ch in self.channels.items():
+            probe = np.concatenate(ch.probe_ns) if ch.probe_ns else np.zeros(0, np.int64)
+            positive = np.diff(probe)
+            positive = positive[positive > 0]
+            if positive.size >= RATE_PROBE_SAMPLES - 1:
+                steps[name] = float(np.median(positive[: RATE_PROBE_SAMPLES - 1]))
+                if positive.size * steps[name] >= LAG_S * 1e9:
+                    break  # waited long enough for the silent ones
+        else:
+            if len(steps) < len(self.channels):
+                return None
+        fastest = min(steps.values())
+        near = [n for n, step in steps.items() if step <= fastest * (1 + 1e-3)]
+        return int(steps[self.cfg.reference if self.cfg.reference in near else near[0]])
 
     def _start(self, dt_ns: int) -> None:
         cfg = self.cfg
@@ -120,6 +146,11 @@ class Analyzer:
             ch.decimator = StreamingDecimator(cfg.decimate, fs_in)
             ch.values = RingBuffer(capacity, 4)
             ch.stamps = RingBuffer(capacity, 1, dtype=np.int64)
+        # Every sensor's own stamps are resampled onto one grid (core.align), anchored at the
+        # reference's first stamp (else the earliest): streams sharing it pass exactly.
+        firsts = {n: int(np.min(ch.probe_ns[0])) for n, ch in self.channels.items() if ch.probe_ns}
+        self._origin_ns = firsts.get(cfg.reference, min(firsts.values(), default=None))
+        for ch in self.channels.values():
             probe_ns, probe_v = ch.probe_ns, ch.probe_v
             ch.probe_ns, ch.probe_v = [], []
             if probe_ns:
@@ -127,7 +158,7 @@ class Analyzer:
 
     def _ingest(self, ch: _Channel, stamps, values) -> None:
         c, dt = ch.counters, self.dt_ns
-        prev = ch.last_ns
+        prev = ch.last_raw_ns
         steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         if np.any(steps <= 0):  # rare: drop duplicated and backward stamps one by one
             keep = np.ones(stamps.size, dtype=bool)
@@ -144,7 +175,20 @@ class Analyzer:
             stamps, values = stamps[keep], values[keep]
             if stamps.size == 0:
                 return
-            steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
+        ch.last_raw_ns = int(stamps[-1])
+        spike = np.abs(np.nan_to_num(values)) > self.cfg.spike_level_ms2
+        if spike.any():  # not a measurement: missing like NaN, before it rings in the cubic
+            c.spikes += int(np.count_nonzero(spike))
+            values = np.where(spike, np.nan, values)
+        if self._origin_ns is None:
+            self._origin_ns = int(stamps[0])
+        if ch.resampler is None:
+            ch.resampler = GridResampler(self._origin_ns, dt)
+        stamps, values = ch.resampler.push(stamps, values)
+        if stamps.size == 0:
+            return
+        prev = ch.last_ns
+        steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         finite = np.isfinite(values)
         if not finite.all():  # hold the last finite value; the slot is marked invalid
             c.nan += int(np.count_nonzero(~finite))
@@ -164,7 +208,8 @@ class Analyzer:
             values_e, valid_e = values[rep], real & finite[rep]
         else:
             stamps_e, values_e, valid_e = stamps, values, finite
-        clipped = valid_e & (np.abs(values_e) >= self.cfg.clip_level_ms2)
+        full_scale = self.cfg.clip_level_ms2
+        clipped = valid_e & (np.abs(values_e) >= full_scale) if full_scale > 0 else valid_e & False
         c.clipped += int(np.count_nonzero(clipped))
         if prev is None:
             for flt in ch.filters:  # start without a transient from the sensor's offset
