@@ -83,3 +83,19 @@ def test_simulate_cli_takes_every_new_effect(tmp_path, capsys, name, params):
             y = rec.accel[door][:, 1]
             assert np.max(np.abs(y)) <= 0.07 + 1e-12
             assert np.sum(np.abs(y) >= 0.07 - 1e-9) > 5
+
+
+def test_a_saturating_door_sensor_is_diagnosed_not_excluded():
+    """Heavy clipping repeats the flat tops in over half of the steps (the quality check's
+    'stuck'); the gap keeps such a sensor, since sensor_clipping models it."""
+    from busdoor_ros.core.gap.diagnose import exclude_bad_sensors
+    from busdoor_ros.core.quality import sensor_problems
+    from busdoor_ros.core.sim import Scenario, simulate
+
+    clip = (Effect("sensor_clipping", {"full_scale_g": 0.06}),)
+    rec = simulate(Scenario(duration_s=20.0, road_class="D", effects=clip), seed=1).recording
+    problems = sensor_problems(rec)
+    assert set(problems) == {"left", "right"}
+    assert all(why.startswith("stuck: y") for why in problems.values())
+    kept, excluded = exclude_bad_sensors(rec)
+    assert excluded == {} and set(kept.sensors) == {"portal", "left", "right"}

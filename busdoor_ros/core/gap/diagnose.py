@@ -162,7 +162,7 @@ def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
     where = rec.source or "recording"
     if PORTAL not in rec.sensors:  # the more basic fault comes first
         raise RecordingError(f"{where}: no 'portal' sensor; the gap needs the base motion")
-    problems = sensor_problems(rec)
+    problems = {s: why for s, why in sensor_problems(rec).items() if not _saturated(rec, s, why)}
     if PORTAL in problems:
         raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
     doors = [s for s in rec.sensors if s != PORTAL]
@@ -175,6 +175,17 @@ def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
         return rec, {}
     accel = {s: v for s, v in rec.accel.items() if s not in excluded}
     return Recording(rec.time_s, accel, rec.units, rec.source, dict(rec.skipped_rows)), excluded
+
+
+def _saturated(rec: Recording, sensor: str, why: str) -> bool:
+    """A 'stuck' door y that repeats only its two extremes is a saturating sensor (flat tops):
+    it still measures between them, and sensor_clipping is the effect that models it."""
+    if sensor == PORTAL or not why.startswith("stuck: y"):
+        return False
+    y = rec.accel_ms2(sensor)[:, 1]
+    same = y[1:] == y[:-1]
+    at_top = np.isclose(np.abs(y[1:]), np.max(np.abs(y)))
+    return bool(np.mean(at_top[same]) > 0.9)
 
 
 def decision_rule(settings: Settings, split: BlockSplit) -> dict:
