@@ -32,7 +32,7 @@ MODULE_KEYS = {
 NEWER_STDLIB = {"compression"}  # compression.zstd, python >= 3.14
 # `busdoor fleet` runs in the office, not on the bus: its engine and store are the pip extra
 # 'fleet' (rosdistro has no key for dask), imported only by busdoor_ros/core/fleet.
-FLEET_ONLY = {"distributed", "duckdb", "tqdm"}
+FLEET_ONLY = {"dask", "distributed", "duckdb", "tqdm"}
 
 
 def node_executables():
