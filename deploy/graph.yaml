@@ -13,14 +13,14 @@ busdoor_graph:
     threads: 4
     exit_when_done: false
 
-replay_node:
+/**/replay_node:
   ros__parameters:
     recording: ""                       # bundled sample (graph --source replay, for a check)
     allowed_roots: [/var/lib/busdoor]   # a recording to replay must lie below this
     rate_factor: 1.0
     loop: true
 
-driver_node:
+/**/driver_node:
   ros__parameters:
     port: /dev/busdoor-accel   # the udev symlink (deploy/99-busdoor-serial.rules)
     baud: 115200
@@ -33,7 +33,7 @@ driver_node:
     reconnect_s: 0.5
     allow_reconfigure: false   # units / range_max fixed while running
 
-analyzer_node:
+/**/analyzer_node:
   ros__parameters:
     sensors: [portal, left, right]
     reference_sensor: portal
@@ -41,14 +41,14 @@ analyzer_node:
     hop_s: 1.0
     baseline_f0_hz: 10.44
 
-model_node:
+/**/model_node:
   ros__parameters:
     model: sdof
     base_topic: /busdoor/portal/imu
     output_sensor: left
     fs_hz: 256.0
 
-recorder_node:
+/**/recorder_node:
   ros__parameters:
     directory: /var/lib/busdoor/bags
     allowed_roots: [/var/lib/busdoor]

@@ -37,7 +37,10 @@ def test_the_shipped_bus_config_writes_only_where_the_unit_may():
     plan = load_plan(BUS_CONFIG)
     assert plan["source"] == "driver" and "recorder_node" in plan["nodes"]
     assert "--config /etc/busdoor/graph.yaml" in unit["ExecStart"][0]
-    doc = yaml.safe_load(BUS_CONFIG.read_text())
+    raw = yaml.safe_load(BUS_CONFIG.read_text())
+    # the node sections must reach nodes in a namespace (/busdoor by default): '/**/<node>'
+    assert all(k == "busdoor_graph" or k.startswith("/**/") for k in raw), sorted(raw)
+    doc = {k.removeprefix("/**/"): v for k, v in raw.items()}
     recorder = doc["recorder_node"]["ros__parameters"]
     directory = recorder["directory"]
     assert not directory.startswith(("~", "/home", "/root", "/tmp"))

@@ -436,9 +436,9 @@ def test_graph_killed_with_sigkill_then_started_twice_keeps_every_split(tmp_path
     config.write_text(f"""
 busdoor_graph:
   ros__parameters: {{source: replay, nodes: [recorder_node], exit_when_done: true}}
-replay_node:
+/**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 2.0, stamps: keep}}
-recorder_node:
+/**/recorder_node:
   ros__parameters: {{directory: "{bags}", split_duration_s: 0.5, reliable: true}}
 """)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}

@@ -249,17 +249,17 @@ def run(node_class, args=None) -> None:
     try:
         rclpy.init(args=args)
         node = node_class()
-    except KeyboardInterrupt:
+        executor = make_executor()
+        executor.add_node(node)
+        spinning.append(True)
+    except KeyboardInterrupt:  # a signal before the spin: a clean exit, the process ends
         rclpy.try_shutdown()
         return
     except Exception:
         if rclpy.ok():
             raise
         return  # a signal during start-up: the context is gone, nothing to clean up
-    executor = make_executor()
-    spinning.append(True)
     try:
-        executor.add_node(node)
         spin_until(executor)  # until a signal or the node shuts the context down
     except Exception:
         if node.context.ok():
