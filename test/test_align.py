@@ -232,3 +232,34 @@ def test_simulated_sensor_delay_and_clipping_are_found_by_analyze(tmp_path, caps
     assert main(["analyze", str(clipped)]) == 0
     table = capsys.readouterr().out
     assert "fault" in table and "flat tops" in table and "left: saturated" in table
+
+
+def test_a_csv_whose_sensors_stamp_their_own_time_is_read_on_one_grid(tmp_path):
+    """A logger writing each sensor's own stamp beside its sample (`<sensor>_time [ms]`),
+    clocks 0, 1.3 and 2.7 ms apart: one grid, the simulator's f0 and zeta, no delay."""
+    from busdoor_ros.core.recording import read_csv
+
+    sim = simulate(Scenario(duration_s=34.0), seed=12)
+    rec = sim.recording.select(2.0)
+    columns, header = [], []
+    for sensor, offset_s in (("portal", 0.0), ("left", 1.3e-3), ("right", 2.7e-3)):
+        columns.append(1e3 * (rec.time_s + offset_s))
+        header.append(f"{sensor}_time [ms]")
+        shifted = delay(rec.accel[sensor], -offset_s, rec.fs_hz)  # read at its own stamps
+        columns += [shifted[:, i] for i in range(3)]
+        header += [f"{sensor}_{a} [g]" for a in "xyz"]
+    rows = np.column_stack(columns)
+    (tmp_path / "clocks.csv").write_text(
+        ",".join(header) + "\n" + "\n".join(",".join(map(repr, r.tolist())) for r in rows) + "\n"
+    )
+    got = read_csv(tmp_path / "clocks.csv")
+    assert got.alignment["right"]["interpolated"] and got.sensors == ("portal", "left", "right")
+    result = analyze_whole(got.select(2.0, 30.0), AnalyzerConfig(input_model="foh"))
+    for leaf, est in result.estimates.items():
+        assert est.quality == "good", est.reason
+        assert abs(est.delay_s) < 3e-4
+        assert est.f0_hz == pytest.approx(sim.truth.f0_hz[leaf], rel=3e-3)
+    (tmp_path / "half.csv").write_text("portal_time,portal_x,portal_y,portal_z,left_x,left_y,"
+                                       "left_z\n0,0,0,0,0,0,0\n")  # fmt: skip
+    with pytest.raises(RecordingError, match="left has no such column"):
+        read_csv(tmp_path / "half.csv", units="g")

@@ -183,11 +183,12 @@ _LATEST_PLAUSIBLE_S = 32503680000.0  # 3000-01-01 in epoch seconds: later stamps
 
 @dataclass
 class _Layout:
-    time_col: int
+    time_col: int | None  # None: every sensor has its own clock (clocks)
     columns: dict[str, list[int]]  # sensor -> column indices of x, y, z
     units: str | None  # from the header, if it says
     names: list[str]  # every column's display name, for messages
     time_scale_s: float = 1.0  # seconds per unit of the time column (header 'time [ms]': 1e-3)
+    clocks: dict[str, tuple[int, float]] = field(default_factory=dict)  # '<sensor>_time' cols
 
 
 def read_csv(
@@ -231,6 +232,11 @@ def read_csv(
         table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient)
     if table.shape[0] == 0:
         raise RecordingError(f"{path}: no data rows after the header")
+    if layout.clocks:
+        rec = _on_one_grid(path, table, layout, units, skipped)
+        if check_units:
+            _check_unit_plausibility(path, rec, layout)
+        return rec
     time_s = table[:, layout.time_col] * layout.time_scale_s
     _check_time_scale(path, time_s, layout)
     time_s, table, dropped = _check_time(path, time_s, table, data_start, lenient)
@@ -359,6 +365,7 @@ def _thesis_layout(path: Path, n_columns: int) -> _Layout:
 def _header_layout(path: Path, cells: list[str]) -> _Layout:
     time_col, units, names, time_scale = None, set(), [], 1.0
     found: dict[str, dict[str, int]] = {}
+    clocks: dict[str, tuple[int, float]] = {}
     for col, cell in enumerate(cells):
         match = _HEADER_CELL.match(cell)
         where = f"{path}: row 1, column {col + 1} ({cell!r})"
@@ -369,24 +376,29 @@ def _header_layout(path: Path, cells: list[str]) -> _Layout:
         if name in _TIME_NAMES:
             if time_col is not None:
                 raise RecordingError(f"{where}: a second time column")
-            time_col = col
-            if unit is not None:
-                time_scale = _TIME_UNITS_S.get(unit.strip().lower())
-                if time_scale is None:
-                    raise RecordingError(
-                        f"{where}: unknown time unit {unit.strip()!r}; use s, ms, us or ns"
-                    )
+            time_col, time_scale = col, _time_scale(where, unit)
             continue
         sensor, _, axis = name.rpartition("_")
+        if sensor and axis == "time":  # this sensor's own clock (a logger stamping each)
+            if sensor in clocks:
+                raise RecordingError(f"{where}: column {name!r} appears twice")
+            clocks[sensor] = (col, _time_scale(where, unit))
+            continue
         if not sensor or axis not in AXES:
-            raise RecordingError(f"{where}: expected 'time' or '<sensor>_<x|y|z>'")
+            raise RecordingError(f"{where}: expected 'time', '<sensor>_time' or '<sensor>_<x|y|z>'")
         if axis in found.setdefault(sensor, {}):
             raise RecordingError(f"{where}: column {name!r} appears twice")
         found[sensor][axis] = col
         if unit:
             units.add(parse_units(unit, where))
-    if time_col is None:
+    if time_col is None and not clocks:
         raise RecordingError(f"{path}: row 1: header has no time column (name it 'time')")
+    unclocked = sorted(set(found) - set(clocks)) if clocks else []
+    if unclocked:
+        raise RecordingError(
+            f"{path}: row 1: sensors stamp their own time ('<sensor>_time'), but "
+            f"{', '.join(unclocked)} has no such column"
+        )
     if not found:
         raise RecordingError(f"{path}: row 1: header names no '<sensor>_<axis>' column")
     for sensor, axes in found.items():
@@ -396,7 +408,42 @@ def _header_layout(path: Path, cells: list[str]) -> _Layout:
     if len(units) > 1:
         raise RecordingError(f"{path}: row 1: header mixes units {sorted(units)}")
     columns = {s: [axes[a] for a in AXES] for s, axes in found.items()}
-    return _Layout(time_col, columns, units.pop() if units else None, names, time_scale)
+    return _Layout(
+        None if clocks else time_col, columns, units.pop() if units else None, names, time_scale,
+        clocks,
+    )
+
+
+def _time_scale(where: str, unit: str | None) -> float:
+    if unit is None:
+        return 1.0
+    scale = _TIME_UNITS_S.get(unit.strip().lower())
+    if scale is None:
+        raise RecordingError(f"{where}: unknown time unit {unit.strip()!r}; use s, ms, us or ns")
+    return scale
+
+
+def _on_one_grid(path: Path, table, layout: _Layout, units: str, skipped: dict) -> Recording:
+    """Rows of sensors that each stamp their own time ('<sensor>_time' columns): every sensor
+    its stream, put on one grid by core.align (as a bag of several clocks is)."""
+    from dataclasses import asdict
+
+    from busdoor_ros.core.align import align_streams
+
+    streams = {
+        s: (stamps_ns(table[:, layout.clocks[s][0]] * layout.clocks[s][1]), table[:, cols])
+        for s, cols in layout.columns.items()
+    }
+    aligned = align_streams(streams, reference="portal")
+    if aligned.time_ns.size < 2:
+        raise RecordingError(
+            f"{path}: the sensors' clocks overlap in {aligned.time_ns.size} grid time(s); "
+            "need at least 2"
+        )
+    skipped.update(aligned.skipped)
+    rec = Recording(time_s_from_ns(aligned.time_ns), aligned.values, units, str(path), skipped)
+    rec.alignment = {s: asdict(r) for s, r in aligned.reports.items()}
+    return rec
 
 
 def _resolve_units(path: Path, option: str | None, header: str | None, has_header: bool) -> str:
