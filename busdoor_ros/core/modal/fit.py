@@ -20,6 +20,7 @@ local power law. Fisher scoring; the inverse Fisher information gives the covari
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -196,7 +197,7 @@ def _blocks(f: np.ndarray, f0_hz: float, zeta: float) -> np.ndarray:
     return np.arange(f.size) // width
 
 
-NULL_DRAWS = 64  # parametric-bootstrap draws of the misfit statistic under the fitted model
+NULL_DRAWS = 32  # parametric-bootstrap draws of the misfit statistic under the fitted model
 
 
 def _misfit_test(f, r, u, theta, n_params, null) -> tuple[float, float]:
@@ -213,11 +214,11 @@ def _misfit_test(f, r, u, theta, n_params, null) -> tuple[float, float]:
     model fits) and p the normal tail of F against the null's mean and spread.
     """
     block = _blocks(f, theta[0], theta[1])
-    n_blocks = int(block[-1]) + 1
-    stat = _block_f(r, u, block, n_blocks, n_params)
+    starts = np.flatnonzero(np.diff(block, prepend=-1))  # blocks are contiguous bin ranges
+    stat = float(_block_f(r[None, :], u[None, :], starts, n_params)[0])
     if not np.isfinite(stat):
         return float("nan"), float("nan")
-    draws = np.array([_block_f(rn, un, block, n_blocks, n_params) for rn, un in null])
+    draws = _block_f(*null, starts, n_params)
     draws = draws[np.isfinite(draws)]
     if draws.size < 8:
         return float("nan"), float("nan")
@@ -226,30 +227,36 @@ def _misfit_test(f, r, u, theta, n_params, null) -> tuple[float, float]:
     return stat / mean, 0.5 * math.erfc(z / math.sqrt(2.0))
 
 
-def _block_f(r, u, block, n_blocks, n_params) -> float:
+def _block_f(r, u, starts, n_params) -> np.ndarray:
+    """F of each row of r, u (draws, bins): the blocks' regression of r on u, all at once."""
     ru = r * u.conj()
-    cross = np.bincount(block, ru.real, n_blocks) + 1j * np.bincount(block, ru.imag, n_blocks)
-    power_u = np.bincount(block, u.real**2 + u.imag**2, n_blocks)
-    explained = float(np.sum((cross.real**2 + cross.imag**2) / np.maximum(power_u, 1e-300)))
-    total = float(np.vdot(r, r).real)
-    dof_rest = 2 * r.size - 2 * n_blocks - n_params
-    if dof_rest <= 0 or total <= explained:
-        return float("nan")
-    return (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
+    cross = np.add.reduceat(ru, starts, axis=1)
+    power_u = np.add.reduceat(u.real**2 + u.imag**2, starts, axis=1)
+    explained = np.sum((cross.real**2 + cross.imag**2) / np.maximum(power_u, 1e-300), axis=1)
+    total = np.sum(r.real**2 + r.imag**2, axis=1)
+    n_blocks = starts.size
+    dof_rest = 2 * r.shape[1] - 2 * n_blocks - n_params
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (explained / (2 * n_blocks)) / ((total - explained) / dof_rest)
+    return np.where((dof_rest > 0) & (total > explained), f, np.nan)
 
 
 def _null_draws(h, x, sx, sy):
-    """(r, u) as the fitted model makes them: door and portal noise of the measured levels on
-    the measured input (which stands in for the true one)."""
-    rng = np.random.default_rng(20261216)
+    """(r, u) draws (NULL_DRAWS, bins) as the fitted model makes them: door and portal noise
+    of the measured levels on the measured input (which stands in for the true one)."""
     sig = np.sqrt(sy + (h.real**2 + h.imag**2) * sx)
+    unit_x, unit_y = _unit_noise(h.size)
+    nx, ny = np.sqrt(sx) * unit_x, np.sqrt(sy) * unit_y
+    return (ny - h * nx) / sig, h * (x + nx) / sig
 
-    def cn(scale):  # complex normal, E|.|^2 = scale
-        return np.sqrt(scale / 2) * (rng.standard_normal(h.size) + 1j * rng.standard_normal(h.size))
 
-    for _ in range(NULL_DRAWS):
-        nx, ny = cn(sx), cn(sy)
-        yield (ny - h * nx) / sig, h * (x + nx) / sig
+@functools.lru_cache(maxsize=8)
+def _unit_noise(n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit complex normal draws (NULL_DRAWS, n_bins), made once per window size (fixed
+    seed): every window of a stream reuses them, so the null costs two products, no RNG."""
+    rng = np.random.default_rng(20261216)
+    draws = rng.standard_normal((4, NULL_DRAWS, n_bins)) * math.sqrt(0.5)
+    return draws[0] + 1j * draws[1], draws[2] + 1j * draws[3]
 
 
 def f_sf(x: float, d1: float, d2: float) -> float:
