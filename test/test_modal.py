@@ -355,3 +355,11 @@ def test_a_true_model_on_noisy_sensors_is_not_suspect(noise_g):
     for est in analyze_whole(rec, AnalyzerConfig(input_model="foh")).estimates.values():
         assert est.quality == "good", est.reason
         assert est.gof_stat < 1.5 and est.gof_p > 1e-3
+
+
+def test_a_recording_exactly_min_window_long_is_analysed_to_its_last_sample():
+    """The grid resampler holds the last samples back for its cubic until the stream ends:
+    the whole-recording estimate flushes them (a 20 s recording was 'warming up: 20.0 of 20')."""
+    rec = simulate(Scenario(duration_s=20.0), seed=1).recording
+    for est in analyze_whole(rec, AnalyzerConfig(min_window_s=20.0)).estimates.values():
+        assert est.n_samples == rec.n_samples and est.has_estimate, est.reason

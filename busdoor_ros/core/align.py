@@ -270,3 +270,15 @@ class GridResampler:
         keep_from = max(0, int(np.searchsorted(self._src, grid[-1], side="right")) - 3)
         self._src, self._val = self._src[keep_from:], self._val[keep_from:]
         return grid[ok], out[ok]
+
+    def flush(self) -> tuple[np.ndarray, np.ndarray]:
+        """The end of the stream: the grid times up to its last stamp, held back so far."""
+        if self._next_k is None or self.max_step_ns is None or self._src.size == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        last_k = (int(self._src[-1]) - self.origin_ns) // self.dt_ns
+        if last_k < self._next_k:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        grid = self.origin_ns + np.arange(self._next_k, last_k + 1, dtype=np.int64) * self.dt_ns
+        out, ok = interpolate(self._src, self._val, grid, self.max_step_ns)
+        self._next_k = last_k + 1
+        return grid[ok], out[ok]

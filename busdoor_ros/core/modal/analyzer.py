@@ -185,8 +185,12 @@ class Analyzer:
         if ch.resampler is None:
             ch.resampler = GridResampler(self._origin_ns, dt)
         stamps, values = ch.resampler.push(stamps, values)
-        if stamps.size == 0:
-            return
+        if stamps.size:
+            self._ingest_grid(ch, stamps, values)
+
+    def _ingest_grid(self, ch: _Channel, stamps, values) -> None:
+        """Samples on the common grid into the channel's filters and ring buffers."""
+        c, dt = ch.counters, self.dt_ns
         prev = ch.last_ns
         steps = np.diff(stamps, prepend=stamps[0] - dt if prev is None else prev)
         finite = np.isfinite(values)
@@ -254,7 +258,13 @@ class Analyzer:
         return out
 
     def flush(self) -> WindowResult | None:
-        """An estimate at the newest stamp (end of a recording), unless one was made there."""
+        """An estimate at the newest stamp (end of a recording), unless one was made there;
+        the grid samples each stream's resampler still held back go in first."""
+        for ch in self.channels.values():
+            if ch.resampler is not None:
+                stamps, values = ch.resampler.flush()
+                if stamps.size:
+                    self._ingest_grid(ch, stamps, values)
         lasts = [ch.last_ns for ch in self.channels.values() if ch.last_ns is not None]
         if self.dt_ns is None or not lasts or self._last_done_ns == max(lasts):
             return None
