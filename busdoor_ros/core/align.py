@@ -9,7 +9,7 @@ exactly, may run at different rates, jitter, drop or repeat samples, and drift a
   that already share stamps pass through unchanged (CSV -> bag -> CSV stays exact);
 - between stamps its error for a sinusoid of frequency f sampled at fs is at most
   (3/128) (2 pi f / fs)^4 of the amplitude for uniform stamps: 8.5e-5 at 10 Hz and 256 Hz,
-  2.1e-3 at 20 Hz, 0.7 % at 30 Hz (tested); a sub-sample clock offset is thus removed, not
+  1.4e-3 at 20 Hz, 0.7 % at 30 Hz (tested); a sub-sample clock offset is thus removed, not
   left as a phase ramp that the modal fit would read as damping;
 - a single dropped sample is bridged (the cubic over a step of two, counted as missing);
   no value is made up across a longer gap: a grid time whose bracketing step is longer than
