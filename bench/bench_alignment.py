@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
+from bench_analyzer_speed import node_capacity
 
 from busdoor_ros.core.sim import Scenario, simulate
 
@@ -44,25 +44,6 @@ def messages(rec, independent: bool):
     return [(sensor, raw) for _, sensor, raw in out]
 
 
-def capacity(msgs) -> tuple[float, int]:
-    import rclpy
-    from rclpy.context import Context
-
-    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
-
-    context = Context()
-    rclpy.init(context=context)
-    node = AnalyzerNode(context=context)
-    t = time.process_time()
-    for sensor, raw in msgs:
-        node._on_imu(sensor, raw)
-    cpu = time.process_time() - t
-    updates = node.updates
-    node.destroy_node()
-    context.try_shutdown()
-    return len(msgs) / cpu, updates
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=80.0)
@@ -73,7 +54,7 @@ def main() -> int:
     rates: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(args.rounds):
         for name, msgs in cases.items():
-            rate, updates = capacity(msgs)
+            rate, updates = node_capacity(msgs)
             rates[name].append(rate)
     n = len(cases["shared stamps"])
     print(f"analyzer_node own work, {n} messages ({args.seconds:g} s x 3 sensors at 256 Hz), "

@@ -92,11 +92,7 @@ def callback_capacity() -> tuple[float, int]:
     """Messages per CPU second the analyzer node's own work sustains (its Imu callback with
     the batching, pushes and every hop's estimate), fed 60 s of 3-sensor data directly, no DDS;
     and the number of estimates made."""
-    import rclpy
-    from rclpy.context import Context
-
     from busdoor_ros.nodes import common
-    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
 
     rec = simulate(Scenario(duration_s=80.0), seed=2).recording
     ns = stamps_ns(rec.time_s)
@@ -107,6 +103,17 @@ def callback_capacity() -> tuple[float, int]:
         for i in range(rec.n_samples)
         for s in rec.sensors
     ]
+    return node_capacity(msgs)
+
+
+def node_capacity(msgs) -> tuple[float, int]:
+    """(messages per CPU second, estimates made) of a fresh analyzer_node's own callback fed
+    `msgs`, (sensor, serialized Imu) pairs, directly: no DDS."""
+    import rclpy
+    from rclpy.context import Context
+
+    from busdoor_ros.nodes.analyzer_node import AnalyzerNode
+
     context = Context()
     rclpy.init(context=context)
     node = AnalyzerNode(context=context)
