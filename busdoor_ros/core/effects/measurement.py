@@ -24,7 +24,6 @@ DELAY_COARSE_S = 0.004
 DELAY_FINE_S = (0.001, 0.00025)
 DELAY_GRID_MAX_S = 0.024
 CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at its extreme
-CLIP_GUARD_S = 0.1  # training samples this close to a pinned one are not fitted
 TILT_MAX_RAD = 0.5
 TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
@@ -135,15 +134,10 @@ def _clip_forward(pred_ms2, p, offsets_ms2):
     return {d: np.clip(a + offsets_ms2[d], -fs, fs) - offsets_ms2[d] for d, a in pred_ms2.items()}
 
 
-def _clip_exclude(ctx, p):
-    """Training samples near a pinned reading: their target is not the door's acceleration."""
-    guard = int(round(CLIP_GUARD_S * ctx.fs_hz))
-    drop = np.zeros(ctx.n_samples, dtype=bool)
-    for door in ctx.doors:
-        at = np.abs(ctx.raw_y(door)) >= p["full_scale_g"] * G_MS2 - 1.5 * ctx.quantum_ms2(door)
-        if at.any():
-            drop |= np.convolve(at, np.ones(2 * guard + 1), mode="same") > 0
-    return drop
+def _clip_pinned(ctx, p) -> dict[str, np.ndarray]:
+    """Per door, the y samples at the rails: they say only that |a| >= full scale."""
+    fs = p["full_scale_g"] * G_MS2
+    return {d: np.abs(ctx.raw_y(d)) >= fs - 1.5 * ctx.quantum_ms2(d) for d in ctx.doors}
 
 
 CLIPPING = EffectSpec(
@@ -151,12 +145,13 @@ CLIPPING = EffectSpec(
     {"full_scale_g": Param(None, 0.06, 0.09, "g", "door y readings pinned at +- this")},
     "a_door,read = clip(a_door, +- full_scale_g) on the door sensors' y (flat tops)",
     "full scale = the door y extreme when >= 0.2 % of samples sit there with both signs; the "
-    "model fitted without samples within 0.1 s of them, its prediction clipped",
+    "leaves fitted by output error through the clip, its prediction clipped; pinned samples "
+    "filled with that prediction for effects fitted beside it",
     check=lambda p: None if p["full_scale_g"] > 0 else "full_scale_g > 0",
     measure=_clip_measure,
     estimate=_clip_estimate,
     forward=_clip_forward,
-    fit_extra={"stage": "reading", "exclude": _clip_exclude},
+    fit_extra={"stage": "reading", "pinned": _clip_pinned},
     weak={"full_scale_g": 0.09},
 )
 
@@ -220,7 +215,8 @@ MISALIGNMENT = EffectSpec(
     measure=_tilt_measure,
     estimate=_tilt_estimate,
     undo=_tilt_undo,
-    fit_extra={"stage": "clean"},
+    # estimated from a model's residual: in a combination, again from the combination's model
+    fit_extra={"stage": "clean", "against_model": True},
 )
 
 SPECS = [DELAY, CLIPPING, MISALIGNMENT]

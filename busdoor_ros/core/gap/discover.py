@@ -125,7 +125,7 @@ class Setup:
 
 def setup(engine, chosen: Candidate) -> Setup:
     data = engine.data_for(chosen.meas)
-    mask = engine.mask_for(chosen.meas)
+    mask = engine.train
     doors = data.doors
     states = engine.states if data is engine.data else None
     if states is None:

@@ -8,8 +8,9 @@ and then, on demand and cached, any named effect or combination of them:
   error over a k_c grid (narrow-band excitation makes equation error confuse them with k, c);
 - measurement effects are estimated from the training blocks (`EffectSpec.estimate`), then
   undone on the recording (`undo`: the baseline is refitted on what a correct sensor would
-  have read) or applied to the prediction (`forward`: clipping), with training samples they
-  corrupt left out (`exclude`);
+  have read) or applied to the prediction (`forward`: clipping); the leaves under a forward
+  map are fitted by output error through it, and the readings it pins (`pinned`) are filled
+  with that fit's prediction for the equation-error fits of force effects beside it;
 - a combination keeps each member's estimate and variant from its single fit and refits the
   linear coefficients jointly.
 
@@ -20,7 +21,6 @@ raw recording's door energy.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,8 +95,9 @@ class Candidate:
 class MeasurementContext:
     """What a measurement effect's `estimate` sees (training blocks only)."""
 
-    def __init__(self, engine: Engine):
+    def __init__(self, engine: Engine, model_ms2: dict | None = None):
         self.e = engine
+        self.model_ms2 = model_ms2 or engine.base_sim.accel_ms2  # the model's door y
         self.doors = engine.data.doors
         self.fs_hz = engine.data.fs_hz
         self.n_samples = engine.data.n_samples
@@ -114,7 +115,7 @@ class MeasurementContext:
         return float(steps.min()) if steps.size else 0.0
 
     def train_output_residual(self, door: str) -> np.ndarray:
-        r = self.e.data.accel_ms2[door] - self.e.base_sim.accel_ms2[door]
+        r = self.e.data.accel_ms2[door] - self.model_ms2[door]
         return highpass(r, self.fs_hz, metrics.BAND_LO_HZ)[self.e.train]
 
     def train_other_axes(self, door: str) -> np.ndarray:
@@ -142,35 +143,45 @@ class Engine:
         self.cache: dict[tuple[str, ...], Candidate] = {(): none}
         self._data: dict[tuple, GapData] = {}
         self._single_states: dict[str, dict] = {}
+        self._forward: dict[tuple, Fit] = {}
 
     @property
     def none(self) -> Candidate:
         return self.cache[()]
 
     # -- data under measurement terms
-    def data_for(self, meas: tuple[Term, ...], other_axes: bool = True) -> GapData:
-        undo = [t for t in meas if spec(t.name).undo is not None]
-        if not undo:
+    def data_for(self, meas: tuple[Term, ...], other_axes: bool = True,
+                 filled: bool = True) -> GapData:
+        """The recording as correct sensors would have read it: `undo` applied and, filled,
+        readings a sensor pinned (`pinned`, e.g. saturation) replaced by the forward baseline's
+        prediction, so equation-error fits see no flat tops. Judged unfilled: the held-out
+        gap is against what the sensor read."""
+        undo = tuple(t for t in meas if spec(t.name).undo is not None)
+        fill = tuple(t for t in meas if filled and spec(t.name).fit_extra.get("pinned"))
+        if not undo and not fill:
             return self.data
-        key = (tuple((t.name, tuple(sorted(t.params.items()))) for t in undo), other_axes)
+        key = (tuple((t.name, tuple(sorted(t.params.items()))) for t in (*undo, *fill)),
+               other_axes)
         if key not in self._data:
             arrays = self.raw
             for t in undo:
                 arrays = spec(t.name).undo(arrays, t.params, self.data.fs_hz, self.data.doors)
+            if fill:
+                arrays = self._filled(arrays, undo, fill)
             rec = Recording(self.rec.time_s, arrays, "m/s^2", self.rec.source)
             self._data[key] = prepare(rec, self.settings.f_lo_hz, other_axes)
         return self._data[key]
 
-    def mask_for(self, meas: tuple[Term, ...]) -> np.ndarray:
-        mask = self.train.copy()
+    def _filled(self, arrays: dict, undo, fill) -> dict:
+        data = self.data_for(undo, other_axes=False)
+        fit = self._forward_baseline(fit_baseline(data, self.train), data, fill)
+        pred = _transmitted(data, fit)
         ctx = MeasurementContext(self)
-        for t in meas:
-            exclude = spec(t.name).fit_extra.get("exclude")
-            if exclude is not None:
-                drop = exclude(ctx, t.params)
-                if np.mean(mask & ~drop) > 0.5 * np.mean(mask):  # keep >= half of the rows
-                    mask &= ~drop
-        return mask
+        out = {s: a.copy() for s, a in arrays.items()}
+        for t in fill:
+            for door, at in spec(t.name).fit_extra["pinned"](ctx, t.params).items():
+                out[door][at, 1] = pred[door][at] + float(np.mean(arrays[door][:, 1]))
+        return out
 
     # -- models
     def single(self, name: str) -> Candidate:
@@ -183,34 +194,47 @@ class Engine:
             term = Term(name, tuple(self.data.doors), params, bool(ok), len(params))
             cand = self._measurement_model((term,), (), key)
         else:
-            fit = fit_single(name, self.data, self.train, self.base, self.states)
-            states = self.states
-            if (not s.fit_extra.get("coupling_grid_rel")
-                    and fit.train_rss > (1 - SCREEN_REL) * self.base.train_rss):
-                cand = self._infeasible(key)
-                cand.fit, cand.feasible = fit, fit.feasible
-                cand.screened = True
-                self._single_states[name] = states
-                self.cache[key] = cand
-                return cand
-            if fit.feasible and not s.linear:
-                refined = self._refined_states(fit, self.data, self.train)
-                if refined is not None:
-                    states = refined
-                    fit = fit_single(name, self.data, self.train, self.base, refined)
-            if s.fit_extra.get("coupling_grid_rel") and len(self.data.doors) == 2:
-                fit = self._coupled_by_output_error(fit, s.fit_extra["coupling_grid_rel"])
+            fit, states, screened = self._force_fit(name, self.data, self.train, self.base,
+                                                    self.states, screen_rss=self.base.train_rss)
             self._single_states[name] = states
-            cand = self.evaluate(key, fit, (), self.data)
+            if screened:
+                cand = self._infeasible(key)
+                cand.fit, cand.feasible, cand.screened = fit, fit.feasible, True
+            else:
+                cand = self.evaluate(key, fit, (), self.data)
         self.cache[key] = cand
         return cand
+
+    def _force_fit(self, name, data, mask, base, states, extra=(), fixed=(), meas=(),
+                   screen_rss=None, refine=True):
+        """Force effect `name` fitted over its variants, with `extra` members refitted jointly
+        and `fixed` ones kept: (fit, states, screened). Screened: its training fit gains less
+        than SCREEN_REL over screen_rss (not simulated). Nonlinear: refitted on its own
+        simulated states (refine). Coupled leaves: by output error over a k_c grid."""
+        s = spec(name)
+        grid = s.fit_extra.get("coupling_grid_rel") if len(data.doors) == 2 else None
+        fit = fit_single(name, data, mask, base, states, extra, fixed)
+        if grid:
+            return self._coupled_by_output_error(fit, grid, data, mask, base, states, extra,
+                                                 fixed, meas), states, False
+        if screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss:
+            return fit, states, True
+        if refine and fit.feasible and not s.linear:
+            refined = self._refined_states(fit, data, mask)
+            if refined is not None:
+                states = refined
+                fit = fit_single(name, data, mask, base, refined, extra, fixed)
+        return fit, states, False
 
     def combo(self, names: tuple[str, ...]) -> Candidate:
         """names[:-1] a combination already judged (or one effect), names[-1] the one added: the
         added force effect's variants are searched again with the others fitted jointly (an
-        effect masked by a stronger one is fitted wrongly alone), a measurement effect keeps
-        its single estimate; a nonlinear added effect uses the states of its own single fit
-        (refitting on the combination's simulated states cost a third of a pair search)."""
+        effect masked by a stronger one is fitted wrongly alone); a nonlinear added effect uses
+        the states of its own single fit (refitting on the combination's simulated states cost
+        a third of a pair search). Measurement members were estimated against the baseline's
+        residual, which the force members' effects contaminate: once the force terms are
+        fitted they are estimated again against the combination's model and the force terms
+        refitted (`_realign`)."""
         key = tuple(names)
         if key in self.cache:
             return self.cache[key]
@@ -221,40 +245,116 @@ class Engine:
         if not (prev.feasible and (new.feasible or s.kind == "force")):
             cand = self._infeasible(key)
         else:
-            data, mask = self.data_for(meas), self.mask_for(meas)
-            base = fit_baseline(data, mask)
-            force = prev.fit.terms
-            fixed = tuple(t for t in force if t.variant is None)
-            free = tuple(t for t in force if t.variant is not None)
-            states = self._single_states.get(key[-1]) if data is self.data else None
-
-            def fit_with(states):
-                if s.kind == "force":
-                    return fit_single(key[-1], data, mask, base, states, free, fixed)
-                return fit_joint(free, data, mask, base, states, fixed)
-
-            fit = fit_with(states)
-            if s.kind == "force" and fit.train_rss > (1 - SCREEN_REL) * prev.fit.train_rss:
+            fit, screened = self._combo_fit(key, prev, meas)
+            if screened:
                 cand = self._infeasible(key)  # the added term gains nothing on training data
                 cand.screened = True
                 self.cache[key] = cand
                 return cand
-            cand = self.evaluate(key, fit, meas, data)
+            if meas and fit.terms:
+                fit, meas = self._realign(key, fit, meas)
+            cand = self.evaluate(key, fit, meas, self.data_for(meas))
         self.cache[key] = cand
         return cand
+
+    def _combo_fit(self, key, prev: Candidate, meas) -> tuple[Fit, bool]:
+        s = spec(key[-1])
+        data, mask = self.data_for(meas), self.train
+        base = fit_baseline(data, mask)
+        force = prev.fit.terms
+        fixed = tuple(t for t in force if t.variant is None)
+        free = tuple(t for t in force if t.variant is not None)
+        if s.kind != "force":
+            return fit_joint(free, data, mask, base, None, fixed), False
+        # the nonlinear regressors on the states of a nonlinear member's own simulation
+        nonlinear = [n for n in key if not spec(n).linear and n in self._single_states]
+        states = (self._single_states[nonlinear[-1]] if nonlinear and data is self.data
+                  else None)
+        fit, _, screened = self._force_fit(key[-1], data, mask, base, states, free, fixed, meas,
+                                           screen_rss=prev.fit.train_rss, refine=False)
+        return fit, screened
+
+    def _realign(self, key, fit: Fit, meas: tuple[Term, ...]):
+        """Measurement terms re-estimated against this model's simulated door response and the
+        force terms refitted on the data so corrected; kept when the training output error
+        falls (training blocks only: the held-out blocks stay the judge)."""
+        if not any(spec(t.name).fit_extra.get("against_model") for t in meas):
+            return fit, meas
+        ctx = MeasurementContext(self, simulate_model(fit, self.data_for(meas)).accel_ms2)
+        new_meas = []
+        for t in meas:
+            if spec(t.name).fit_extra.get("against_model"):
+                params, ok = spec(t.name).estimate(ctx)
+                t = Term(t.name, t.leaves_on, params, bool(ok), len(params))
+            new_meas.append(t)
+        new_meas = tuple(new_meas)
+        if not all(t.feasible for t in new_meas):
+            return fit, meas
+        data, mask = self.data_for(new_meas), self.train
+        base = fit_baseline(data, mask)
+        fixed = tuple(t for t in fit.terms if t.variant is None)
+        free = tuple(t for t in fit.terms if t.variant is not None)
+        if len(free) == 1 and not fixed:  # one force member: its variants searched again
+            new_fit = self._force_fit(free[0].name, data, mask, base, None, meas=new_meas)[0]
+        else:
+            new_fit = fit_joint(free, data, mask, base, None, fixed)
+        if not new_fit.feasible:
+            return fit, meas
+        old_err = self._train_output_error(fit, meas)
+        new_err = self._train_output_error(new_fit, new_meas)
+        return (new_fit, new_meas) if new_err < old_err else (fit, meas)
 
     def _measurement_model(self, meas, force: tuple[Term, ...], key) -> Candidate:
         if any(not t.feasible for t in meas):
             return self._infeasible(key)
         data = self.data_for(meas)
-        mask = self.mask_for(meas)
+        mask = self.train
         base = fit_baseline(data, mask)
+        if any(spec(t.name).fit_extra.get("pinned") for t in meas):
+            raw = self.data_for(meas, filled=False)
+            base = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
         if not force:
             return self.evaluate(key, base, meas, data)
         fixed = tuple(t for t in force if t.variant is None)
         free = tuple(t for t in force if t not in fixed)
         fit = fit_joint(free, data, mask, base, None, fixed)
         return self.evaluate(key, fit, meas, data)
+
+    def _forward_baseline(self, base: Fit, data: GapData, meas) -> Fit:
+        """Per leaf k/m and c/m by output error through the forward sensor maps (equation error
+        cannot: a saturated reading corrupts every filtered signal near it): the door y the
+        transmissibility (c s + k) / (m s^2 + c s + k) makes of the measured portal (FFT,
+        periodic steady state), mapped, against the reading on the training samples; a grid
+        over f0 and zeta, then least squares in log k, log c."""
+        from scipy.optimize import least_squares
+
+        n, fs = data.n_samples, data.fs_hz
+        key = ("forward", id(data), tuple((t.name, tuple(sorted(t.params.items())))
+                                          for t in meas))
+        if key in self._forward:
+            return self._forward[key]
+        portal, s_j = _portal_spectrum(data)
+        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
+        train = self.train
+        b_z, b_zd = dict(base.b_z), dict(base.b_zd)
+        for d in data.doors:
+            def residual(log_b, d=d):
+                out = {d: _transmissibility(portal, s_j, *np.exp(log_b), n)}
+                for t in meas:
+                    fwd = spec(t.name).forward
+                    if fwd is not None:
+                        out = fwd(out, t.params, {d: offsets[d]})
+                return (out[d] - data.accel_ms2[d])[train]
+
+            grid = [(w * w, 2 * zeta * w) for w in 2 * np.pi * np.geomspace(2.0, 0.3 * fs, 40)
+                    for zeta in (0.03, 0.07, 0.15)]
+            if b_z[d] > 0 and b_zd[d] > 0:
+                grid.append((b_z[d], b_zd[d]))
+            start = min(grid, key=lambda b: float(np.sum(residual(np.log(b)) ** 2)))
+            sol = least_squares(residual, np.log(start), method="lm", max_nfev=200)
+            b_z[d], b_zd[d] = (float(v) for v in np.exp(sol.x))
+        self._forward[key] = Fit(b_z, b_zd, (), float("nan"))
+        return self._forward[key]
 
     def _infeasible(self, key) -> Candidate:
         none = self.none
@@ -267,7 +367,8 @@ class Engine:
         if not all(np.all(np.isfinite(p[self.held])) for p in pred.values()):
             return self._infeasible(key)  # the fitted law diverges (e.g. softening)
         # the raw door energy: one denominator for every model
-        res = metrics.residual(data, pred, self.split, ref=self.base_res.ref)
+        judge = self.data_for(meas, filled=False)  # what the sensors read
+        res = metrics.residual(judge, pred, self.split, ref=self.base_res.ref)
         return Candidate(key, fit, meas, res.gap(), res.block_energies(self.split), res)
 
     def predict(self, fit: Fit, data: GapData, meas: tuple[Term, ...] = ()) -> dict:
@@ -305,41 +406,67 @@ class Engine:
             return None  # the first fit diverges: keep it, the held-out simulation will judge
         return nonlinear_states(data, z, v)
 
-    def _train_output_error(self, fit: Fit) -> float:
-        data, warm = self.data, int(round(WARM_S * self.data.fs_hz))
+    def _train_output_error(self, fit: Fit, meas=()) -> float:
+        """Simulated training residual energy (0.5 Hz high-passed) through the forward maps,
+        against what the sensors read."""
+        data, judge = self.data_for(meas), self.data_for(meas, filled=False)
+        warm = int(round(WARM_S * data.fs_hz))
+        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         total = 0.0
         for i0, i1 in self.split.train:
             start = max(0, i0 - warm)
-            resp = simulate_model(fit, data, start, i1)
+            acc = dict(simulate_model(fit, data, start, i1).accel_ms2)
+            for t in meas:
+                fwd = spec(t.name).forward
+                if fwd is not None:
+                    acc = fwd(acc, t.params, offsets)
             for d in data.doors:
-                e = data.accel_ms2[d][start:i1] - resp.accel_ms2[d]
+                e = judge.accel_ms2[d][start:i1] - acc[d]
                 if not np.all(np.isfinite(e)):
                     return np.inf
                 hp = metrics.highpass(e, data.fs_hz, metrics.BAND_LO_HZ)[i0 - start:]
                 total += float(np.sum(hp**2))
         return total
 
-    def _coupled_by_output_error(self, fit0: Fit, grid_rel) -> Fit:
+    def _coupled_by_output_error(self, fit0: Fit, grid_rel, data, mask, base, states,
+                                 extra=(), fixed=(), meas=()) -> Fit:
         """Coupled leaves by output error on the training blocks over a k_c / k grid: for each
-        k_c the per-leaf k, c are refitted with the coupling force taken out; the simulated
-        training residual picks (the equation-error fit competes too, if feasible)."""
-        data, train, doors = self.data, self.train, self.data.doors
-        k_m = float(np.mean([fit0.b_z[d] for d in doors]))
+        k_c the per-leaf k, c (and the `extra` members) are refitted with the coupling force
+        taken out; the simulated training residual picks (the equation-error fit competes
+        too, if feasible)."""
+        doors = data.doors
+        k_m = max(float(np.mean([base.b_z[d] for d in doors])), 0.0)  # k / m
         options = [fit0] if fit0.feasible else []
         for rel in grid_rel:
-            kc_m = rel * k_m
-            b_z, b_zd = {}, {}
-            for i, d in enumerate(doors):
-                o = doors[1 - i]
-                y = -data.a_f[d][train] - kc_m * (data.z_f[d] - data.z_f[o])[train]
-                x = np.column_stack([data.z_f[d][train], data.zd_f[d][train]])
-                (b_z[d], b_zd[d]), *_ = np.linalg.lstsq(x, y, rcond=None)
             term = Term("coupled_leaf", tuple(doors),
-                        {"k_c_n_per_m": MASS_KG * kc_m, "c_c_ns_per_m": 0.0}, True, 2, None)
-            options.append(Fit({d: float(v) for d, v in b_z.items()},
-                               {d: float(v) for d, v in b_zd.items()}, (term,), math.nan))
-        scored = [(self._train_output_error(f), i, f) for i, f in enumerate(options)]
-        return min(scored)[2]
+                        {"k_c_n_per_m": MASS_KG * rel * k_m, "c_c_ns_per_m": 0.0}, True, 2, None)
+            options.append(fit_joint(extra, data, mask, base, states, (*fixed, term)))
+        scored = [(self._train_output_error(f, meas), i, f) for i, f in enumerate(options)
+                  if f.feasible]
+        return min(scored)[2] if scored else fit0
+
+
+def _portal_spectrum(data: GapData):
+    """rfft of the portal zero-padded by 4 s to a fast length (a linear convolution from rest)
+    and s = j w of its bins."""
+    from scipy.fft import next_fast_len, rfft
+
+    length = next_fast_len(data.n_samples + int(4 * data.fs_hz), real=True)
+    return rfft(data.portal_ms2, length), 2j * np.pi * np.fft.rfftfreq(length, 1.0 / data.fs_hz)
+
+
+def _transmitted(data: GapData, fit: Fit) -> dict[str, np.ndarray]:
+    """Door y of the linear leaves for the measured portal: the transmissibility
+    (c s + k) / (m s^2 + c s + k), by FFT."""
+    portal, s_j = _portal_spectrum(data)
+    return {d: _transmissibility(portal, s_j, fit.b_z[d], fit.b_zd[d], data.n_samples)
+            for d in data.doors}
+
+
+def _transmissibility(portal_spec, s_j, b_z, b_zd, n) -> np.ndarray:
+    from scipy.fft import irfft
+
+    return irfft(portal_spec * (b_zd * s_j + b_z) / (s_j**2 + b_zd * s_j + b_z))[:n]
 
 
 def simulate_model(fit: Fit, data: GapData, i0: int = 0, i1: int | None = None):
