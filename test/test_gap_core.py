@@ -131,6 +131,19 @@ def test_noise_level_estimate_matches_the_simulated_sensor(noise_g):
         assert levels[sensor] == pytest.approx(truth, rel=0.06)
 
 
+def test_noise_level_is_not_inflated_by_a_lagging_sensor_and_impacts():
+    """Impacts put broadband content into the door y and a 10 ms door lag leaves the portal's
+    x / z content in door minus portal: neither is sensor noise, and the level found is still
+    the simulated sensor's (from the two leaves' x / z difference)."""
+    effects = (Effect("sensor_delay", {"delay_s": 0.010}),
+               Effect("impacts", {"k_stop_n_per_m": 3e6, "gap_m": 2e-4}))
+    sim = simulate(Scenario(duration_s=DURATION_S, noise_g=0.002, effects=effects), seed=5)
+    truth = G_MS2 * np.hypot(0.002, (1 / 1024) / np.sqrt(12))
+    levels = noise_levels(Engine(sim.recording, SETTINGS))
+    for sensor in ("portal", "left", "right"):
+        assert levels[sensor] == pytest.approx(truth, rel=0.1)
+
+
 def test_floor_is_the_gap_of_a_linear_door_and_grows_with_noise():
     """On linear recordings the bootstrapped floor is the observed held-out gap (the door IS
     the model), and quadrupling the noise energy quadruples it (the gap is noise energy over

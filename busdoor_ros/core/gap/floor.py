@@ -11,7 +11,8 @@ How: a parametric bootstrap of the fitted baseline.
    (where the door's response to the portal has fallen by (f0 / f)^2 and no modelled motion
    remains), as the mean over that band of 1 s Hann periodograms, the median over time (bursts
    such as impacts, in fewer than half of the seconds, do not count); a door's level is the
-   smaller of its y axis' and its x / z axes' relative to the portal (noise_levels). The
+   smallest of its y axis' and its x / z axes' relative to the portal and to the other leaf
+   (noise_levels). The
    portal's own content
    may reach that band (a real bus floor does), so its noise is taken as the smaller of its
    estimate and the doors' mean (same sensor type).
@@ -82,18 +83,24 @@ def white_noise_rms(x: np.ndarray, fs_hz: float) -> float:
 
 
 def noise_levels(engine) -> dict[str, float]:
-    """Per door: the smaller of its y estimate and that of its x and z axes minus the portal's
-    (divided by sqrt 2: two sensors' noise): a sensor's axes share one noise level, and in that
-    band the door moves with the portal in x and z, while its y may carry broadband content of
-    an unmodelled effect (impacts, clipping) that is not noise. Portal: see the module doc."""
+    """Per door: the smallest of its y estimate, that of its x and z axes minus the portal's and
+    that of its x and z minus the other leaf's (differences divided by sqrt 2: two sensors'
+    noise). A sensor's axes share one noise level, and in that band a door moves with the
+    portal and the other leaf in x and z, while its y may carry broadband content of an
+    unmodelled effect (impacts, clipping) that is not noise, and a door sensor's lag behind the
+    portal leaves the portal's x and z content in their difference. Portal: see the module
+    doc."""
     fs = engine.data.fs_hz
     raw = engine.raw
+    doors = engine.data.doors
     out = {}
-    for d in engine.data.doors:
+    for d in doors:
         est = [white_noise_rms(engine.data.accel_ms2[d], fs)]
-        for i in (0, 2):
-            est.append(white_noise_rms(raw[d][:, i] - raw["portal"][:, i], fs) / np.sqrt(2.0))
-        out[d] = float(min(est[0], np.median(est[1:])))
+        for other in ("portal", *(o for o in doors if o != d)):
+            pair = [white_noise_rms(raw[d][:, i] - raw[other][:, i], fs) / np.sqrt(2.0)
+                    for i in (0, 2)]
+            est.append(float(np.median(pair)))
+        out[d] = float(min(est))
     doors_mean = float(np.mean(list(out.values())))
     out["portal"] = min(white_noise_rms(engine.data.portal_ms2, fs), doors_mean)
     return out
