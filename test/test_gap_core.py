@@ -5,6 +5,7 @@ simulator's noise, verdicts, pairs and withheld effects."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -186,6 +187,43 @@ def test_two_effects_at_once_are_both_named():
     tone_alone = engine.single("tonal_force").gap
     assert diag.gap_after < 0.5 * tone_alone and not diag.floor.consistent(tone_alone)
     assert diag.verdict in ("explained", "partly_explained")
+
+
+def test_heavy_clipping_is_fitted_through_the_clip():
+    """Saturation pinning over half the door samples: equation error gets f0 wrong by half (the
+    filtered signals smear every flat top); the output-error fit through the clip recovers the
+    simulator's leaves, and a sensor reading 0.04 g of gravity (hitting mostly the upper rail)
+    is still found, with that offset."""
+    g_offset = 0.04
+    for tilt_z in (0.0, math.asin(g_offset)):
+        effects = [Effect("sensor_clipping", {"full_scale_g": 0.06})]
+        if tilt_z:
+            effects.append(Effect("sensor_misalignment", {"tilt_z_rad": tilt_z}))
+        sim = simulate(Scenario(duration_s=DURATION_S, effects=tuple(effects)), seed=8)
+        engine = Engine(sim.recording, SETTINGS)
+        clip = engine.single("sensor_clipping")
+        assert clip.feasible and clip.gap < 0.1 * engine.none.gap
+        for leaf, truth in sim.truth.leaves.items():
+            fitted = clip.fit.baseline_json()[leaf]
+            assert fitted["f0_hz"] == pytest.approx(truth.f0_hz, rel=0.01 if not tilt_z else 0.03)
+            if tilt_z:
+                offset = clip.meas[0].params[f"{leaf}_offset_ms2"]
+                assert offset == pytest.approx(G_MS2 * g_offset, rel=0.1)
+
+
+def test_a_weak_coupling_is_found_beside_a_strong_nonlinearity():
+    """Coupled leaves are fitted by output error inside a combination too: beside a hardening
+    seal that dominates the gap, the pair leaves under half of what the seal alone leaves."""
+    effects = (Effect("cubic_stiffness", {"k3_n_per_m3": 6.4e11}),
+               Effect("coupled_leaf", {"k_c_n_per_m": 1.2e5, "c_c_ns_per_m": 40.0}))
+    sim = simulate(Scenario(duration_s=52.836, effects=effects), seed=17)
+    settings = Settings(discovery=False)
+    engine = Engine(sim.recording, settings)
+    diag = diagnose(sim.recording, settings=settings, engine=engine)
+    assert set(diag.effects) == {"cubic_stiffness", "coupled_leaf"}, diag.effects
+    assert diag.gap_after < 0.5 * engine.single("cubic_stiffness").gap
+    k_c = diag.chosen.fit.term("coupled_leaf").params["k_c_n_per_m"]
+    assert k_c == pytest.approx(1.2e5, rel=0.5)  # the output-error grid's resolution
 
 
 @pytest.mark.parametrize("n_blocks,guard_s", [(6, 1.0), (8, 1.0), (10, 0.5)])

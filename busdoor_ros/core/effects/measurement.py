@@ -109,29 +109,38 @@ def _clip_measure(channels, p, fs_hz, leaves):
     return out
 
 
-def pinned(y_ms2: np.ndarray, quantum_ms2: float) -> tuple[float, np.ndarray]:
-    """(extreme |a|, mask of samples within 1.5 quanta of +- it) of one door y channel."""
-    peak = float(np.max(np.abs(y_ms2)))
-    return peak, np.abs(y_ms2) >= peak - 1.5 * quantum_ms2
+def rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
+    """|level| of each extreme of one door y channel (max, min) that holds >= CLIP_MIN_SHARE
+    of the samples within 1.5 quanta: a rail. One rail is enough: a sensor reading an offset
+    (a tilt towards gravity) hits one side only."""
+    out = []
+    for level in (float(np.max(y_ms2)), float(np.min(y_ms2))):
+        if np.mean(np.abs(y_ms2 - level) <= 1.5 * quantum_ms2) >= CLIP_MIN_SHARE:
+            out.append(abs(level))
+    return out
 
 
 def _clip_estimate(ctx):
-    """Flat tops: a share of the door y samples sits at the same extreme, both signs."""
+    """Flat tops: a share of the door y samples sits at the same extreme."""
     levels = {}
     for door in ctx.doors:
-        y = ctx.raw_y(door)
-        peak, at = pinned(y, ctx.quantum_ms2(door))
-        both = np.any(y[at] > 0) and np.any(y[at] < 0)
-        if np.mean(at) >= CLIP_MIN_SHARE and both:
-            levels[door] = peak
+        found = rails(ctx.raw_y(door), ctx.quantum_ms2(door))
+        if found:
+            levels[door] = min(found)
     if not levels:
         return {"full_scale_g": 0.0}, False
     return {"full_scale_g": min(levels.values()) / G_MS2}, True
 
 
 def _clip_forward(pred_ms2, p, offsets_ms2):
+    """The clipped reading (mean removed as the data's) of a predicted door y; the reading's
+    offset is the fitted `<door>_offset_ms2` where the fitter found one, else its mean."""
     fs = p["full_scale_g"] * G_MS2
-    return {d: np.clip(a + offsets_ms2[d], -fs, fs) - offsets_ms2[d] for d, a in pred_ms2.items()}
+    out = {}
+    for d, a in pred_ms2.items():
+        offset = p.get(f"{d}_offset_ms2", offsets_ms2[d])
+        out[d] = np.clip(a + offset, -fs, fs) - offsets_ms2[d]
+    return out
 
 
 def _clip_pinned(ctx, p) -> dict[str, np.ndarray]:
@@ -144,7 +153,7 @@ CLIPPING = EffectSpec(
     "sensor_clipping", "measurement", False,
     {"full_scale_g": Param(None, 0.06, 0.09, "g", "door y readings pinned at +- this")},
     "a_door,read = clip(a_door, +- full_scale_g) on the door sensors' y (flat tops)",
-    "full scale = the door y extreme when >= 0.2 % of samples sit there with both signs; the "
+    "full scale = a door y extreme where >= 0.2 % of the samples sit (a rail); the "
     "leaves fitted by output error through the clip, its prediction clipped; pinned samples "
     "filled with that prediction for effects fitted beside it",
     check=lambda p: None if p["full_scale_g"] > 0 else "full_scale_g > 0",

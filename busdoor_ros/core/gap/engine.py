@@ -174,13 +174,14 @@ class Engine:
 
     def _filled(self, arrays: dict, undo, fill) -> dict:
         data = self.data_for(undo, other_axes=False)
-        fit = self._forward_baseline(fit_baseline(data, self.train), data, fill)
+        fit, fill = self._forward_baseline(fit_baseline(data, self.train), data, fill)
         pred = _transmitted(data, fit)
         ctx = MeasurementContext(self)
         out = {s: a.copy() for s, a in arrays.items()}
         for t in fill:
             for door, at in spec(t.name).fit_extra["pinned"](ctx, t.params).items():
-                out[door][at, 1] = pred[door][at] + float(np.mean(arrays[door][:, 1]))
+                offset = t.params.get(f"{door}_offset_ms2", float(np.mean(arrays[door][:, 1])))
+                out[door][at, 1] = pred[door][at] + offset
         return out
 
     # -- models
@@ -312,7 +313,7 @@ class Engine:
         base = fit_baseline(data, mask)
         if any(spec(t.name).fit_extra.get("pinned") for t in meas):
             raw = self.data_for(meas, filled=False)
-            base = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
+            base, meas = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
         if not force:
             return self.evaluate(key, base, meas, data)
         fixed = tuple(t for t in force if t.variant is None)
@@ -320,12 +321,14 @@ class Engine:
         fit = fit_joint(free, data, mask, base, None, fixed)
         return self.evaluate(key, fit, meas, data)
 
-    def _forward_baseline(self, base: Fit, data: GapData, meas) -> Fit:
-        """Per leaf k/m and c/m by output error through the forward sensor maps (equation error
-        cannot: a saturated reading corrupts every filtered signal near it): the door y the
-        transmissibility (c s + k) / (m s^2 + c s + k) makes of the measured portal (FFT,
-        periodic steady state), mapped, against the reading on the training samples; a grid
-        over f0 and zeta, then least squares in log k, log c."""
+    def _forward_baseline(self, base: Fit, data: GapData, meas) -> tuple[Fit, tuple[Term, ...]]:
+        """Per leaf k/m, c/m and the reading's offset by output error through the forward
+        sensor maps (equation error cannot: a saturated reading corrupts every filtered signal
+        near it): the door y the transmissibility (c s + k) / (m s^2 + c s + k) makes of the
+        measured portal (FFT), plus the offset (a tilted sensor reads gravity; under a clip the
+        mean is not the offset), mapped, against the reading on the training samples; a grid
+        over f0 and zeta, then least squares. The forward terms come back with the offsets
+        (`<door>_offset_ms2`)."""
         from scipy.optimize import least_squares
 
         n, fs = data.n_samples, data.fs_hz
@@ -334,26 +337,29 @@ class Engine:
         if key in self._forward:
             return self._forward[key]
         portal, s_j = _portal_spectrum(data)
-        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
+        means = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         train = self.train
-        b_z, b_zd = dict(base.b_z), dict(base.b_zd)
+        b_z, b_zd, offsets = dict(base.b_z), dict(base.b_zd), {}
         for d in data.doors:
-            def residual(log_b, d=d):
-                out = {d: _transmissibility(portal, s_j, *np.exp(log_b), n)}
+            def residual(x, d=d):
+                out = {d: _transmissibility(portal, s_j, *np.exp(x[:2]), n)}
                 for t in meas:
                     fwd = spec(t.name).forward
                     if fwd is not None:
-                        out = fwd(out, t.params, {d: offsets[d]})
+                        out = fwd(out, {**t.params, f"{d}_offset_ms2": x[2]}, means)
                 return (out[d] - data.accel_ms2[d])[train]
 
             grid = [(w * w, 2 * zeta * w) for w in 2 * np.pi * np.geomspace(2.0, 0.3 * fs, 40)
                     for zeta in (0.03, 0.07, 0.15)]
             if b_z[d] > 0 and b_zd[d] > 0:
                 grid.append((b_z[d], b_zd[d]))
-            start = min(grid, key=lambda b: float(np.sum(residual(np.log(b)) ** 2)))
-            sol = least_squares(residual, np.log(start), method="lm", max_nfev=200)
-            b_z[d], b_zd[d] = (float(v) for v in np.exp(sol.x))
-        self._forward[key] = Fit(b_z, b_zd, (), float("nan"))
+            start = min(grid, key=lambda b: float(np.sum(residual([*np.log(b), means[d]]) ** 2)))
+            sol = least_squares(residual, [*np.log(start), means[d]], method="lm", max_nfev=300)
+            b_z[d], b_zd[d] = (float(v) for v in np.exp(sol.x[:2]))
+            offsets[f"{d}_offset_ms2"] = float(sol.x[2])
+        meas = tuple(Term(t.name, t.leaves_on, {**t.params, **offsets}, t.feasible, t.n_params)
+                     if spec(t.name).forward is not None else t for t in meas)
+        self._forward[key] = Fit(b_z, b_zd, (), float("nan")), meas
         return self._forward[key]
 
     def _infeasible(self, key) -> Candidate:
