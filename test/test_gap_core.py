@@ -96,6 +96,16 @@ def test_effect_parameter_near_truth(cases, name):
         assert diag.chosen.terms[0].params["freq_hz"] == pytest.approx(23.0, abs=0.01)
 
 
+@pytest.mark.parametrize("name", ["stiffness_step", "stiffness_drift"])
+def test_stiffness_change_is_relative_to_the_leafs_own_k(cases, name):
+    """dk_rel is the change of the leaf's own k (the simulator's law), not of the baseline's
+    average k, which a change drags towards the changed value (fitted so it was 25 % too
+    large)."""
+    _, diag, truth = cases[name]
+    assert diag.chosen.fit.term(name).params["dk_rel"] == pytest.approx(truth["dk_rel"],
+                                                                        rel=0.08)
+
+
 def test_misalignment_tilt_near_truth(cases):
     _, diag, truth = cases["sensor_misalignment"]
     p = diag.chosen.terms[0].params

@@ -47,6 +47,9 @@ class Variant:
     cols: Callable  # row dict -> (n, p) regressors (already in the fit band)
     to_params: Callable  # (theta[p], knob) -> (params dict, feasible bool)
     n_extra: int
+    # (params, fitted k/m per leaf) -> params: a law relative to the leaf's own k whose
+    # regressor was scaled by the baseline's (the fitted k differs from it)
+    rescale: Callable | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,8 @@ class EffectSpec:
     estimate: Callable | None = None
     undo: Callable | None = None
     forward: Callable | None = None
+    # params -> the parameter sets a fit cannot tell apart; a prediction is their mean response
+    ensemble: Callable | None = None
     fit_extra: dict = field(default_factory=dict)
     weak: dict = field(default_factory=dict)  # the range's weak end where it is not every `lo`
 

@@ -22,6 +22,7 @@ STOP_MIN_REL = 0.25  # a stop is stiff: k_stop below k/4 is a stiffness correcti
 TONAL_MIN_HZ = 2.0
 STEP_GRID_S = 0.25
 STEP_MIN_SIDE = 0.05  # a step needs >= 5 % of the training samples on either side
+STEP_ENSEMBLE = 5  # step times averaged over a span no training sample resolves
 
 
 def leaf_sets(doors) -> list[tuple[str, ...]]:
@@ -138,6 +139,16 @@ IMPACTS = EffectSpec(
 )
 
 
+def _relative_to_own_k(on, b_base: float):
+    """The regressor b_base dk t z fits the change of k/m; the law is dk_rel of the leaf's own
+    fitted k: dk_rel = dk b_base / b_fit (else a step fitted 0.26 came out 0.33)."""
+    def rescale(p, b_fit):
+        b = float(np.mean([b_fit[leaf] for leaf in on]))
+        return {**p, "dk_rel": p["dk_rel"] * b_base / b} if b > 0 else p
+
+    return rescale
+
+
 # ------------------------------------------------------------------ stiffness_drift
 def _drift_variants(ctx):
     for on in leaf_sets(ctx.doors):
@@ -146,7 +157,8 @@ def _drift_variants(ctx):
         def drift(r, b=b):  # k (1 + dk_rel t / T): the term (k/m) dk_rel (t / T) z
             return (b * r["t"] / ctx.duration_s * r["z"])[:, None]
 
-        yield Variant(on, None, drift, lambda th, _: ({"dk_rel": float(th[0])}, th[0] > -0.9), 1)
+        yield Variant(on, None, drift, lambda th, _: ({"dk_rel": float(th[0])}, th[0] > -0.9), 1,
+                      _relative_to_own_k(on, b))
 
 
 DRIFT = EffectSpec(
@@ -174,28 +186,44 @@ def _step_variants(ctx):
         if not STEP_MIN_SIDE <= c / t_sorted.size <= 1 - STEP_MIN_SIDE:
             continue
         ts = grid[counts == c]
-        knobs.append(0.5 * (ts[0] + ts[-1]))
+        knobs.append((0.5 * (ts[0] + ts[-1]), ts[-1] - ts[0] + STEP_GRID_S))
     for on in leaf_sets(ctx.doors):
         b = float(np.mean([ctx.b_z[leaf] for leaf in on]))
-        for ts in knobs:
+        for ts, span in knobs:
             def step(r, b=b, ts=float(ts)):
                 return (b * (r["t"] >= ts) * r["z"])[:, None]
 
-            yield Variant(on, float(ts), step, lambda th, ts: (
-                {"dk_rel": float(th[0]), "t_step_s": ts}, th[0] > -0.9), 2)
+            yield Variant(on, float(ts), step, lambda th, ts, span=float(span): (
+                {"dk_rel": float(th[0]), "t_step_s": ts, "t_step_span_s": span},
+                th[0] > -0.9), 2, _relative_to_own_k(on, b))
+
+
+def _step_ensemble(p) -> list[dict]:
+    """The step times the training blocks cannot tell apart (t_step_s +- span / 2): a held-out
+    prediction is their mean, the expected response when the time is only known to lie
+    there (a step at the span's middle would be a confident guess)."""
+    if p.get("t_step_span_s", 0.0) <= 2 * STEP_GRID_S:
+        return [p]
+    offsets = (np.arange(STEP_ENSEMBLE) + 0.5) / STEP_ENSEMBLE - 0.5
+    return [{**p, "t_step_s": p["t_step_s"] + u * p["t_step_span_s"], "t_step_span_s": 0.0}
+            for u in offsets]
 
 
 STEP = EffectSpec(
     "stiffness_step", "force", True,
     {"dk_rel": Param(None, -0.3, -0.12, "1", "relative stiffness change at the step"),
-     "t_step_s": Param(None, 12.0, 40.0, "s", "time of the step from the record's start")},
+     "t_step_s": Param(None, 12.0, 40.0, "s", "time of the step from the record's start"),
+     "t_step_span_s": Param(0.0, None, None, "s", "a fitted step's time is known to lie "
+                            "within t_step_s +- t_step_span_s / 2 (no training data between)")},
     "k dk_rel [t >= t_step] z (a loosened bolt or hinge)",
-    f"equation error, t_step scanned every {STEP_GRID_S} s of the training blocks",
+    f"equation error, t_step scanned every {STEP_GRID_S} s of the training blocks; where no "
+    "training sample tells the time, the held-out prediction is the mean over that span",
     check=lambda p: None if p["dk_rel"] > -1 else "dk_rel > -1 (stiffness stays positive)",
     force_text=lambda p, leaf: (f"{_r(leaf.k * p['dk_rel'])} * (t >= {_r(p['t_step_s'])}) * "
                                 f"{leaf.z}"),
     rate=lambda p, k, c: (k * max(0.0, p["dk_rel"]), 0.0),
     variants=_step_variants,
+    ensemble=_step_ensemble,
     weak={"dk_rel": -0.12, "t_step_s": 40.0},
 )
 

@@ -233,7 +233,8 @@ def fit_single(name: str, data: GapData, mask: np.ndarray, base: Fit, states=Non
         if best is not None and rss >= best.train_rss:
             continue
         b_z, b_zd = _base_dicts(theta, data.doors)
-        terms = _terms_from(theta[n_base:], [*extra, Term(name, v.on, {}, variant=v)], widths)
+        terms = _terms_from(theta[n_base:], [*extra, Term(name, v.on, {}, variant=v)], widths,
+                            b_z)
         best = Fit(b_z, b_zd, (*terms, *fixed), rss)
     if best is None:  # no variant applies (e.g. coupling with one door)
         return Fit(dict(base.b_z), dict(base.b_zd), (*extra, *fixed, Term(name, (), {}, False)),
@@ -262,15 +263,18 @@ def fit_joint(members: tuple[Term, ...], data: GapData, mask: np.ndarray, base: 
                                 _offsets(fixed) if fixed else None)
     b_z, b_zd = _base_dicts(theta, data.doors)
     terms = _terms_from(theta[n_base:], [Term(t.name, t.leaves_on, {}, variant=t.variant)
-                                         for t in members], widths)
+                                         for t in members], widths, b_z)
     return Fit(b_z, b_zd, (*terms, *fixed), rss)
 
 
-def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int]) -> list[Term]:
+def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int],
+                b_z: dict[str, float]) -> list[Term]:
     out, j = [], 0
     for t, width in zip(terms, widths, strict=True):
         v = t.variant
         params, ok = v.to_params(theta[j:j + width], v.knob)
+        if v.rescale is not None:
+            params = v.rescale(params, b_z)
         out.append(Term(t.name, v.on, params, bool(ok), v.n_extra, v))
         j += width
     return out

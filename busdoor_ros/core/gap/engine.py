@@ -21,6 +21,8 @@ raw recording's door energy.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -379,20 +381,24 @@ class Engine:
 
     def predict(self, fit: Fit, data: GapData, meas: tuple[Term, ...] = ()) -> dict:
         """Door y the model gives for the (undone) portal on each held-out block, simulated from
-        rest WARM_S before it, passed through the forward sensor maps; NaN elsewhere."""
+        rest WARM_S before it, passed through the forward sensor maps; NaN elsewhere. A term
+        whose parameters the training blocks leave open (`EffectSpec.ensemble`) is predicted
+        as the mean response over them."""
         warm = int(round(WARM_S * data.fs_hz))
         out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
         offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
+        fits = _ensemble(fit)
         for i0, i1 in self.split.held_out:
             start = max(0, i0 - warm)
-            resp = simulate_model(fit, data, start, i1)
-            acc = dict(resp.accel_ms2)
-            for t in meas:
-                fwd = spec(t.name).forward
-                if fwd is not None:
-                    acc = fwd(acc, t.params, offsets)
-            for d in data.doors:
-                out[d][start:i1] = acc[d]
+            for f in fits:
+                acc = dict(simulate_model(f, data, start, i1).accel_ms2)
+                for t in meas:
+                    fwd = spec(t.name).forward
+                    if fwd is not None:
+                        acc = fwd(acc, t.params, offsets)
+                for d in data.doors:
+                    share = acc[d] / len(fits)
+                    out[d][start:i1] = share if f is fits[0] else out[d][start:i1] + share
         return out
 
     def _refined_states(self, fit: Fit, data: GapData, mask: np.ndarray):
@@ -450,6 +456,17 @@ class Engine:
         scored = [(self._train_output_error(f, meas), i, f) for i, f in enumerate(options)
                   if f.feasible]
         return min(scored)[2] if scored else fit0
+
+
+def _ensemble(fit: Fit) -> list[Fit]:
+    """fit with each term's parameters replaced by every combination of its alternatives."""
+    options = [spec(t.name).ensemble(t.params) if spec(t.name).ensemble and t.feasible
+               else [t.params] for t in fit.terms]
+    if all(len(o) == 1 for o in options):
+        return [fit]
+    return [dataclasses.replace(fit, terms=tuple(dataclasses.replace(t, params=p)
+                                                 for t, p in zip(fit.terms, combo, strict=True)))
+            for combo in itertools.product(*options)]
 
 
 def _portal_spectrum(data: GapData):
