@@ -14,7 +14,7 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
 from busdoor_ros.core.gap.engine import Engine
-from busdoor_ros.core.gap.floor import noise_levels, white_noise_rms
+from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
 from busdoor_ros.core.gap.split import split_blocks
 from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import EFFECT_RANGES, Effect, Scenario, simulate
@@ -133,13 +133,30 @@ def test_noise_level_estimate_matches_the_simulated_sensor(noise_g):
     sim = simulate(Scenario(duration_s=DURATION_S, noise_g=noise_g), seed=3)
     truth = G_MS2 * np.hypot(noise_g, (1 / 1024) / np.sqrt(12))
     fs = sim.recording.fs_hz
-    for door in ("left", "right"):
-        y = sim.recording.axis_ms2(door, "y")
-        assert white_noise_rms(y, fs) == pytest.approx(truth, rel=0.06)
-    assert white_noise_rms(sim.recording.axis_ms2("portal", "y"), fs) > 2 * truth
+    assert psd_rms(noise_psd(sim.recording.axis_ms2("portal", "y"), fs)) > 2 * truth
     levels = noise_levels(Engine(sim.recording, SETTINGS))
     for sensor in ("portal", "left", "right"):
         assert levels[sensor] == pytest.approx(truth, rel=0.06)
+
+
+@pytest.mark.parametrize("cutoff_hz", [80.0, 50.0])
+def test_a_band_limited_sensor_is_not_a_significant_gap(cutoff_hz):
+    """A real accelerometer's anti-alias filter empties the top of the band: a noise level read
+    there alone was ~0 and a linear door's gap 'unexplained'. The noise spectrum is measured
+    over the whole band: the level is the filtered noise's and the verdict `adequate`."""
+    from scipy.signal import butter, sosfiltfilt
+
+    noise_g = 0.002
+    sim = simulate(Scenario(duration_s=DURATION_S, noise_g=noise_g), seed=4)
+    rec = sim.recording
+    sos = butter(6, cutoff_hz, fs=rec.fs_hz, output="sos")
+    filtered = Recording(rec.time_s, {s: sosfiltfilt(sos, rec.accel_ms2(s), axis=0)
+                                      for s in rec.sensors}, "m/s^2", "anti-aliased")
+    truth = G_MS2 * np.hypot(noise_g, (1 / 1024) / np.sqrt(12)) * np.sqrt(cutoff_hz / 128.0)
+    engine = Engine(filtered, SETTINGS)
+    for sensor, level in noise_levels(engine).items():
+        assert level == pytest.approx(truth, rel=0.1), sensor
+    assert diagnose(filtered, settings=SETTINGS, engine=engine).verdict == "adequate"
 
 
 def test_noise_level_is_not_inflated_by_a_lagging_sensor_and_impacts():

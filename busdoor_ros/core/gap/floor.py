@@ -7,19 +7,23 @@ on one drive, 0.005 on another. A fixed threshold is either blind or alarms; the
 measured per recording.
 
 How: a parametric bootstrap of the fitted baseline.
-1. Noise levels from the data: per channel the white-noise PSD level in the band 0.3-0.48 fs
-   (where the door's response to the portal has fallen by (f0 / f)^2 and no modelled motion
-   remains), as the mean over that band of 1 s Hann periodograms, the median over time (bursts
-   such as impacts, in fewer than half of the seconds, do not count); a door's level is the
-   smallest of its y axis' and its x / z axes' relative to the portal and to the other leaf
-   (noise_levels). The
-   portal's own content
-   may reach that band (a real bus floor does), so its noise is taken as the smaller of its
-   estimate and the doors' mean (same sensor type).
+1. Noise spectra from the data (noise_spectra): per channel the PSD of 1 s Hann periodograms,
+   the median over time (bursts such as impacts, in fewer than half of the seconds, do not
+   count), smoothed over 5 Hz. A door's noise PSD is, per frequency, the smallest of its y
+   axis' and of its x / z axes' minus the portal's and minus the other leaf's (halved: two
+   sensors' noise): a sensor's axes share one noise level, in x and z a door moves with the
+   portal and the other leaf, while its y holds the door's motion, and broadband content of
+   unmodelled effects (impacts, clipping), and a lagging door sensor leaves the portal's x / z
+   content in door minus portal. A spectrum, not one white level: a real sensor's
+   anti-alias filter empties the top of the band, and a level read there (0.3-0.48 fs, as
+   before) called a linear door's gap significant. The portal's own content may reach any
+   band (a real bus floor does), so its noise PSD is the smaller of its own and the doors'
+   mean (same sensor type).
 2. Replicates: the baseline's simulated door response to the measured portal plus fresh door
-   noise, and the measured portal plus fresh portal noise, then the whole baseline procedure
-   (fit on the training blocks, simulate on the held-out ones, gap) on the replicate. Its gap is
-   what this recording's excitation, noise and split give a door that IS the linear model.
+   noise, and the measured portal plus fresh portal noise (white noise shaped to the PSDs),
+   then the whole baseline procedure (fit on the training blocks, simulate on the held-out
+   ones, gap) on the replicate. Its gap is what this recording's excitation, noise and split
+   give a door that IS the linear model.
 3. The test: a gap is consistent with the floor when it is below floor_mean + Z_SIGMA sd of
    the replicates, and at least (1 + MIN_REL) floor_mean (a few replicates underestimate the sd).
 """
@@ -35,9 +39,9 @@ from busdoor_ros.core.gap.candidates import fit_baseline
 from busdoor_ros.core.gap.prepare import prepare
 from busdoor_ros.core.recording import Recording
 
-NOISE_BAND_REL = (0.3, 0.48)  # of fs
 NOISE_SEGMENT_S = 1.0
 NOISE_TIME_QUANTILE = 0.5
+NOISE_SMOOTH_HZ = 5.0
 Z_SIGMA = 3.0
 MIN_REL = 0.3
 
@@ -49,7 +53,7 @@ class Floor:
     threshold: float  # a gap above this is significant
     replicates: list[float]
     noise_rms_ms2: dict[str, float]
-    method: str = "parametric bootstrap of the fitted baseline with the measured noise levels"
+    method: str = "parametric bootstrap of the fitted baseline with the measured noise spectra"
 
     def consistent(self, gap: float) -> bool:
         return gap <= self.threshold
@@ -61,49 +65,76 @@ class Floor:
             "method": self.method,
             "test": f"gap significant when > max(floor + {Z_SIGMA:g} sd, "
                     f"{1 + MIN_REL:g} floor) over {len(self.replicates)} replicates",
-            "noise_band_hz": [NOISE_BAND_REL[0], NOISE_BAND_REL[1]],
+            "noise": "per-frequency minimum of the door y and x / z difference spectra",
         }
 
 
-def white_noise_rms(x: np.ndarray, fs_hz: float) -> float:
-    """RMS of the white part of x: its PSD level in 0.3-0.48 fs (mean over frequency of 1 s
-    Hann periodograms, median over time) times the Nyquist band."""
+def noise_psd(x: np.ndarray, fs_hz: float) -> np.ndarray:
+    """One-sided PSD ((m/s^2)^2 / Hz) on the 1 s grid rfftfreq(fs): Hann periodograms of 1 s
+    segments smoothed over NOISE_SMOOTH_HZ, the median over time (unbiased for noise)."""
     n = int(round(NOISE_SEGMENT_S * fs_hz))
     k = x.shape[0] // n
     if k < 1:
-        return float(np.std(x))
+        return np.full(n // 2 + 1, 2.0 * float(np.var(x)) / fs_hz)
     segs = x[: k * n].reshape(k, n)
     segs = segs - segs.mean(axis=1, keepdims=True)
     win = np.hanning(n)
     spec = np.abs(np.fft.rfft(segs * win, axis=1)) ** 2 * 2.0 / (fs_hz * np.sum(win**2))
-    f_hz = np.fft.rfftfreq(n, 1.0 / fs_hz)
-    band = (f_hz >= NOISE_BAND_REL[0] * fs_hz) & (f_hz <= NOISE_BAND_REL[1] * fs_hz)
-    level = np.quantile(np.mean(spec[:, band], axis=1), NOISE_TIME_QUANTILE)
-    return float(np.sqrt(level * fs_hz / 2.0))
+    width = max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
+    padded = np.pad(spec, ((0, 0), (width // 2, width - 1 - width // 2)), mode="edge")
+    kernel = np.ones(width) / width
+    smooth = np.apply_along_axis(lambda row: np.convolve(row, kernel, mode="valid"), 1, padded)
+    # the median over time of a chi^2 with 2 width dof, divided by its median / mean
+    dof = 2 * width
+    return np.quantile(smooth, NOISE_TIME_QUANTILE, axis=0) / (1 - 2 / (9 * dof)) ** 3
 
 
-def noise_levels(engine) -> dict[str, float]:
-    """Per door: the smallest of its y estimate, that of its x and z axes minus the portal's and
-    that of its x and z minus the other leaf's (differences divided by sqrt 2: two sensors'
-    noise). A sensor's axes share one noise level, and in that band a door moves with the
-    portal and the other leaf in x and z, while its y may carry broadband content of an
-    unmodelled effect (impacts, clipping) that is not noise, and a door sensor's lag behind the
-    portal leaves the portal's x and z content in their difference. Portal: see the module
-    doc."""
+def psd_rms(psd: np.ndarray) -> float:
+    """RMS of noise with this PSD (1 s grid: bins 1 Hz apart)."""
+    return float(np.sqrt(np.sum(psd) / NOISE_SEGMENT_S))
+
+
+def noise_spectra(engine) -> dict[str, np.ndarray]:
+    """Per sensor its noise PSD (see the module doc)."""
     fs = engine.data.fs_hz
     raw = engine.raw
     doors = engine.data.doors
+    n_segments = int(engine.data.n_samples // round(NOISE_SEGMENT_S * fs))
     out = {}
     for d in doors:
-        est = [white_noise_rms(engine.data.accel_ms2[d], fs)]
+        est = [noise_psd(engine.data.accel_ms2[d], fs)]
         for other in ("portal", *(o for o in doors if o != d)):
-            pair = [white_noise_rms(raw[d][:, i] - raw[other][:, i], fs) / np.sqrt(2.0)
-                    for i in (0, 2)]
-            est.append(float(np.median(pair)))
-        out[d] = float(min(est))
-    doors_mean = float(np.mean(list(out.values())))
-    out["portal"] = min(white_noise_rms(engine.data.portal_ms2, fs), doors_mean)
+            diffs = [raw[d][:, i] - raw[other][:, i] for i in (0, 2)
+                     if np.ptp(raw[d][:, i]) > 0 and np.ptp(raw[other][:, i]) > 0]
+            if diffs:  # axes that were measured (a y-only file has constant x / z)
+                est.append(np.mean([noise_psd(x, fs) for x in diffs], axis=0) / 2.0)
+        out[d] = _smallest(est, n_segments)
+    doors_mean = np.mean([out[d] for d in doors], axis=0)
+    out["portal"] = _smallest([noise_psd(engine.data.portal_ms2, fs), doors_mean],
+                              n_segments)
     return out
+
+
+def _smallest(estimates: list[np.ndarray], n_segments: int) -> np.ndarray:
+    """Per frequency the smallest estimate, averaged with those within 3 sd of it (the
+    sampling scatter of noise_psd: the minimum of equal estimates would be biased low)."""
+    est = np.sort(np.asarray(estimates), axis=0)
+    dof = 2 * max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
+    rel_sd = 1.2533 * np.sqrt(2.0 / dof) / np.sqrt(max(n_segments, 1))  # sd of a median
+    near = est <= est[0] * (1 + 3 * rel_sd)
+    return np.sum(est * near, axis=0) / np.sum(near, axis=0)
+
+
+def noise_levels(engine) -> dict[str, float]:
+    """RMS of each sensor's noise spectrum, m/s^2."""
+    return {s: psd_rms(p) for s, p in noise_spectra(engine).items()}
+
+
+def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray) -> np.ndarray:
+    """n samples of Gaussian noise with this PSD (white noise shaped in the frequency domain)."""
+    grid = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
+    gain = np.sqrt(np.interp(np.fft.rfftfreq(n, 1.0 / fs_hz), grid, psd) * fs_hz / 2.0)
+    return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
 def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
@@ -113,14 +144,15 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
-    noise = noise_levels(engine)
+    spectra = noise_spectra(engine)
     clean = engine.base_sim.accel_ms2
+    n, fs = data.n_samples, data.fs_hz
     gaps = []
     for _ in range(n_boot):
-        portal = data.portal_ms2 + noise["portal"] * rng.standard_normal(data.n_samples)
+        portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra["portal"])
         accel = {"portal": _y_only(portal)}
         for d in data.doors:
-            accel[d] = _y_only(clean[d] + noise[d] * rng.standard_normal(data.n_samples))
+            accel[d] = _y_only(clean[d] + shaped_noise(rng, n, fs, spectra[d]))
         rec = Recording(engine.rec.time_s, accel, "m/s^2", "bootstrap")
         rep = prepare(rec, data.f_lo_hz, other_axes=False)
         fit = fit_baseline(rep, engine.train)
@@ -130,7 +162,7 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     mean = float(np.mean(gaps))
     sd = float(np.std(gaps, ddof=1)) if len(gaps) > 1 else 0.0
     threshold = max(mean + Z_SIGMA * sd, (1 + MIN_REL) * mean)
-    return Floor(mean, sd, threshold, gaps, noise)
+    return Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.items()})
 
 
 def _y_only(y: np.ndarray) -> np.ndarray:
