@@ -253,6 +253,29 @@ def test_a_weak_coupling_is_found_beside_a_strong_nonlinearity():
     assert k_c == pytest.approx(1.2e5, rel=0.5)  # the output-error grid's resolution
 
 
+def test_an_effect_in_no_list_is_unexplained_and_its_signature_is_one_sided():
+    """A one-sided stiffness (k + 0.3 k for z > 0, no registry effect) on both leaves: the
+    verdict is `unexplained` or `partly_explained`, most of the gap stays unexplained, and the
+    signature's first entry is a one-sided (asymmetry) family, not the other leaf's residual
+    (which goes with it too, as both leaves miss the same term: listed last)."""
+    from busdoor_ros.core.sim.door import respond
+
+    sim = simulate(Scenario(duration_s=DURATION_S, road_class="D"), seed=1)
+    rec = sim.recording
+    portal = rec.axis_ms2("portal", "y")
+    resp = respond(portal - portal.mean(), rec.fs_hz, sim.truth.leaves, (),
+                   extra_force=("1.0e5 * (zl + abs(zl))", "1.0e5 * (zr + abs(zr))"))
+    noise = np.random.default_rng(1).standard_normal((2, rec.n_samples)) * 0.002 * G_MS2
+    accel = {s: rec.accel_ms2(s).copy() for s in rec.sensors}
+    for i, door in enumerate(("left", "right")):
+        accel[door][:, 1] = resp.accel_ms2[door] + noise[i]
+    diag = diagnose(Recording(rec.time_s, accel, "m/s^2", "one-sided"), settings=SETTINGS)
+    assert diag.verdict in ("unexplained", "partly_explained")
+    assert diag.unexplained_share > 0.5
+    assert diag.signature[0]["kind"].startswith("asymmetry") and diag.signature[0]["significant"]
+    assert diag.signature[-1]["kind"] == "both_leaves"
+
+
 @pytest.mark.parametrize("n_blocks,guard_s", [(6, 1.0), (8, 1.0), (10, 0.5)])
 def test_held_out_never_overlaps_training(n_blocks, guard_s):
     fs = 256.0

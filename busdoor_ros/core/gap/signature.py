@@ -14,10 +14,17 @@ NULL_MIN. Families, each with its own statistic:
 - time: z and z' times t / T (drift) and a stiffness step at the best held-out change point;
   statistics: trend (correlation of the windowed residual energy with time), change time;
 - channel:<name>: other measured channels (portal x, z, the door's x, z, the other leaf's
-  residual) through a 9-tap FIR (+-16 ms); statistic: the FIR's gain;
+  motion relative to this one: what a coupling goes with) through a 9-tap FIR (+-16 ms);
+  statistic: the FIR's gain;
 - spectral_line: sin and cos at the residual spectrum's strongest line (its null: at 1.37 Hz
   beside it); statistic: line frequency and its height over the local median (dB);
 - delay: the time derivative of the measured door y (r ~ -tau da/dt); statistic: tau.
+
+Listed last, not ranked with the kinds of term: `both_leaves`, the other leaf's residual through
+the same FIR. Two leaves missing the same term (driven by one portal) have residuals that go
+together, so it would top every list and say nothing of the term; its share says whether the
+cause is common to both leaves (their mounting, the excitation, the portal sensor) or one
+leaf's own.
 """
 
 from __future__ import annotations
@@ -85,13 +92,16 @@ def signature(engine, chosen, floor) -> list[dict]:
         add(kind, np.column_stack([np.sign(x), np.maximum(x, 0), np.tanh(x / (0.1 * s))]),
             {"mean_difference_t": float(t_stat)})
     add("time", *_time_family(r, z, v, t, res, engine, doors))
-    for name, sig in _channels(engine, chosen, data, doors).items():
+    def fir(kind, sig):
         sig = np.concatenate([sig[d][held] for d in doors])
         lags = [np.roll(sig, FIR_STEP * k) for k in range(-(FIR_TAPS // 2), FIR_TAPS // 2 + 1)]
         cols = np.column_stack(lags)
         share, theta = _share(r, cols)
-        add(f"channel:{name}", cols, {"fir_gain": float(np.sum(theta) * np.std(cols[:, 0])
-                                                        / (np.std(r) + 1e-300))})
+        add(kind, cols, {"fir_gain": float(np.sum(theta) * np.std(cols[:, 0])
+                                           / (np.std(r) + 1e-300))})
+
+    for name, sig in _channels(engine, chosen, data, doors).items():
+        fir(f"channel:{name}", sig)
     line = _line(r, fs)
     if line is not None:
         freq, height_db, cols = line
@@ -102,6 +112,9 @@ def signature(engine, chosen, floor) -> list[dict]:
     share, theta = _share(r, da[:, None])
     add("delay", da[:, None], {"tau_s": float(-theta[0])})
     items.sort(key=lambda it: (it["significant"], it["share"] - it["null_share"]), reverse=True)
+    if len(doors) == 2:
+        res_r = (chosen.residual or engine.none.residual).r
+        fir("both_leaves", {d: res_r[doors[1 - i]] for i, d in enumerate(doors)})
     return items
 
 
@@ -131,9 +144,9 @@ def _channels(engine, chosen, data, doors) -> dict:
         "door_x": {d: hp(raw[d][:, 0]) for d in doors},
         "door_z": {d: hp(raw[d][:, 2]) for d in doors},
     }
-    res = chosen.residual or engine.none.residual
     if len(doors) == 2:
-        out["other_leaf_residual"] = {d: res.r[doors[1 - i]] for i, d in enumerate(doors)}
+        out["other_leaf_motion"] = {d: data.z_f[doors[1 - i]] - data.z_f[d]
+                                    for i, d in enumerate(doors)}
     return out
 
 
