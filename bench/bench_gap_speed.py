@@ -24,10 +24,11 @@ RECORDINGS = {
 }
 
 
-def run(args: list[str], env=None) -> tuple[float, float]:
+def run(args: list[str], env=None, cwd=None) -> tuple[float, float]:
+    """cwd: python -c puts it first on sys.path (before PYTHONPATH): --main runs from there."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", CLI, *args], check=True, env=env,
+    subprocess.run([sys.executable, "-c", CLI, *args], check=True, env=env, cwd=cwd,
                    stdout=subprocess.DEVNULL)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -39,7 +40,7 @@ def main() -> int:
     ap.add_argument("--main", help="a checkout of main to compare with (PYTHONPATH)")
     ap.add_argument("--dir", default="gap_speed", help="where the recordings go")
     args = ap.parse_args()
-    out = Path(args.dir)
+    out = Path(args.dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     for name, sim_args in RECORDINGS.items():
         csv = out / f"{name}120.csv"
@@ -48,7 +49,8 @@ def main() -> int:
         if args.main:
             env = {**os.environ, "PYTHONPATH": args.main}
             rows.append(("main (single-effect search)",
-                         run(["gap", "diagnose", str(csv), "--json", str(out / "m.json")], env)))
+                         run(["gap", "diagnose", str(csv), "--json", str(out / "m.json")], env,
+                             cwd=args.main)))
         rows.append(("this tree, --no-combos --no-discovery",
                      run(["gap", "diagnose", str(csv), "--json", str(out / "s.json"),
                           "--no-combos", "--no-discovery"])))

@@ -253,6 +253,24 @@ def test_a_weak_coupling_is_found_beside_a_strong_nonlinearity():
     assert k_c == pytest.approx(1.2e5, rel=0.5)  # the output-error grid's resolution
 
 
+def test_discovery_proposes_the_withheld_term():
+    """With the hardening seal (and impacts, its nearest kin) withheld from the library, the
+    verdict stays honest and discovery proposes z^3 with the simulator's coefficient, which
+    lowers the held-out gap far below what the named effects leave."""
+    k3 = 1.2e12
+    sim = simulate(Scenario(duration_s=DURATION_S, effects=(
+        Effect("cubic_stiffness", {"k3_n_per_m3": k3}),)), seed=104)
+    withheld = ("cubic_stiffness", "impacts")
+    settings = Settings(n_blocks=6, combos=False,
+                        candidates=tuple(n for n in NAMED if n not in withheld))
+    diag = diagnose(sim.recording, settings=settings)
+    assert diag.verdict in ("unexplained", "partly_explained")
+    found = diag.discovered[0]
+    assert found["term"] == "z^3" and found["kept"]
+    assert found["coefficient"] == pytest.approx(k3, rel=0.3)
+    assert found["gap"] < 0.2 * found["gap_without"]
+
+
 def test_an_effect_in_no_list_is_unexplained_and_its_signature_is_one_sided():
     """A one-sided stiffness (k + 0.3 k for z > 0, no registry effect) on both leaves: the
     verdict is `unexplained` or `partly_explained`, most of the gap stays unexplained, and the

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from busdoor_ros.core.effects import spec
+from busdoor_ros.core.effects import REGISTRY, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidates import (
@@ -460,8 +460,9 @@ class Engine:
 
 def _ensemble(fit: Fit) -> list[Fit]:
     """fit with each term's parameters replaced by every combination of its alternatives."""
-    options = [spec(t.name).ensemble(t.params) if spec(t.name).ensemble and t.feasible
-               else [t.params] for t in fit.terms]
+    specs = [REGISTRY.get(t.name) for t in fit.terms]  # discovered terms are in no registry
+    options = [s.ensemble(t.params) if s is not None and s.ensemble and t.feasible
+               else [t.params] for s, t in zip(specs, fit.terms, strict=True)]
     if all(len(o) == 1 for o in options):
         return [fit]
     return [dataclasses.replace(fit, terms=tuple(dataclasses.replace(t, params=p)
