@@ -159,6 +159,27 @@ def test_a_band_limited_sensor_is_not_a_significant_gap(cutoff_hz):
     assert diagnose(filtered, settings=SETTINGS, engine=engine).verdict == "adequate"
 
 
+@pytest.mark.parametrize("layout", ["y_only", "one_door"])
+def test_a_y_only_or_one_door_recording_is_diagnosed(layout):
+    """The gap models the y axes: a file whose x / z are empty (constant) is not refused as a
+    dead sensor, its noise comes from the y axis alone, and a linear door is `adequate`; so is
+    a recording of one door leaf."""
+    sim = simulate(Scenario(duration_s=DURATION_S), seed=3)
+    rec = sim.recording
+    accel = {s: rec.accel_ms2(s).copy() for s in rec.sensors}
+    if layout == "y_only":
+        for a in accel.values():
+            a[:, 0] = a[:, 2] = 0.0
+    else:
+        del accel["right"]
+    rec = Recording(rec.time_s, accel, "m/s^2", layout)
+    truth = G_MS2 * np.hypot(Scenario().noise_g, (1 / 1024) / np.sqrt(12))
+    engine = Engine(rec, SETTINGS)
+    for sensor, level in noise_levels(engine).items():
+        assert level == pytest.approx(truth, rel=0.08), sensor
+    assert diagnose(rec, settings=SETTINGS).verdict == "adequate"  # its sensors checked
+
+
 def test_noise_level_is_not_inflated_by_a_lagging_sensor_and_impacts():
     """Impacts put broadband content into the door y and a 10 ms door lag leaves the portal's
     x / z content in door minus portal: neither is sensor noise, and the level found is still

@@ -38,13 +38,14 @@ def spike_mask(values: np.ndarray) -> np.ndarray:
     return out & left & right
 
 
-def sensor_problems(rec: Recording) -> dict[str, str]:
-    """sensor -> what is wrong with it (first problem found), for the sensors with one."""
+def sensor_problems(rec: Recording, axes: tuple[str, ...] = AXES) -> dict[str, str]:
+    """sensor -> what is wrong with it (first problem found on `axes`), for the sensors with
+    one."""
     problems = {}
     for sensor in rec.sensors:
         values = rec.accel_ms2(sensor)
-        for j, axis in enumerate(AXES):
-            v = values[:, j]
+        for axis in axes:
+            v = values[:, AXES.index(axis)]
             if float(np.std(v)) < DEAD_STD_MS2:
                 problems[sensor] = f"dead: {axis} constant at {float(v[0]):.6g} m/s^2"
                 break

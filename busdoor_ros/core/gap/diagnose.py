@@ -167,7 +167,9 @@ def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
     if PORTAL not in rec.sensors or rec.n_samples < 2 or rec.n_samples < int(15 * rec.fs_hz):
         return rec, {}  # prepare() refuses these with its own message
     where = rec.source or "recording"
-    problems = {s: why for s, why in sensor_problems(rec).items() if not _saturated(rec, s, why)}
+    # the y axes are modelled; a dead x or z only leaves the tilt and a noise estimate out
+    problems = {s: why for s, why in sensor_problems(rec, ("y",)).items()
+                if not _saturated(rec, s, why)}
     if PORTAL in problems:
         raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
     doors = [s for s in rec.sensors if s != PORTAL]

@@ -10,8 +10,9 @@ How: a parametric bootstrap of the fitted baseline.
 1. Noise spectra from the data (noise_spectra): per channel the PSD of 1 s Hann periodograms,
    the median over time (bursts such as impacts, in fewer than half of the seconds, do not
    count), smoothed over 5 Hz. A door's noise PSD is, per frequency, the smallest of its y
-   axis' and of its x / z axes' minus the portal's and minus the other leaf's (halved: two
-   sensors' noise): a sensor's axes share one noise level, in x and z a door moves with the
+   axis' (above 0.3 fs only, where its motion has fallen away; a y-only file: that level, as
+   white, below) and of its x / z axes' minus the portal's and minus the other leaf's (halved:
+   two sensors' noise): a sensor's axes share one noise level, in x and z a door moves with the
    portal and the other leaf, while its y holds the door's motion, and broadband content of
    unmodelled effects (impacts, clipping), and a lagging door sensor leaves the portal's x / z
    content in door minus portal. A spectrum, not one white level: a real sensor's
@@ -42,6 +43,7 @@ from busdoor_ros.core.recording import Recording
 NOISE_SEGMENT_S = 1.0
 NOISE_TIME_QUANTILE = 0.5
 NOISE_SMOOTH_HZ = 5.0
+Y_NOISE_FROM_REL = 0.3  # of fs: a door's y above this holds no modelled motion
 Z_SIGMA = 3.0
 MIN_REL = 0.3
 
@@ -100,14 +102,21 @@ def noise_spectra(engine) -> dict[str, np.ndarray]:
     raw = engine.raw
     doors = engine.data.doors
     n_segments = int(engine.data.n_samples // round(NOISE_SEGMENT_S * fs))
+    f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
+    high = f_hz >= Y_NOISE_FROM_REL * fs
     out = {}
     for d in doors:
-        est = [noise_psd(engine.data.accel_ms2[d], fs)]
+        y = noise_psd(engine.data.accel_ms2[d], fs)
+        est = []
         for other in ("portal", *(o for o in doors if o != d)):
             diffs = [raw[d][:, i] - raw[other][:, i] for i in (0, 2)
                      if np.ptp(raw[d][:, i]) > 0 and np.ptp(raw[other][:, i]) > 0]
             if diffs:  # axes that were measured (a y-only file has constant x / z)
                 est.append(np.mean([noise_psd(x, fs) for x in diffs], axis=0) / 2.0)
+        if est:  # the door's y holds its motion below Y_NOISE_FROM_REL fs: not noise there
+            est.append(np.where(high, y, np.inf))
+        else:  # y alone: its level there, taken as white below (a band-limited sensor's
+            est.append(np.where(high, y, np.median(y[high])))  # is then underestimated)
         out[d] = _smallest(est, n_segments)
     doors_mean = np.mean([out[d] for d in doors], axis=0)
     out["portal"] = _smallest([noise_psd(engine.data.portal_ms2, fs), doors_mean],
@@ -122,7 +131,7 @@ def _smallest(estimates: list[np.ndarray], n_segments: int) -> np.ndarray:
     dof = 2 * max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
     rel_sd = 1.2533 * np.sqrt(2.0 / dof) / np.sqrt(max(n_segments, 1))  # sd of a median
     near = est <= est[0] * (1 + 3 * rel_sd)
-    return np.sum(est * near, axis=0) / np.sum(near, axis=0)
+    return np.sum(np.where(near, est, 0.0), axis=0) / np.sum(near, axis=0)
 
 
 def noise_levels(engine) -> dict[str, float]:
