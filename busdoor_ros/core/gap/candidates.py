@@ -64,7 +64,9 @@ class Fit:
 
     @property
     def feasible(self) -> bool:
-        return all(t.feasible for t in self.terms)
+        """Every term physical, and the leaves finite (a degenerate fit gives NaN)."""
+        finite = all(math.isfinite(v) for v in (*self.b_z.values(), *self.b_zd.values()))
+        return finite and all(t.feasible for t in self.terms)
 
     @property
     def n_params(self) -> int:
