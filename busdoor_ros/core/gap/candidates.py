@@ -277,6 +277,7 @@ def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int],
         params, ok = v.to_params(theta[j:j + width], v.knob)
         if v.rescale is not None:
             params = v.rescale(params, b_z)
+        ok = ok and spec(t.name).check(params) is None  # what the simulator would refuse
         out.append(Term(t.name, v.on, params, bool(ok), v.n_extra, v))
         j += width
     return out
