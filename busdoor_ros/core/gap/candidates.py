@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.effects import NAMED, Variant, spec
+from busdoor_ros.core.effects import NAMED, REGISTRY, Variant, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap.prepare import GapData
 from busdoor_ros.core.sim import Effect, LeafParams
@@ -277,7 +277,8 @@ def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int],
         params, ok = v.to_params(theta[j:j + width], v.knob)
         if v.rescale is not None:
             params = v.rescale(params, b_z)
-        ok = ok and spec(t.name).check(params) is None  # what the simulator would refuse
+        known = REGISTRY.get(t.name)  # a discovered term is in no registry
+        ok = ok and (known is None or known.check(params) is None)  # the simulator's refusal
         out.append(Term(t.name, v.on, params, bool(ok), v.n_extra, v))
         j += width
     return out
