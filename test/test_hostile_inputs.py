@@ -58,6 +58,19 @@ def test_a_bag_with_10_s_missing_is_refused_at_the_gap_or_cut_to_its_longest_str
     assert sum(lenient.skipped_rows.values()) == int(np.count_nonzero(sample.time_s < 20.0))
 
 
+def test_bag2csv_takes_the_lenient_option_the_gap_error_suggests(sample, tmp_path, capsys):
+    keep = (sample.time_s < 20.0) | (sample.time_s >= 30.0)
+    holed = Recording(sample.time_s[keep], {s: v[keep] for s, v in sample.accel.items()}, "g")
+    write_bag(holed, tmp_path / "holed")
+    _one_line_error(capsys, ["bag2csv", str(tmp_path / "holed"), str(tmp_path / "x.csv")],
+                    "gap", "--lenient")
+    assert main(["bag2csv", str(tmp_path / "holed"), str(tmp_path / "out.csv"), "--lenient"]) == 0
+    err = capsys.readouterr().err
+    assert "outside the longest stretch" in err  # what was dropped is reported
+    back = read_recording(tmp_path / "out.csv")
+    assert back.n_samples == int(np.count_nonzero(sample.time_s >= 30.0))
+
+
 @pytest.mark.parametrize("value", [float("nan"), 1e308, -float("inf")])
 def test_a_non_physical_value_in_a_bag_is_named_by_topic_message_and_axis(
     sample, tmp_path, capsys, value

@@ -51,6 +51,10 @@ def register(subparsers) -> None:
     p.add_argument(
         "--units", default="g", help="units of the CSV written: 'g' (default, the thesis') or m/s^2"
     )
+    p.add_argument(
+        "--lenient", action="store_true",
+        help="a bag with a gap: keep the longest stretch without one (the rest counted)",
+    )
     add_source_maps(p)
     p.set_defaults(run=bag2csv, inputs=("bag",), outputs=("csv",), positional=("csv", "bag"))
 
@@ -95,7 +99,8 @@ def start_time_ns(option: str | None, csv: Path, first_s: float) -> int:
 
 def bag2csv(args) -> int:
     topics, axes = source_maps(args)
-    rec = read_bag(args.bag, topics, time_origin_ns=csv_time_origin_ns(Path(args.bag)))
+    rec = read_bag(args.bag, topics, lenient=args.lenient,
+                   time_origin_ns=csv_time_origin_ns(Path(args.bag)))
     rec = rec.with_axes(axes) if axes else rec
     report_skipped(rec)
     write_csv(rec, args.csv, units=args.units)
