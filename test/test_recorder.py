@@ -235,7 +235,9 @@ busdoor_graph:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and "done; published" not in proc.stdout.readline():
             pass
-        time.sleep(0.5)  # the last messages reach the recorder
+        # the last messages reach the recorder: 0.5 s lost 5 of 512 while CI shared the cores
+        # with four benchmark processes; what is tested is the flush, not the delivery time
+        time.sleep(2.5)
         assert list((bags / PARTIAL_DIR).iterdir())  # a split is open
         proc.send_signal(getattr(signal, sig))
         assert proc.wait(timeout=15) == 0
