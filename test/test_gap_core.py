@@ -180,6 +180,16 @@ def test_a_y_only_or_one_door_recording_is_diagnosed(layout):
     assert diagnose(rec, settings=SETTINGS).verdict == "adequate"  # its sensors checked
 
 
+def test_a_floor_above_half_the_door_energy_is_no_floor():
+    """A bootstrap floor of 474 (a door sensor pinned at one rail, seen in the benchmark) made a
+    gap of 1.0 'adequate'; a floor that large says the baseline is degenerate, not the noise."""
+    from busdoor_ros.core.gap.floor import Floor
+
+    assert Floor(0.002, 0.0001, 0.0026, [0.002] * 8, {}).consistent(0.0025)
+    broken = Floor(474.0, 10.0, 616.0, [474.0] * 8, {})
+    assert not broken.usable and not broken.consistent(1.0)
+
+
 def test_noise_level_is_not_inflated_by_a_lagging_sensor_and_impacts():
     """Impacts put broadband content into the door y and a 10 ms door lag leaves the portal's
     x / z content in door minus portal: neither is sensor noise, and the level found is still

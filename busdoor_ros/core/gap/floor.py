@@ -46,6 +46,7 @@ NOISE_SMOOTH_HZ = 5.0
 Y_NOISE_FROM_REL = 0.3  # of fs: a door's y above this holds no modelled motion
 Z_SIGMA = 3.0
 MIN_REL = 0.3
+MAX_FLOOR = 0.5
 
 
 @dataclass
@@ -57,13 +58,21 @@ class Floor:
     noise_rms_ms2: dict[str, float]
     method: str = "parametric bootstrap of the fitted baseline with the measured noise spectra"
 
+    @property
+    def usable(self) -> bool:
+        """A floor of MAX_FLOOR or more (noise alone leaving half the door's energy) says the
+        baseline is degenerate (a sensor pinned at one rail, a diverging fit), not the noise."""
+        return bool(np.isfinite(self.gap_floor) and self.gap_floor < MAX_FLOOR)
+
     def consistent(self, gap: float) -> bool:
-        return gap <= self.threshold
+        """The gap is what noise alone would leave: never, when the floor is not usable."""
+        return self.usable and gap <= self.threshold
 
     def to_json(self) -> dict:
         return {
             "gap_floor": self.gap_floor, "sd": self.sd, "threshold": self.threshold,
             "replicates": self.replicates, "noise_rms_ms2": self.noise_rms_ms2,
+            "usable": self.usable,
             "method": self.method,
             "test": f"gap significant when > max(floor + {Z_SIGMA:g} sd, "
                     f"{1 + MIN_REL:g} floor) over {len(self.replicates)} replicates",
