@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import time
@@ -266,8 +267,12 @@ def run(node_class, args=None) -> None:
             raise  # a real failure; a publish on a context a signal shut down is none
     finally:
         error = getattr(node, "error", None)
-        executor.shutdown()
+        # the node's callbacks leave the executor before it goes: the events executor aborts
+        # the process ("callback manager with callbacks remaining") when destroyed with any
+        with contextlib.suppress(Exception):  # a context a signal shut down: nothing to detach
+            executor.remove_node(node)
         node.destroy_node()
+        executor.shutdown()
         rclpy.try_shutdown()
     if error:
         raise SystemExit(1)
