@@ -178,8 +178,10 @@ class Graph:
             spin_until(self.executor, timeout_s=drain_s, slice_s=0.05)
 
     def close(self) -> None:
-        """Destroy every node, newest first (the recorder closes its split), then the executor."""
-        self.executor.shutdown(timeout_sec=2.0)
+        """Stop the executor, then destroy every node, newest first (the recorder closes its
+        split). The executor's callbacks must be done first: a node destroyed under a running
+        multi-threaded callback failed the process now and then on a loaded machine (2 s)."""
+        self.executor.shutdown(timeout_sec=10.0)
         for node in reversed(self.nodes):
             node.destroy_node()
         self.nodes.clear()

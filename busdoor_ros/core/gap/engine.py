@@ -386,20 +386,26 @@ class Engine:
         as the mean response over them."""
         warm = int(round(WARM_S * data.fs_hz))
         out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
-        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         fits = _ensemble(fit)
         for i0, i1 in self.split.held_out:
             start = max(0, i0 - warm)
             for f in fits:
-                acc = dict(simulate_model(f, data, start, i1).accel_ms2)
-                for t in meas:
-                    fwd = spec(t.name).forward
-                    if fwd is not None:
-                        acc = fwd(acc, t.params, offsets)
+                acc = self._read(f, data, meas, start, i1)
                 for d in data.doors:
                     share = acc[d] / len(fits)
                     out[d][start:i1] = share if f is fits[0] else out[d][start:i1] + share
         return out
+
+    def _read(self, fit: Fit, data: GapData, meas, i0: int, i1: int) -> dict:
+        """Door y the sensors would read of the model's simulation over [i0, i1): the
+        simulator's response through the forward sensor maps."""
+        acc = dict(simulate_model(fit, data, i0, i1).accel_ms2)
+        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
+        for t in meas:
+            fwd = spec(t.name).forward
+            if fwd is not None:
+                acc = fwd(acc, t.params, offsets)
+        return acc
 
     def _refined_states(self, fit: Fit, data: GapData, mask: np.ndarray):
         """nonlinear_states with the candidate's simulated z on the training blocks (+-1 s for
@@ -423,15 +429,10 @@ class Engine:
         against what the sensors read."""
         data, judge = self.data_for(meas), self.data_for(meas, filled=False)
         warm = int(round(WARM_S * data.fs_hz))
-        offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         total = 0.0
         for i0, i1 in self.split.train:
             start = max(0, i0 - warm)
-            acc = dict(simulate_model(fit, data, start, i1).accel_ms2)
-            for t in meas:
-                fwd = spec(t.name).forward
-                if fwd is not None:
-                    acc = fwd(acc, t.params, offsets)
+            acc = self._read(fit, data, meas, start, i1)
             for d in data.doors:
                 e = judge.accel_ms2[d][start:i1] - acc[d]
                 if not np.all(np.isfinite(e)):
