@@ -174,7 +174,12 @@ class ReplayNode(Node):
 
     def _wait_for_subscribers(self) -> None:
         need = self.get_parameter("min_subscribers").value
-        ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
+        try:
+            ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
+        except Exception:
+            if self.context.ok():
+                raise
+            return  # a signal shut the context down under this check (FATAL otherwise): stop
         waited_s = time.monotonic() - self._wait_started_s
         if not ready and waited_s < self.get_parameter("wait_for_subscribers_s").value:
             return
