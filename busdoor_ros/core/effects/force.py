@@ -230,13 +230,10 @@ STEP = EffectSpec(
 
 # ------------------------------------------------------------------ tonal_force
 def tonal_frequency(ctx, on) -> float | None:
-    """The strongest line in the baseline's equation-error residual (Welch, 2 Hz - 0.48 fs),
-    refined on the training samples by maximising the projection on sin/cos."""
+    """The strongest line in the equation-error residual of the model the tone joins (Welch,
+    2 Hz - 0.48 fs), refined on the training samples by maximising the projection on sin/cos."""
     fs = ctx.fs_hz
-    resid = {}
-    for leaf in on:
-        r = ctx.rows[leaf]
-        resid[leaf] = r["y"] - ctx.b_z[leaf] * r["z"] - ctx.b_zd[leaf] * r["zd"]
+    resid = {leaf: ctx.residual(leaf) for leaf in on}
     t = ctx.rows[on[0]]["t"]
     nper = int(4 * fs)
     psd = 0.0
@@ -286,7 +283,8 @@ TONAL = EffectSpec(
      "freq_hz": Param(None, 15.0, 35.0, "Hz", "its frequency"),
      "phase_rad": Param(0.0, 0.0, 2 * math.pi, "rad", "its phase")},
     "-f_n sin(2 pi freq_hz t + phase): an applied force the portal does not see",
-    "frequency of the baseline residual's strongest line (refined to 1e-3 Hz), then equation error",
+    "frequency of the strongest line in the residual of the model it joins (refined to 1e-3 Hz), "
+    "then equation error",
     exact=True,
     check=lambda p: None if p["freq_hz"] > 0 else "freq_hz > 0",
     force_text=lambda p, leaf: f"-({_tone(p)})",

@@ -131,6 +131,7 @@ class FitContext:
         states = states or {d: (data.z_f[d], data.zd_f[d]) for d in data.doors}
         self.rows = {}
         self._cols: dict = {}
+        self.joined: dict[str, np.ndarray] | None = None  # see residual()
         for i, leaf in enumerate(self.doors):
             other = self.doors[1 - i] if len(self.doors) == 2 else leaf
             self.rows[leaf] = dict(
@@ -138,6 +139,15 @@ class FitContext:
                 z_o=data.z_f[other][mask], zd_o=data.zd_f[other][mask], t=data.t_s[mask],
                 nl=(states[leaf], mask, data.fit_band), leaf=leaf,
             )
+
+    def residual(self, leaf: str) -> np.ndarray:
+        """The training equation-error residual of the model an effect joins: the baseline's,
+        or, in a combination, that of the members fitted so far (a tone's line is read there:
+        beside impacts the baseline's residual put it on a sidelobe of the gapped blocks)."""
+        if self.joined is not None:
+            return self.joined[leaf]
+        r = self.rows[leaf]
+        return r["y"] - self.b_z[leaf] * r["z"] - self.b_zd[leaf] * r["zd"]
 
     def columns(self, v: Variant, leaf: str) -> np.ndarray:
         """v.cols on this leaf's rows, computed once per context."""
@@ -157,11 +167,8 @@ class FitContext:
         return z[mask]
 
 
-def _solve(ctx: FitContext, variants: list[Variant], offsets=None):
-    """LS of the stacked leaves: per-leaf (z, z') columns, then every variant's shared columns
-    (zero on the leaves it does not act on). offsets(leaf, row): known force per unit mass
-    subtracted from the target (a member fixed from its single fit). Normal equations on
-    RMS-scaled columns (a handful of columns, well conditioned after scaling)."""
+def _design(ctx: FitContext, variants: list[Variant], offsets=None):
+    """The stacked regressors, target, each variant's width and each leaf's row count."""
     doors = ctx.doors
     n_base = 2 * len(doors)
     blocks, ys, widths = [], [], []
@@ -178,8 +185,30 @@ def _solve(ctx: FitContext, variants: list[Variant], offsets=None):
             cols.append(c if leaf in v.on else np.zeros_like(c))
         blocks.append(np.hstack(cols))
         ys.append(r["y"] - (offsets(leaf, r) if offsets else 0.0))
-    x = np.vstack(blocks)
-    y = np.concatenate(ys)
+    return np.vstack(blocks), np.concatenate(ys), widths, [b.shape[0] for b in blocks]
+
+
+def _joined_residual(ctx: FitContext, variants: list[Variant], offsets=None) -> dict:
+    """Per leaf the training residual of the members' joint fit (FitContext.residual)."""
+    x, y, _, sizes = _design(ctx, variants, offsets)
+    e = y - x @ _lstsq(x, y)
+    bounds = np.cumsum([0, *sizes])
+    return {leaf: e[bounds[i]:bounds[i + 1]] for i, leaf in enumerate(ctx.doors)}
+
+
+def _solve(ctx: FitContext, variants: list[Variant], offsets=None):
+    """LS of the stacked leaves: per-leaf (z, z') columns, then every variant's shared columns
+    (zero on the leaves it does not act on). offsets(leaf, row): known force per unit mass
+    subtracted from the target (a member fixed from its single fit)."""
+    x, y, widths, _ = _design(ctx, variants, offsets)
+    theta = _lstsq(x, y)
+    rss = float(np.sum((y - x @ theta) ** 2))
+    return theta, rss, widths
+
+
+def _lstsq(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Normal equations on RMS-scaled columns (a handful of columns, well conditioned after
+    scaling)."""
     scale = np.sqrt(np.mean(x * x, axis=0)) + 1e-300
     xs = x / scale
     gram = xs.T @ xs
@@ -188,9 +217,7 @@ def _solve(ctx: FitContext, variants: list[Variant], offsets=None):
         theta = np.linalg.solve(gram + 1e-12 * np.trace(gram) * np.eye(gram.shape[0]), rhs)
     except np.linalg.LinAlgError:
         theta, *_ = np.linalg.lstsq(xs, y, rcond=None)
-    theta = theta / scale
-    rss = float(np.sum((y - x @ theta) ** 2))
-    return theta, rss, widths
+    return theta / scale
 
 
 def _base_dicts(theta, doors):
@@ -230,6 +257,8 @@ def fit_single(name: str, data: GapData, mask: np.ndarray, base: Fit, states=Non
     best: Fit | None = None
     free = [t.variant for t in extra]
     offsets = _offsets(fixed) if fixed else None
+    if free or fixed:
+        ctx.joined = _joined_residual(ctx, free, offsets)
     for v in spec(name).variants(ctx):
         theta, rss, widths = _solve(ctx, [*free, v], offsets)
         if best is not None and rss >= best.train_rss:

@@ -14,9 +14,9 @@ and then, on demand and cached, any named effect or combination of them:
 - a combination keeps each member's estimate and variant from its single fit and refits the
   linear coefficients jointly.
 
-Every model is SIMULATED on the held-out blocks (busdoor_ros.core.sim.respond, from rest 2 s
-before each block) driven by the measured portal; the gap is measured only there, against the
-raw recording's door energy.
+Every model is SIMULATED over the whole record (busdoor_ros.core.sim.respond, from rest at its
+start) driven by the measured portal; the gap is measured on the held-out blocks only, against
+the raw recording's door energy.
 """
 
 from __future__ import annotations
@@ -222,8 +222,9 @@ class Engine:
                                                  fixed, meas), states, False
         if screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss:
             return fit, states, True
-        if refine and fit.feasible and not s.linear:
-            refined = self._refined_states(fit, data, mask)
+        if refine and fit.feasible and not all(spec(t.name).linear for t in fit.terms
+                                               if t.name in REGISTRY):
+            refined = self._refined_states(fit, data)
             if refined is not None:
                 states = refined
                 fit = fit_single(name, data, mask, base, refined, extra, fixed)
@@ -269,12 +270,20 @@ class Engine:
         free = tuple(t for t in force if t.variant is not None)
         if s.kind != "force":
             return fit_joint(free, data, mask, base, None, fixed), False
-        # the nonlinear regressors on the states of a nonlinear member's own simulation
+        # a nonlinear member's regressors first on the states of its own single simulation
+        # (or, under measurement corrections, the corrected baseline's), then refitted on the
+        # combination's: a stiffness change or a clip beside a stop changes its penetrations
         nonlinear = [n for n in key if not spec(n).linear and n in self._single_states]
-        states = (self._single_states[nonlinear[-1]] if nonlinear and data is self.data
-                  else None)
+        if not nonlinear:
+            states = None
+        elif data is self.data:
+            states = self._single_states[nonlinear[-1]]
+        else:
+            sim = simulate_model(base, data)
+            states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
         fit, _, screened = self._force_fit(key[-1], data, mask, base, states, free, fixed, meas,
-                                           screen_rss=prev.fit.train_rss, refine=False)
+                                           screen_rss=prev.fit.train_rss,
+                                           refine=bool(nonlinear))
         return fit, screened
 
     def _realign(self, key, fit: Fit, meas: tuple[Term, ...]):
@@ -380,26 +389,26 @@ class Engine:
         return Candidate(key, fit, meas, res.gap(), res.block_energies(self.split), res)
 
     def predict(self, fit: Fit, data: GapData, meas: tuple[Term, ...] = ()) -> dict:
-        """Door y the model gives for the (undone) portal on each held-out block, simulated from
-        rest WARM_S before it, passed through the forward sensor maps; NaN elsewhere. A term
-        whose parameters the training blocks leave open (`EffectSpec.ensemble`) is predicted
-        as the mean response over them."""
+        """Door y the model gives for the (undone) portal, passed through the forward sensor
+        maps, on each held-out block and the WARM_S before it (the span its residual is
+        filtered over); NaN elsewhere. Simulated over the whole record: the portal is input,
+        not held-out data, and a door with stops does not forget where it was within seconds
+        (from rest 2 s before a block, the true impact model itself left a gap of 0.45). A
+        term whose parameters the training blocks leave open (`EffectSpec.ensemble`) is
+        predicted as the mean response over them."""
         warm = int(round(WARM_S * data.fs_hz))
-        out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
         fits = _ensemble(fit)
+        reads = [self._read(f, data, meas) for f in fits]
+        spans = np.zeros(data.n_samples, dtype=bool)
         for i0, i1 in self.split.held_out:
-            start = max(0, i0 - warm)
-            for f in fits:
-                acc = self._read(f, data, meas, start, i1)
-                for d in data.doors:
-                    share = acc[d] / len(fits)
-                    out[d][start:i1] = share if f is fits[0] else out[d][start:i1] + share
-        return out
+            spans[max(0, i0 - warm):i1] = True
+        return {d: np.where(spans, np.mean([r[d] for r in reads], axis=0), np.nan)
+                for d in data.doors}
 
-    def _read(self, fit: Fit, data: GapData, meas, i0: int, i1: int) -> dict:
-        """Door y the sensors would read of the model's simulation over [i0, i1): the
+    def _read(self, fit: Fit, data: GapData, meas) -> dict:
+        """Door y the sensors would read of the model's simulation over the record: the
         simulator's response through the forward sensor maps."""
-        acc = dict(simulate_model(fit, data, i0, i1).accel_ms2)
+        acc = dict(simulate_model(fit, data).accel_ms2)
         offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         for t in meas:
             fwd = spec(t.name).forward
@@ -407,34 +416,26 @@ class Engine:
                 acc = fwd(acc, t.params, offsets)
         return acc
 
-    def _refined_states(self, fit: Fit, data: GapData, mask: np.ndarray):
-        """nonlinear_states with the candidate's simulated z on the training blocks (+-1 s for
-        the fit filter's memory): a strong nonlinearity changes even the quasi-static motion."""
-        warm = int(round(WARM_S * data.fs_hz))
-        pad = int(round(1.0 * data.fs_hz))
-        z = {d: data.z_f[d] * 0.0 for d in data.doors}
-        v = {d: data.z_f[d] * 0.0 for d in data.doors}
-        for i0, i1 in self.split.train:
-            start, stop = max(0, i0 - pad - warm), min(data.n_samples, i1 + pad)
-            resp = simulate_model(fit, data, start, stop)
-            for d in data.doors:
-                z[d][start + warm:stop] = resp.z_m[d][warm:] if start + warm < stop else 0.0
-                v[d][start + warm:stop] = resp.v_m_per_s[d][warm:] if start + warm < stop else 0.0
-        if not all(np.all(np.isfinite(x)) for x in (*z.values(), *v.values())):
+    def _refined_states(self, fit: Fit, data: GapData):
+        """nonlinear_states with the candidate's simulated z, v: a strong nonlinearity changes
+        even the quasi-static motion."""
+        resp = simulate_model(fit, data)
+        if not all(np.all(np.isfinite(x)) for x in (*resp.z_m.values(),
+                                                     *resp.v_m_per_s.values())):
             return None  # the first fit diverges: keep it, the held-out simulation will judge
-        return nonlinear_states(data, z, v)
+        return nonlinear_states(data, resp.z_m, resp.v_m_per_s)
 
     def _train_output_error(self, fit: Fit, meas=()) -> float:
-        """Simulated training residual energy (0.5 Hz high-passed) through the forward maps,
-        against what the sensors read."""
+        """Simulated training residual energy (0.5 Hz high-passed over each block and the
+        WARM_S before it) through the forward maps, against what the sensors read."""
         data, judge = self.data_for(meas), self.data_for(meas, filled=False)
         warm = int(round(WARM_S * data.fs_hz))
+        acc = self._read(fit, data, meas)
         total = 0.0
         for i0, i1 in self.split.train:
             start = max(0, i0 - warm)
-            acc = self._read(fit, data, meas, start, i1)
             for d in data.doors:
-                e = judge.accel_ms2[d][start:i1] - acc[d]
+                e = judge.accel_ms2[d][start:i1] - acc[d][start:i1]
                 if not np.all(np.isfinite(e)):
                     return np.inf
                 hp = metrics.highpass(e, data.fs_hz, metrics.BAND_LO_HZ)[i0 - start:]

@@ -5,7 +5,8 @@ held-out gap by at least margin_rel of the gap above the floor (gap_before - flo
 residual energy in all held-out blocks but at most one.
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
-the baseline's), then greedily one more effect to the best combination until max_effects. A
+the baseline's) and every significant single with each other effect, then greedily one more
+effect to the best combination until max_effects. A
 combination is significant when it is significant against the baseline AND lowers the gap of
 its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
 one's gap above the floor, in all held-out blocks but at most one: every member is needed.
@@ -59,9 +60,10 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
         rank = {c.names[0]: i for i, c in enumerate(sorted(singles, key=lambda c: c.gap))}
         pairs = {tuple(sorted((a.names[0], b.names[0]), key=rank.get))
                  for a, b in itertools.combinations(pool, 2)}
-        if best_single is not None:  # the best effect with each other one: finds masked ones
-            pairs |= {(best_single.names[0], c.names[0]) for c in singles
-                      if c is not best_single}
+        # each significant effect with every other one: finds the masked ones (a tone beside
+        # impacts fits worse than none alone, and the best single need not be the true one)
+        pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
+                  for a in sig for c in singles if c is not a}
         best_combo = None
         for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
             c = _combo(engine, pair, none, floor, settings, wins_needed,
