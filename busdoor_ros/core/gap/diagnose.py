@@ -30,7 +30,7 @@ from busdoor_ros.core.gap.candidates import EFFECTS, MASS_KG, Fit
 from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
-from busdoor_ros.core.gap.search import Search, search
+from busdoor_ros.core.gap.search import TIE_REL, Search, search
 from busdoor_ros.core.gap.split import BlockSplit
 from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
@@ -199,13 +199,15 @@ def decision_rule(settings: Settings, split: BlockSplit) -> dict:
     return {
         "rule": "cross-validated margin over the noise floor",
         "single": f"lowers the held-out gap by >= {settings.margin_rel:g} of (gap_before - "
-                  "floor) and the residual energy in all held-out blocks but at most one",
+                  "floor), raises the residual energy in at most one held-out block (a change "
+                  f"below {TIE_REL:g} of a block's noise-floor energy is a tie) and lowers it "
+                  "in one at least",
         "combination": f"one more effect lowers the held-out gap of the combination without it "
-                       f"by >= {settings.combo_margin_rel:g} of its gap above the floor, in "
-                       "all held-out blocks but at most one",
+                       f"by >= {settings.combo_margin_rel:g} of its gap above the floor, on "
+                       "the same block rule",
         "explained": "the chosen effects' gap is within the floor's threshold",
         "margin_rel": settings.margin_rel, "combo_margin_rel": settings.combo_margin_rel,
-        "min_block_wins": min_wins(split),
+        "max_block_losses": len(split.held_out) - min_wins(split),
     }
 
 

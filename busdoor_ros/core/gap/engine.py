@@ -61,6 +61,7 @@ class Candidate:
     residual: metrics.Residual | None = None
     improvement_rel: float = 0.0  # of the gap above the floor (baseline - floor)
     block_wins: int = 0
+    block_losses: int = 0
     significant: bool = False
     feasible: bool = True
     screened: bool = False  # not simulated: its training fit gained less than SCREEN_REL
@@ -85,6 +86,7 @@ class Candidate:
             "gap": self.gap,
             "improvement_rel": self.improvement_rel,
             "block_wins": self.block_wins,
+            "block_losses": self.block_losses,
             "significant": self.significant,
             "feasible": self.feasible,
             "screened": self.screened,
@@ -173,6 +175,21 @@ class Engine:
             rec = Recording(self.rec.time_s, arrays, "m/s^2", self.rec.source)
             self._data[key] = prepare(rec, self.settings.f_lo_hz, other_axes)
         return self._data[key]
+
+    def fit_mask(self, meas: tuple[Term, ...]) -> np.ndarray:
+        """The training samples the equation-error fits use: without those a sensor pinned
+        (`pinned`); filled with the forward baseline's prediction, they would pull a force
+        effect fitted beside the clip towards the linear model (friction came out 22 % low
+        and lost the blocks without clipping)."""
+        fill = [t for t in meas if spec(t.name).fit_extra.get("pinned")]
+        if not fill:
+            return self.train
+        ctx = MeasurementContext(self)
+        pinned = np.zeros(self.data.n_samples, dtype=bool)
+        for t in fill:
+            for at in spec(t.name).fit_extra["pinned"](ctx, t.params).values():
+                pinned |= at
+        return self.train & ~pinned
 
     def _filled(self, arrays: dict, undo, fill) -> dict:
         data = self.data_for(undo, other_axes=False)
@@ -263,13 +280,11 @@ class Engine:
 
     def _combo_fit(self, key, prev: Candidate, meas) -> tuple[Fit, bool]:
         s = spec(key[-1])
-        data, mask = self.data_for(meas), self.train
+        data, mask = self.data_for(meas), self.fit_mask(meas)
         base = fit_baseline(data, mask)
         force = prev.fit.terms
         fixed = tuple(t for t in force if t.variant is None)
         free = tuple(t for t in force if t.variant is not None)
-        if s.kind != "force":
-            return fit_joint(free, data, mask, base, None, fixed), False
         # a nonlinear member's regressors first on the states of its own single simulation
         # (or, under measurement corrections, the corrected baseline's), then refitted on the
         # combination's: a stiffness change or a clip beside a stop changes its penetrations
@@ -281,6 +296,10 @@ class Engine:
         else:
             sim = simulate_model(base, data)
             states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
+        if s.kind != "force":
+            fit = fit_joint(free, data, mask, base, states, fixed)
+            refined = self._refined_states(fit, data) if nonlinear and fit.feasible else None
+            return (fit_joint(free, data, mask, base, refined, fixed) if refined else fit), False
         fit, _, screened = self._force_fit(key[-1], data, mask, base, states, free, fixed, meas,
                                            screen_rss=prev.fit.train_rss,
                                            refine=bool(nonlinear))
@@ -302,7 +321,7 @@ class Engine:
         new_meas = tuple(new_meas)
         if not all(t.feasible for t in new_meas):
             return fit, meas
-        data, mask = self.data_for(new_meas), self.train
+        data, mask = self.data_for(new_meas), self.fit_mask(new_meas)
         base = fit_baseline(data, mask)
         fixed = tuple(t for t in fit.terms if t.variant is None)
         free = tuple(t for t in fit.terms if t.variant is not None)
@@ -320,11 +339,11 @@ class Engine:
         if any(not t.feasible for t in meas):
             return self._infeasible(key)
         data = self.data_for(meas)
-        mask = self.train
+        mask = self.fit_mask(meas)
         base = fit_baseline(data, mask)
         if any(spec(t.name).fit_extra.get("pinned") for t in meas):
             raw = self.data_for(meas, filled=False)
-            base, meas = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
+            base, meas = self._forward_baseline(fit_baseline(raw, self.train), raw, meas)
         if not force:
             return self.evaluate(key, base, meas, data)
         fixed = tuple(t for t in force if t.variant is None)

@@ -37,6 +37,11 @@ class Residual:
         den = sum(float(np.sum(self.ref[k][self.held] ** 2)) for k in self.r)
         return num / den if den > 0 else float("nan")
 
+    def ref_block_energies(self, split: BlockSplit) -> np.ndarray:
+        """The measured door energy of each held-out block."""
+        return np.array([sum(float(np.sum(self.ref[k][i0:i1] ** 2)) for k in self.r)
+                         for i0, i1 in split.held_out])
+
     def block_energies(self, split: BlockSplit) -> np.ndarray:
         return np.array(
             [sum(float(np.sum(self.r[k][i0:i1] ** 2)) for k in self.r) for i0, i1 in split.held_out]

@@ -1,15 +1,16 @@
 """Which named effects, alone or together, lower the held-out gap significantly.
 
 Singles: every candidate effect is fitted and simulated; it is significant when it lowers the
-held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND the
-residual energy in all held-out blocks but at most one.
+held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND raises
+the residual energy in at most one held-out block (a change below TIE_REL of a block's
+noise-floor energy is a tie) while lowering it in one at least.
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
 effect to the best combination until max_effects. A
 combination is significant when it is significant against the baseline AND lowers the gap of
 its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
-one's gap above the floor, in all held-out blocks but at most one: every member is needed.
+one's gap above the floor, raising no more than one block's energy: every member is needed.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import numpy as np
 from busdoor_ros.core.gap.engine import Candidate, Engine
 from busdoor_ros.core.gap.floor import Floor
 
+TIE_REL = 0.1
+
 
 @dataclass
 class Search:
@@ -33,21 +36,28 @@ class Search:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
-def _judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int) -> None:
+def _judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
+           block_noise: np.ndarray) -> None:
+    """block_noise: each held-out block's noise-floor energy (TIE_REL of it is a tie: an
+    effect that acts in bursts, a clip or a stop, changes nothing in the blocks without)."""
     excess = max(ref.gap - floor.gap_floor, 1e-3 * floor.gap_floor, 1e-12)
     c.improvement_rel = (ref.gap - c.gap) / excess
-    c.block_wins = int(np.sum(c.block_energy < ref.block_energy))
-    c.significant = bool(c.feasible and c.improvement_rel >= margin
-                         and c.block_wins >= wins_needed and not floor.consistent(ref.gap))
+    change = c.block_energy - ref.block_energy
+    c.block_wins = int(np.sum(change < 0))
+    c.block_losses = int(np.sum(change > TIE_REL * block_noise))
+    c.significant = bool(c.feasible and c.improvement_rel >= margin and c.block_wins >= 1
+                         and c.block_losses <= change.size - wins_needed
+                         and not floor.consistent(ref.gap))
 
 
 def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
     t0 = time.perf_counter()
     none = engine.none
+    noise = floor.gap_floor * engine.base_res.ref_block_energies(engine.split)
     singles = []
     for name in settings.candidates:
         c = engine.single(name)
-        _judge(c, none, floor, settings.margin_rel, wins_needed)
+        _judge(c, none, floor, settings.margin_rel, wins_needed, noise)
         singles.append(c)
     t_single = time.perf_counter() - t0
     sig = [c for c in singles if c.significant]
@@ -67,7 +77,7 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
         best_combo = None
         for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
             c = _combo(engine, pair, none, floor, settings, wins_needed,
-                       engine.single(pair[0]))
+                       engine.single(pair[0]), noise)
             combos.append(c)
             if c.significant and (best_combo is None or c.gap < best_combo.gap):
                 best_combo = c
@@ -77,7 +87,7 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
                 if x.names[0] in best_combo.names:
                     continue
                 c = _combo(engine, (*best_combo.names, x.names[0]), none, floor, settings,
-                           wins_needed, best_combo)
+                           wins_needed, best_combo, noise)
                 combos.append(c)
                 if c.significant and (grown is None or c.gap < grown.gap):
                     grown = c
@@ -91,13 +101,13 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
     return Search(ranking, sorted(combos, key=lambda c: c.gap), chosen, best_single, timing)
 
 
-def _combo(engine, names, none, floor, settings, wins_needed, ref) -> Candidate:
+def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Candidate:
     """names: the best single first; ref: the combination without the last member (for a pair
     the first one). A pair must also beat its second member alone."""
     c = engine.combo(names)
-    _judge(c, none, floor, settings.margin_rel, wins_needed)
+    _judge(c, none, floor, settings.margin_rel, wins_needed, noise)
     against_none = c.significant
-    _judge(c, ref, floor, settings.combo_margin_rel, wins_needed)
+    _judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise)
     c.significant = c.significant and against_none
     if len(names) == 2:
         other = engine.single(names[1])
