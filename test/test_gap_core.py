@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from busdoor_ros.core.effects import NAMED
+from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
+from busdoor_ros.core.gap.candidates import Fit, Term
 from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
 from busdoor_ros.core.gap.split import split_blocks
@@ -245,6 +247,60 @@ def test_two_effects_at_once_are_both_named():
     tone_alone = engine.single("tonal_force").gap
     assert diag.gap_after < 0.5 * tone_alone and not diag.floor.consistent(tone_alone)
     assert diag.verdict in ("explained", "partly_explained")
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_a_tone_beside_impacts_is_read_in_the_impact_models_residual(seed):
+    """Beside impacts the baseline's residual holds the stops' broadband response, and its
+    strongest line sat on a sidelobe of the gapped training blocks (20.0 Hz, or none, for a
+    tone at 16.55 Hz); read in the residual of the impact model it joins, the pair finds the
+    simulator's tone."""
+    effects = (Effect("impacts", {"k_stop_n_per_m": 3.0e6, "gap_m": 2.0e-4}),
+               Effect("tonal_force", {"f_n": 30.0, "freq_hz": 16.55, "phase_rad": 1.0}))
+    sim = simulate(Scenario(duration_s=DURATION_S, effects=effects), seed=seed)
+    pair = Engine(sim.recording, Settings(n_blocks=6, discovery=False)).combo(
+        ("impacts", "tonal_force"))
+    tone = pair.fit.term("tonal_force").params
+    assert tone["freq_hz"] == pytest.approx(16.55, abs=0.01)
+    assert tone["f_n"] == pytest.approx(30.0, rel=0.15)
+
+
+def test_the_true_model_predicts_the_held_out_blocks():
+    """Held-out predictions are simulated over the whole record: the simulator's own law and
+    leaves, driven by a noise-free portal from rest at the record's start (an external base
+    motion has no pre-roll), reproduce the door; from rest 2 s before each block a door with
+    stops had not forgotten where it was (the true model left a gap of 0.65 here)."""
+    road = simulate(Scenario(duration_s=DURATION_S, road_class="D", speed_kmh=50.0),
+                    seed=3).truth.portal_accel_ms2
+    effects = (Effect("impacts", {"k_stop_n_per_m": 3.5e6, "gap_m": 2.0e-4}),)
+    sim = simulate(Scenario(duration_s=DURATION_S, effects=effects, base_accel_ms2=road,
+                            noise_g=0.0, quantum_g=0.0), seed=3)
+    engine = Engine(sim.recording, SETTINGS)
+    doors = engine.data.doors
+    truth = Fit({d: sim.truth.leaves[d].k_n_per_m / MASS_KG for d in doors},
+                {d: sim.truth.leaves[d].c_ns_per_m / MASS_KG for d in doors},
+                (Term("impacts", doors, dict(effects[0].params), True, 2),))
+    assert engine.none.gap > 0.3  # the stops matter
+    assert engine.evaluate(("truth",), truth, (), engine.data).gap < 1e-6
+
+
+def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
+    """The block rule: an effect acting in bursts (a clip, a stop) changes nothing in the blocks
+    without them; a change there below a tenth of the block's noise floor is a tie. Two real
+    losses still veto it."""
+    from busdoor_ros.core.gap.engine import Candidate
+    from busdoor_ros.core.gap.floor import Floor
+    from busdoor_ros.core.gap.search import _judge
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {})
+    noise = np.full(4, 1.0)  # each block's noise-floor energy
+    ref = Candidate((), None, (), 0.2, np.array([20.0, 20.0, 30.0, 10.0]))
+    bursty = Candidate(("e",), None, (), 0.1, np.array([20.05, 20.05, 5.0, 5.0]))
+    _judge(bursty, ref, floor, 0.05, 3, noise)
+    assert bursty.significant and (bursty.block_wins, bursty.block_losses) == (2, 0)
+    worse = Candidate(("e",), None, (), 0.1, np.array([21.0, 21.0, 5.0, 5.0]))
+    _judge(worse, ref, floor, 0.05, 3, noise)
+    assert not worse.significant and worse.block_losses == 2
 
 
 def test_heavy_clipping_is_fitted_through_the_clip():

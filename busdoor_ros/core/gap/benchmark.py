@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from busdoor_ros.core.effects import NAMED, REGISTRY
-from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.gap.diagnose import Settings, diagnose
+from busdoor_ros.core.errors import ParameterError, RecordingError
+from busdoor_ros.core.gap.diagnose import Settings, diagnose, exclude_bad_sensors
 from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.sim import Effect, LeafParams, Scenario, read_floor_csv, simulate
 
@@ -260,6 +260,15 @@ def _case(table, i, truth, scenario, diag, source, withheld="") -> Case:
                 diag.elapsed_s, source, withheld)
 
 
+def _refused(table, i, truth, scenario, source, why) -> Case:
+    """A recording the diagnosis refuses (RecordingError): counted, never right."""
+    nan = math.nan
+    truth = truth if truth != ("none",) else ()
+    params = {e.name: dict(e.params) for e in scenario.effects}
+    return Case(table, i, tuple(truth), params, "refused", "none", (), nan, nan, nan, nan, 0.0,
+                f"{source}: {why}", truth[0] if table == "loo" else "")
+
+
 def _order(labels, n, rng) -> list:
     out: list = []
     while len(out) < n:
@@ -306,6 +315,13 @@ def run_benchmark(
             if not wanted or i < start or (stop is not None and i >= stop):
                 continue
             rec = simulate(scenario, seed=sim_seed).recording
+            try:  # what the CLI does first: a door sensor pinned all through reads nothing
+                rec, _ = exclude_bad_sensors(rec)
+            except RecordingError as err:
+                for t in (table, "loo") if table == "single" else (table,):
+                    if t in tables:
+                        emit(_refused(t, i, truth, scenario, source, str(err)))
+                continue
             engine = Engine(rec, settings)
             diag = diagnose(rec, settings=settings, engine=engine)
             if table in tables:

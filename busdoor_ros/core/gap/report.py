@@ -94,8 +94,8 @@ acceleration (0.5 Hz to Nyquist); training and held-out blocks interleave (held 
 {rows}
 
 Decision: cross-validated margin, an effect must improve the held-out gap by at least
-{100 * diag.settings.margin_rel:.0f} % of the gap above the floor, raising the residual energy in at most one
-held-out block (a change below a tenth of its noise floor is a tie).
+{100 * diag.settings.margin_rel:.0f} % of the gap above the floor, raising the residual energy in at
+most one held-out block (a change below a tenth of its noise floor is a tie).
 
 ## Where the gap lies (before)
 
