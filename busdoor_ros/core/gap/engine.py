@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -234,6 +235,8 @@ class Engine:
         s = spec(name)
         grid = s.fit_extra.get("coupling_grid_rel") if len(data.doors) == 2 else None
         fit = fit_single(name, data, mask, base, states, extra, fixed)
+        if grid and (extra or fixed) and (name,) in self.cache:
+            grid = _near(grid, self.cache[(name,)], base)
         if grid:
             return self._coupled_by_output_error(fit, grid, data, mask, base, states, extra,
                                                  fixed, meas), states, False
@@ -477,6 +480,19 @@ class Engine:
         scored = [(self._train_output_error(f, meas), i, f) for i, f in enumerate(options)
                   if f.feasible]
         return min(scored)[2] if scored else fit0
+
+
+def _near(grid_rel, single: Candidate, base: Fit) -> tuple[float, ...]:
+    """A combination's coupling grid: the points within a factor 2 of the single's choice (each
+    point is a simulation; beside a nonlinear member, six of them were a third of the search),
+    else the nearest one; the whole grid when the single has no coupling."""
+    term = single.fit.term(single.names[0]) if single.feasible else None
+    k_m = float(np.mean(list(base.b_z.values())))
+    if term is None or not term.params or k_m <= 0:
+        return tuple(grid_rel)
+    rel = term.params["k_c_n_per_m"] / (MASS_KG * k_m)
+    near = tuple(g for g in grid_rel if rel / 2 <= g <= 2 * rel)
+    return near or (min(grid_rel, key=lambda g: abs(math.log(g / max(rel, 1e-9)))),)
 
 
 def _ensemble(fit: Fit) -> list[Fit]:
