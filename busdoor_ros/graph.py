@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import re
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -204,6 +205,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     ros_args = argv[argv.index("--ros-args") + 1 :] if "--ros-args" in argv else []
     # SIGINT and SIGTERM: rclpy's handlers shut the context down, spin() returns, close() runs.
+    # rclpy chains SIGINT to Python's handler, whose KeyboardInterrupt ended the spin before
+    # rclpy's signal thread had shut the context down; close() then raced that thread (it
+    # triggered the executor's destroyed guard condition: a segfault, on a loaded machine).
+    # SIGINT takes SIGTERM's path instead: ours, which rclpy chains to, does nothing.
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
     rclpy.init(args=["graph", "--ros-args", "--params-file", str(config), *ros_args])
     context = rclpy.get_default_context()
     graph = None

@@ -202,17 +202,10 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
     np.testing.assert_array_equal(np.array(listener.stamps) / 1e9, recs[1].time_s)
 
 
-# known race: graph exits 1 on SIGINT under the multi-threaded executor in about half of the
-# clean-clone CI runs of session 4 (not found yet; see that session's note)
-RACE = "graph exits 1 on SIGINT under the multi-threaded executor now and then"
-
-
 # SIGINT takes the same path as SIGTERM (rclpy's handler); every executor the graph offers
 @pytest.mark.parametrize(("sig", "executor"), [("SIGTERM", "events"),
                                                ("SIGTERM", "single_threaded"),
-                                               pytest.param("SIGINT", "multi_threaded",
-                                                            marks=pytest.mark.xfail(
-                                                                reason=RACE, strict=False))])
+                                               ("SIGINT", "multi_threaded")])
 def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig, executor):
     """`graph` as systemd runs it: stopped by a signal, the open split is closed, nothing lost."""
     import signal

@@ -226,6 +226,12 @@ def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
                                else min(slice_s, remaining))
     except (KeyboardInterrupt, ExternalShutdownException):
         return False
+    except Exception:
+        # a signal that shuts the context down between the check and spin_once fails the wait
+        # set's timer there (RCLError 'context is not valid'; exit 1 of `graph`, loaded machine)
+        if context.ok():
+            raise
+        return False
     return True
 
 
