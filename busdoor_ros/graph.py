@@ -180,8 +180,8 @@ class Graph:
 
     def close(self) -> None:
         """Stop the executor, then destroy every node, newest first (the recorder closes its
-        split). The executor's callbacks must be done first: a node destroyed under a running
-        multi-threaded callback failed the process now and then on a loaded machine (2 s)."""
+        split). Executor.shutdown(timeout_sec) does not wait for running callbacks in rclpy
+        7.1.6 (it sets its flag before testing it), so the timeout is no guarantee."""
         self.executor.shutdown(timeout_sec=10.0)
         for node in reversed(self.nodes):
             node.destroy_node()
