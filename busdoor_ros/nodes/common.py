@@ -241,15 +241,16 @@ def run(node_class, args=None) -> None:
     A node that ends on a failure it recorded in `node.error` exits with status 1.
     """
     # SIGINT/SIGTERM: during start-up (which can take seconds on a loaded PC) they interrupt
-    # construction, a clean exit; once spinning rclpy's handler shuts the context down and the
-    # loop ends. Python's own handler must then not raise KeyboardInterrupt inside a callback
-    # as well (the events executor logs that as FATAL): ours, which rclpy chains to, does not.
+    # construction, a clean exit; once spinning rclpy's handler shuts the context down on its
+    # signal thread and the loop ends. Python's own handler must then not raise
+    # KeyboardInterrupt inside a callback (the events executor logs that as FATAL), nor shut
+    # down itself: the teardown then raced rclpy's signal thread, which triggers guard
+    # conditions the executor's shutdown destroys (graph's segfaults). Ours does nothing.
     spinning = []
 
     def on_signal(signum, frame) -> None:
         if not spinning:
             raise KeyboardInterrupt
-        rclpy.try_shutdown()
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
