@@ -67,5 +67,10 @@ class Diagnostics:
             return
         msg = DiagnosticArray(status=list(self.statuses.values()))
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        self._pub.publish(msg)
+        try:
+            self._pub.publish(msg)
+        except Exception:
+            if self.node.context.ok():
+                raise
+            return  # a signal shut the context down under this timer (FATAL otherwise)
         self.published += 1
