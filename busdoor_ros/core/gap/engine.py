@@ -177,21 +177,6 @@ class Engine:
             self._data[key] = prepare(rec, self.settings.f_lo_hz, other_axes)
         return self._data[key]
 
-    def fit_mask(self, meas: tuple[Term, ...]) -> np.ndarray:
-        """The training samples the equation-error fits use: without those a sensor pinned
-        (`pinned`); filled with the forward baseline's prediction, they would pull a force
-        effect fitted beside the clip towards the linear model (friction came out 22 % low
-        and lost the blocks without clipping)."""
-        fill = [t for t in meas if spec(t.name).fit_extra.get("pinned")]
-        if not fill:
-            return self.train
-        ctx = MeasurementContext(self)
-        pinned = np.zeros(self.data.n_samples, dtype=bool)
-        for t in fill:
-            for at in spec(t.name).fit_extra["pinned"](ctx, t.params).values():
-                pinned |= at
-        return self.train & ~pinned
-
     def _filled(self, arrays: dict, undo, fill) -> dict:
         data = self.data_for(undo, other_axes=False)
         fit, fill = self._forward_baseline(fit_baseline(data, self.train), data, fill)
@@ -283,7 +268,7 @@ class Engine:
 
     def _combo_fit(self, key, prev: Candidate, meas) -> tuple[Fit, bool]:
         s = spec(key[-1])
-        data, mask = self.data_for(meas), self.fit_mask(meas)
+        data, mask = self.data_for(meas), self.train
         base = fit_baseline(data, mask)
         force = prev.fit.terms
         fixed = tuple(t for t in force if t.variant is None)
@@ -324,7 +309,7 @@ class Engine:
         new_meas = tuple(new_meas)
         if not all(t.feasible for t in new_meas):
             return fit, meas
-        data, mask = self.data_for(new_meas), self.fit_mask(new_meas)
+        data, mask = self.data_for(new_meas), self.train
         base = fit_baseline(data, mask)
         fixed = tuple(t for t in fit.terms if t.variant is None)
         free = tuple(t for t in fit.terms if t.variant is not None)
@@ -342,11 +327,11 @@ class Engine:
         if any(not t.feasible for t in meas):
             return self._infeasible(key)
         data = self.data_for(meas)
-        mask = self.fit_mask(meas)
+        mask = self.train
         base = fit_baseline(data, mask)
         if any(spec(t.name).fit_extra.get("pinned") for t in meas):
             raw = self.data_for(meas, filled=False)
-            base, meas = self._forward_baseline(fit_baseline(raw, self.train), raw, meas)
+            base, meas = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
         if not force:
             return self.evaluate(key, base, meas, data)
         fixed = tuple(t for t in force if t.variant is None)
