@@ -290,16 +290,16 @@ def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
     losses still veto it."""
     from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
-    from busdoor_ros.core.gap.search import _judge
+    from busdoor_ros.core.gap.search import judge
 
     floor = Floor(0.01, 0.001, 0.013, [0.01], {})
     noise = np.full(4, 1.0)  # each block's noise-floor energy
     ref = Candidate((), None, (), 0.2, np.array([20.0, 20.0, 30.0, 10.0]))
     bursty = Candidate(("e",), None, (), 0.1, np.array([20.05, 20.05, 5.0, 5.0]))
-    _judge(bursty, ref, floor, 0.05, 3, noise)
+    judge(bursty, ref, floor, 0.05, 3, noise)
     assert bursty.significant and (bursty.block_wins, bursty.block_losses) == (2, 0)
     worse = Candidate(("e",), None, (), 0.1, np.array([21.0, 21.0, 5.0, 5.0]))
-    _judge(worse, ref, floor, 0.05, 3, noise)
+    judge(worse, ref, floor, 0.05, 3, noise)
     assert not worse.significant and worse.block_losses == 2
 
 

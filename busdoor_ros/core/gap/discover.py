@@ -7,10 +7,10 @@ time-modulated stiffness, the other leaf's motion. Sparse regression by forward 
 (the named effects stay, their coefficients refitted jointly): the TOP_K terms that lower the
 training residual most are each simulated (the simulator's force law with the term added, RK4)
 on the held-out blocks; the best is kept only when it lowers the held-out gap of the model
-without it by combo_margin_rel of its gap above the floor, in all held-out blocks but at most
-one; then one more term the same way (MAX_TERMS). Each kept term is reported with a readable
-expression, its coefficient with units (m = 80 kg assumed, as for the named effects) and the
-held-out gap with it. PySINDy's STLSQ on the same library is compared in
+without it by combo_margin_rel of its gap above the floor on the search's block rule
+(search.judge); then one more term the same way (MAX_TERMS). Each kept term is reported with a
+readable expression, its coefficient with units (m = 80 kg assumed, as for the named effects)
+and the held-out gap with it. PySINDy's STLSQ on the same library is compared in
 bench/bench_discovery.py.
 """
 
@@ -24,6 +24,7 @@ from busdoor_ros.core.effects import Variant
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap.candidates import Term, fit_joint
 from busdoor_ros.core.gap.engine import Candidate
+from busdoor_ros.core.gap.search import block_noise, judge
 
 TOP_K = 2
 MAX_TERMS = 2
@@ -149,6 +150,8 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
     free, fixed = su.free, su.fixed
     current, found, ref = free, [], chosen
     base = chosen.fit
+    noise = block_noise(engine, floor)
+    wins_needed = max(1, len(engine.split.held_out) - 1)
     for _ in range(MAX_TERMS):
         scored = []
         for term in lib:
@@ -164,10 +167,8 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
             _set_laws(fit)
             cand = engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit,
                                    chosen.meas, data)
-            excess = max(ref.gap - floor.gap_floor, 1e-12)
-            wins = int(np.sum(cand.block_energy < ref.block_energy))
-            ok = (cand.feasible and (ref.gap - cand.gap) >= margin * excess
-                  and wins >= max(1, len(engine.split.held_out) - 1))
+            judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
+            ok, wins = cand.significant, cand.block_wins
             row = {"term": label, "expression": _expression(fit, label, term),
                    "coefficient": next(iter(fit.term(f"discovered:{label}").params.values())),
                    "unit": term.unit, "gap": cand.gap, "gap_without": ref.gap,

@@ -36,7 +36,7 @@ class Search:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
-def _judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
+def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
            block_noise: np.ndarray) -> None:
     """block_noise: each held-out block's noise-floor energy (TIE_REL of it is a tie: an
     effect that acts in bursts, a clip or a stop, changes nothing in the blocks without)."""
@@ -50,14 +50,19 @@ def _judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_neede
                          and not floor.consistent(ref.gap))
 
 
+def block_noise(engine: Engine, floor: Floor) -> np.ndarray:
+    """Each held-out block's noise-floor energy: gap_floor times its door energy."""
+    return floor.gap_floor * engine.base_res.ref_block_energies(engine.split)
+
+
 def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
     t0 = time.perf_counter()
     none = engine.none
-    noise = floor.gap_floor * engine.base_res.ref_block_energies(engine.split)
+    noise = block_noise(engine, floor)
     singles = []
     for name in settings.candidates:
         c = engine.single(name)
-        _judge(c, none, floor, settings.margin_rel, wins_needed, noise)
+        judge(c, none, floor, settings.margin_rel, wins_needed, noise)
         singles.append(c)
     t_single = time.perf_counter() - t0
     sig = [c for c in singles if c.significant]
@@ -105,9 +110,9 @@ def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Can
     """names: the best single first; ref: the combination without the last member (for a pair
     the first one). A pair must also beat its second member alone."""
     c = engine.combo(names)
-    _judge(c, none, floor, settings.margin_rel, wins_needed, noise)
+    judge(c, none, floor, settings.margin_rel, wins_needed, noise)
     against_none = c.significant
-    _judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise)
+    judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise)
     c.significant = c.significant and against_none
     if len(names) == 2:
         other = engine.single(names[1])
