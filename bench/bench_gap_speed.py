@@ -13,6 +13,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,7 +39,8 @@ def run(args: list[str], env=None, cwd=None) -> tuple[float, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--main", help="a checkout of main to compare with (PYTHONPATH)")
-    ap.add_argument("--dir", default="gap_speed", help="where the recordings go")
+    ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "busdoor_gap_speed"),
+                    help="where the recordings go (outside the checkout: they are generated)")
     args = ap.parse_args()
     out = Path(args.dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
