@@ -403,14 +403,9 @@ class Engine:
         (from rest 2 s before a block, the true impact model itself left a gap of 0.45). A
         term whose parameters the training blocks leave open (`EffectSpec.ensemble`) is
         predicted as the mean response over them."""
-        warm = int(round(WARM_S * data.fs_hz))
-        fits = _ensemble(fit)
-        reads = [self._read(f, data, meas) for f in fits]
-        spans = np.zeros(data.n_samples, dtype=bool)
-        for i0, i1 in self.split.held_out:
-            spans[max(0, i0 - warm):i1] = True
-        return {d: np.where(spans, np.mean([r[d] for r in reads], axis=0), np.nan)
-                for d in data.doors}
+        reads = [self._read(f, data, meas) for f in _ensemble(fit)]
+        return held_out_only({d: np.mean([r[d] for r in reads], axis=0) for d in data.doors},
+                             self.split, data.fs_hz)
 
     def _read(self, fit: Fit, data: GapData, meas) -> dict:
         """Door y the sensors would read of the model's simulation over the record: the
@@ -465,6 +460,17 @@ class Engine:
         scored = [(self._train_output_error(f, meas), i, f) for i, f in enumerate(options)
                   if f.feasible]
         return min(scored)[2] if scored else fit0
+
+
+def held_out_only(accel: dict, split, fs_hz: float) -> dict:
+    """A whole-record prediction kept on each held-out block and the WARM_S before it (the span
+    its residual is filtered over), NaN elsewhere: what metrics.residual judges."""
+    warm = int(round(WARM_S * fs_hz))
+    n = next(iter(accel.values())).shape[0]
+    span = np.zeros(n, dtype=bool)
+    for i0, i1 in split.held_out:
+        span[max(0, i0 - warm):i1] = True
+    return {d: np.where(span, a, np.nan) for d, a in accel.items()}
 
 
 def _near(grid_rel, single: Candidate, base: Fit) -> tuple[float, ...]:

@@ -158,7 +158,7 @@ def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray
 def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     """The bootstrap above on the engine's recording (fixed seed: the same data give the same
     floor)."""
-    from busdoor_ros.core.gap.engine import simulate_model
+    from busdoor_ros.core.gap.engine import held_out_only, simulate_model
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
@@ -174,7 +174,7 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
         rec = Recording(engine.rec.time_s, accel, "m/s^2", "bootstrap")
         rep = prepare(rec, data.f_lo_hz, other_axes=False)
         fit = fit_baseline(rep, engine.train)
-        pred = _predict_held(fit, rep, split, simulate_model)
+        pred = held_out_only(simulate_model(fit, rep).accel_ms2, split, fs)
         gaps.append(metrics.residual(rep, pred, split).gap())
     gaps = [float(g) for g in gaps if np.isfinite(g)]
     mean = float(np.mean(gaps))
@@ -186,15 +186,4 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
 def _y_only(y: np.ndarray) -> np.ndarray:
     out = np.zeros((y.shape[0], 3))
     out[:, 1] = y
-    return out
-
-
-def _predict_held(fit, data, split, simulate_model, warm_s: float = 2.0) -> dict:
-    warm = int(round(warm_s * data.fs_hz))
-    out = {d: np.full(data.n_samples, np.nan) for d in data.doors}
-    for i0, i1 in split.held_out:
-        start = max(0, i0 - warm)
-        resp = simulate_model(fit, data, start, i1)
-        for d in data.doors:
-            out[d][start:i1] = resp.accel_ms2[d]
     return out

@@ -39,13 +39,16 @@ class Residual:
 
     def ref_block_energies(self, split: BlockSplit) -> np.ndarray:
         """The measured door energy of each held-out block."""
-        return np.array([sum(float(np.sum(self.ref[k][i0:i1] ** 2)) for k in self.r)
-                         for i0, i1 in split.held_out])
+        return _block_sums(self.ref, split)
 
     def block_energies(self, split: BlockSplit) -> np.ndarray:
-        return np.array(
-            [sum(float(np.sum(self.r[k][i0:i1] ** 2)) for k in self.r) for i0, i1 in split.held_out]
-        )
+        return _block_sums(self.r, split)
+
+
+def _block_sums(signals: dict[str, np.ndarray], split: BlockSplit) -> np.ndarray:
+    """Energy of the leaves' signals summed over each held-out block."""
+    return np.array([sum(float(np.sum(x[i0:i1] ** 2)) for x in signals.values())
+                     for i0, i1 in split.held_out])
 
 
 def residual(
