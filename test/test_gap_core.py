@@ -290,10 +290,10 @@ def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
     losses still veto it."""
     from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
-    from busdoor_ros.core.gap.search import judge
+    from busdoor_ros.core.gap.search import BlockNoise, judge
 
     floor = Floor(0.01, 0.001, 0.013, [0.01], {})
-    noise = np.full(4, 1.0)  # each block's noise-floor energy
+    noise = BlockNoise(np.full(4, 1.0))  # each block's noise-floor energy
     ref = Candidate((), None, (), 0.2, np.array([20.0, 20.0, 30.0, 10.0]))
     bursty = Candidate(("e",), None, (), 0.1, np.array([20.05, 20.05, 5.0, 5.0]))
     judge(bursty, ref, floor, 0.05, 3, noise)
@@ -457,3 +457,37 @@ def test_a_diagnosis_crosses_to_another_process(cases):
 def test_settings_refuse_bad_values_when_made(changes, reason):
     with pytest.raises(ParameterError, match=reason):
         Settings(**changes)
+
+
+def test_a_coupling_the_total_gap_hides_is_seen_in_the_difference_mode():
+    """In-phase leaves driven by one portal: a seal coupling them (k_c an eighth of k) moves
+    only their small difference mode, and at 0.01 g of sensor noise the total gap stays within
+    its floor. The difference mode's own gap and floor see it, and the coupling brings it back
+    into that floor; the same door without the seal is adequate on both."""
+    k_c = 4e4
+    coupled = (Effect("coupled_leaf", {"k_c_n_per_m": k_c, "c_c_ns_per_m": 0.0}),)
+    for effects in (coupled, ()):
+        sim = simulate(Scenario(duration_s=DURATION_S, noise_g=0.01, effects=effects), seed=5)
+        diag = diagnose(sim.recording, settings=SETTINGS)
+        floor, none = diag.floor, diag.ranking[[c.names for c in diag.ranking].index(())]
+        assert none.gap <= floor.threshold  # the total alone would say adequate
+        if not effects:
+            assert diag.verdict == "adequate"
+            continue
+        assert floor.diff_significant(none.gap_diff)
+        assert diag.verdict == "explained" and diag.effects == ("coupled_leaf",)
+        assert diag.chosen.gap_diff <= floor.diff_threshold
+        fitted = diag.chosen.fit.term("coupled_leaf").params["k_c_n_per_m"]
+        assert k_c / 2 <= fitted <= 2 * k_c  # the output-error grid's resolution
+        out = diag.to_json()["difference_mode"]
+        assert out["significant_before"] and out["gap_after"] < out["gap_before"]
+
+
+def test_one_door_has_no_difference_mode():
+    sim = simulate(Scenario(duration_s=DURATION_S), seed=6)
+    rec = sim.recording
+    one = Recording(rec.time_s, {s: a for s, a in rec.accel.items() if s != "right"},
+                    rec.units, rec.source)
+    diag = diagnose(one, settings=SETTINGS)
+    assert math.isnan(diag.floor.diff_floor) and math.isnan(diag.gap_diff_base)
+    assert not diag.floor.diff_significant(1e9) and diag.verdict == "adequate"

@@ -263,6 +263,9 @@ class GapNode(Node):
                       ("gap_after", f"{diag.gap_after:.6g}"),
                       ("gap_floor", f"{diag.gap_floor:.6g}"),
                       ("unexplained_share", f"{diag.unexplained_share:.4g}"),
+                      ("gap_diff_before", f"{diag.gap_diff_base:.6g}"),
+                      ("gap_diff_after", f"{diag.chosen.gap_diff:.6g}"),
+                      ("gap_diff_floor", f"{diag.floor.diff_floor:.6g}"),
                       ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
             for c in [*diag.ranking, *diag.combinations]:
                 values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))

@@ -101,6 +101,7 @@ class Diagnosis:
     discovered: list[dict] = field(default_factory=list)
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
     excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
+    gap_diff_base: float = math.nan  # the baseline's difference-mode gap (two leaves)
 
     @property
     def gap_floor(self) -> float:
@@ -112,13 +113,15 @@ class Diagnosis:
 
     @property
     def unexplained_share(self) -> float:
-        """Part of the baseline's gap above the floor left after the chosen effects."""
+        """Part of the baseline's gap above the floor left after the chosen effects: the larger
+        of the total's and, when significant, the difference mode's."""
         if self.verdict == "adequate":
             return 0.0
-        excess = self.gap_base - self.gap_floor
-        if excess <= 0:
-            return 0.0
-        return float(np.clip((self.gap_after - self.gap_floor) / excess, 0.0, 1.0))
+        f = self.floor
+        shares = [_share(self.gap_base, self.gap_after, f.gap_floor)]
+        if f.diff_significant(self.gap_diff_base):
+            shares.append(_share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor))
+        return max(shares)
 
     def to_json(self) -> dict:
         params = {"baseline": self.base.baseline_json(), "mass_assumed_kg": MASS_KG,
@@ -137,6 +140,12 @@ class Diagnosis:
             "gap_floor": self.gap_floor,
             "unexplained_share": self.unexplained_share,
             "shrink": self.shrink,
+            "difference_mode": {
+                "gap_before": self.gap_diff_base, "gap_after": self.chosen.gap_diff,
+                "gap_floor": self.floor.diff_floor,
+                "significant_before": self.floor.diff_significant(self.gap_diff_base),
+                "what": "held-out gap of the leaves' difference (left - right) with its own "
+                        "floor: in-phase leaves hide a coupling from the total"},
             "floor": self.floor.to_json(),
             "baseline": self.baseline,
             "gap_base": self.gap_base,
@@ -159,6 +168,12 @@ class Diagnosis:
             "elapsed_s": self.elapsed_s,
             "timing_s": self.timing_s,
         }
+
+
+
+def _share(before: float, after: float, floor: float) -> float:
+    excess = before - floor
+    return float(np.clip((after - floor) / excess, 0.0, 1.0)) if excess > 0 else 0.0
 
 
 def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
@@ -230,11 +245,12 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
 
 
 def verdict_of(none: Candidate, chosen: Candidate, floor: Floor) -> str:
-    if floor.consistent(none.gap):
+    """On both gaps: the total and, with two leaves, the difference mode's."""
+    if floor.consistent(none.gap, none.gap_diff):
         return "adequate"
     if not chosen.names:
         return "unexplained"
-    return "explained" if floor.consistent(chosen.gap) else "partly_explained"
+    return "explained" if floor.consistent(chosen.gap, chosen.gap_diff) else "partly_explained"
 
 
 def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None,
@@ -279,7 +295,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         source=rec.source, thesis_phase_rad=thesis_phase,
         signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
                  "engine": engine},
-        excluded=excluded,
+        excluded=excluded, gap_diff_base=none.gap_diff,
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()

@@ -66,6 +66,14 @@ class Candidate:
     significant: bool = False
     feasible: bool = True
     screened: bool = False  # not simulated: its training fit gained less than SCREEN_REL
+    gap_diff: float = math.nan  # the leaves' difference mode (metrics), NaN with one leaf
+    diff_block_energy: np.ndarray | None = None
+    improvement_diff_rel: float = 0.0  # of the difference mode's gap above its floor
+
+    @classmethod
+    def judged(cls, key, fit: Fit, meas, res: metrics.Residual, split) -> Candidate:
+        return cls(tuple(key), fit, tuple(meas), res.gap(), res.block_energies(split), res,
+                   gap_diff=res.diff_gap(), diff_block_energy=res.diff_block_energies(split))
 
     @property
     def name(self) -> str:
@@ -85,7 +93,9 @@ class Candidate:
             "effect": self.name,
             "effects": list(self.names),
             "gap": self.gap,
+            "gap_diff": self.gap_diff,
             "improvement_rel": self.improvement_rel,
+            "improvement_diff_rel": self.improvement_diff_rel,
             "block_wins": self.block_wins,
             "block_losses": self.block_losses,
             "significant": self.significant,
@@ -143,8 +153,7 @@ class Engine:
         self.base_sim = simulate_model(self.base, self.data)
         self.states = nonlinear_states(self.data, self.base_sim.z_m, self.base_sim.v_m_per_s)
         self.base_res = metrics.residual(self.data, self.base_sim.accel_ms2, self.split)
-        none = Candidate((), self.base, (), self.base_res.gap(),
-                         self.base_res.block_energies(self.split), self.base_res)
+        none = Candidate.judged((), self.base, (), self.base_res, self.split)
         self.cache: dict[tuple[str, ...], Candidate] = {(): none}
         self._data: dict[tuple, GapData] = {}
         self._single_states: dict[str, dict] = {}
@@ -382,7 +391,9 @@ class Engine:
 
     def _infeasible(self, key) -> Candidate:
         none = self.none
-        return Candidate(key, none.fit, (), none.gap, none.block_energy, None, feasible=False)
+        return Candidate(tuple(key), none.fit, (), none.gap, none.block_energy, None,
+                         feasible=False, gap_diff=none.gap_diff,
+                         diff_block_energy=none.diff_block_energy)
 
     def evaluate(self, key, fit: Fit, meas: tuple[Term, ...], data: GapData) -> Candidate:
         if not (fit.feasible and all(t.feasible for t in meas)):
@@ -393,7 +404,7 @@ class Engine:
         # the raw door energy: one denominator for every model
         judge = self.data_for(meas, filled=False)  # what the sensors read
         res = metrics.residual(judge, pred, self.split, ref=self.base_res.ref)
-        return Candidate(key, fit, meas, res.gap(), res.block_energies(self.split), res)
+        return Candidate.judged(key, fit, meas, res, self.split)
 
     def predict(self, fit: Fit, data: GapData, meas: tuple[Term, ...] = ()) -> dict:
         """Door y the model gives for the (undone) portal, passed through the forward sensor

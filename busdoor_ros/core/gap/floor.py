@@ -26,12 +26,19 @@ How: a parametric bootstrap of the fitted baseline.
    ones, gap) on the replicate. Its gap is what this recording's excitation, noise and split
    give a door that IS the linear model.
 3. The test: a gap is consistent with the floor when it is below floor_mean + Z_SIGMA sd of
-   the replicates, and at least (1 + MIN_REL) floor_mean (a few replicates underestimate the sd).
+   the replicates, and at least (1 + MIN_REL) floor_mean (a few replicates underestimate the sd,
+   and the floor is only as good as the noise spectra: MIN_REL covers their error).
+4. With two leaves the same replicates give the floor of the difference mode's gap
+   (metrics.Residual.diff_gap), tested the same way: a model is consistent with the noise when
+   both its gaps are. The difference of in-phase leaves is mostly noise (its floor is often
+   0.3-0.8), so only a gross change of it counts, but a coupling between the leaves changes
+   little else.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -57,6 +64,10 @@ class Floor:
     replicates: list[float]
     noise_rms_ms2: dict[str, float]
     method: str = "parametric bootstrap of the fitted baseline with the measured noise spectra"
+    diff_floor: float = float("nan")  # the same for the leaves' difference mode (two leaves)
+    diff_sd: float = float("nan")
+    diff_threshold: float = float("nan")
+    diff_replicates: list[float] = field(default_factory=list)
 
     @property
     def usable(self) -> bool:
@@ -64,9 +75,14 @@ class Floor:
         baseline is degenerate (a sensor pinned at one rail, a diverging fit), not the noise."""
         return bool(np.isfinite(self.gap_floor) and self.gap_floor < MAX_FLOOR)
 
-    def consistent(self, gap: float) -> bool:
-        """The gap is what noise alone would leave: never, when the floor is not usable."""
-        return self.usable and gap <= self.threshold
+    def consistent(self, gap: float, gap_diff: float = float("nan")) -> bool:
+        """The gaps are what noise alone would leave: never, when the floor is not usable."""
+        return self.usable and gap <= self.threshold and not self.diff_significant(gap_diff)
+
+    def diff_significant(self, gap_diff: float) -> bool:
+        """The difference mode's gap is above its floor's threshold (False with one leaf)."""
+        return bool(np.isfinite(self.diff_threshold) and np.isfinite(gap_diff)
+                    and gap_diff > self.diff_threshold)
 
     def to_json(self) -> dict:
         return {
@@ -77,7 +93,13 @@ class Floor:
             "test": f"gap significant when > max(floor + {Z_SIGMA:g} sd, "
                     f"{1 + MIN_REL:g} floor) over {len(self.replicates)} replicates",
             "noise": "per-frequency minimum of the door y and x / z difference spectra",
+            "difference_mode": {"gap_floor": self.diff_floor, "sd": self.diff_sd,
+                                "threshold": self.diff_threshold,
+                                "replicates": self.diff_replicates,
+                                "what": "gap of the leaves' difference (left - right), "
+                                        "the same test; null with one leaf"},
         }
+
 
 
 def noise_psd(x: np.ndarray, fs_hz: float) -> np.ndarray:
@@ -165,7 +187,7 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     spectra = noise_spectra(engine)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
-    gaps = []
+    gaps, diffs = [], []
     for _ in range(n_boot):
         portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra["portal"])
         accel = {"portal": _y_only(portal)}
@@ -175,12 +197,25 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
         rep = prepare(rec, data.f_lo_hz, other_axes=False)
         fit = fit_baseline(rep, engine.train)
         pred = held_out_only(simulate_model(fit, rep).accel_ms2, split, fs)
-        gaps.append(metrics.residual(rep, pred, split).gap())
+        res = metrics.residual(rep, pred, split)
+        gaps.append(res.gap())
+        diffs.append(res.diff_gap())
+    mean, sd, threshold, gaps = _test(gaps)
+    floor = Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.items()})
+    if len(data.doors) == 2:
+        floor.diff_floor, floor.diff_sd, floor.diff_threshold, floor.diff_replicates = \
+            _test(diffs)
+    return floor
+
+
+def _test(gaps: list[float]) -> tuple[float, float, float, list[float]]:
+    """mean, sd and threshold of the finite replicate gaps."""
     gaps = [float(g) for g in gaps if np.isfinite(g)]
+    if not gaps:
+        return math.nan, math.nan, math.nan, []
     mean = float(np.mean(gaps))
     sd = float(np.std(gaps, ddof=1)) if len(gaps) > 1 else 0.0
-    threshold = max(mean + Z_SIGMA * sd, (1 + MIN_REL) * mean)
-    return Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.items()})
+    return mean, sd, max(mean + Z_SIGMA * sd, (1 + MIN_REL) * mean), gaps
 
 
 def _y_only(y: np.ndarray) -> np.ndarray:

@@ -8,6 +8,10 @@ the model explains nothing, > 1 = worse than predicting zero. Splits, each a lis
 shares of the residual energy add up to 1: frequency bands (band_hz wide, from band_lo_hz to
 Nyquist), time windows (window_s), sensor and axis (the modelled y axes), and response amplitude
 (the envelope of the leaf's measured relative displacement, binned by quantiles).
+
+With two leaves the gap of their difference (left - right) is a second statistic: the leaves
+move in phase, driven by one portal, so a coupling between them (or an effect on one leaf's
+relative motion) moves the small difference mode while the total energy hides it.
 """
 
 from __future__ import annotations
@@ -37,12 +41,32 @@ class Residual:
         den = sum(float(np.sum(self.ref[k][self.held] ** 2)) for k in self.r)
         return num / den if den > 0 else float("nan")
 
+    def diff_gap(self) -> float:
+        """The gap of the leaves' difference mode; NaN with one leaf."""
+        r, ref = _difference(self.r), _difference(self.ref)
+        if r is None:
+            return float("nan")
+        den = float(np.sum(ref[self.held] ** 2))
+        return float(np.sum(r[self.held] ** 2)) / den if den > 0 else float("nan")
+
+    def diff_block_energies(self, split: BlockSplit, ref: bool = False) -> np.ndarray | None:
+        """The difference mode's residual (or reference) energy in each held-out block."""
+        x = _difference(self.ref if ref else self.r)
+        return None if x is None else _block_sums({"difference": x}, split)
+
     def ref_block_energies(self, split: BlockSplit) -> np.ndarray:
         """The measured door energy of each held-out block."""
         return _block_sums(self.ref, split)
 
     def block_energies(self, split: BlockSplit) -> np.ndarray:
         return _block_sums(self.r, split)
+
+
+def _difference(signals: dict[str, np.ndarray]) -> np.ndarray | None:
+    if len(signals) != 2:
+        return None
+    a, b = signals.values()
+    return a - b
 
 
 def _block_sums(signals: dict[str, np.ndarray], split: BlockSplit) -> np.ndarray:

@@ -3,7 +3,9 @@
 Singles: every candidate effect is fitted and simulated; it is significant when it lowers the
 held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND raises
 the residual energy in at most one held-out block (a change below TIE_REL of a block's
-noise-floor energy is a tie) while lowering it in one at least.
+noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves, the same
+of the difference mode's gap (a significant one, against its own floor and blocks), the total
+residual energy raised in no more blocks: a coupling of in-phase leaves shows there only.
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
@@ -36,23 +38,48 @@ class Search:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass
+class BlockNoise:
+    """Each held-out block's noise-floor energy: gap_floor times its door energy, and the same
+    for the difference mode (None with one leaf)."""
+
+    total: np.ndarray
+    diff: np.ndarray | None = None
+
+
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
-           block_noise: np.ndarray) -> None:
-    """block_noise: each held-out block's noise-floor energy (TIE_REL of it is a tie: an
-    effect that acts in bursts, a clip or a stop, changes nothing in the blocks without)."""
-    excess = max(ref.gap - floor.gap_floor, 1e-3 * floor.gap_floor, 1e-12)
-    c.improvement_rel = (ref.gap - c.gap) / excess
-    change = c.block_energy - ref.block_energy
-    c.block_wins = int(np.sum(change < 0))
-    c.block_losses = int(np.sum(change > TIE_REL * block_noise))
-    c.significant = bool(c.feasible and c.improvement_rel >= margin and c.block_wins >= 1
-                         and c.block_losses <= change.size - wins_needed
-                         and not floor.consistent(ref.gap))
+          noise: BlockNoise) -> None:
+    """TIE_REL of a block's noise-floor energy is a tie: an effect that acts in bursts, a clip
+    or a stop, changes nothing in the blocks without."""
+    c.improvement_rel, c.block_wins, c.block_losses = _blocks(
+        c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, noise.total)
+    allowed = c.block_energy.size - wins_needed
+    total = (ref.gap > floor.threshold and c.improvement_rel >= margin and c.block_wins >= 1
+             and c.block_losses <= allowed)
+    diff = False
+    if noise.diff is not None and floor.diff_significant(ref.gap_diff):
+        c.improvement_diff_rel, wins, losses = _blocks(
+            c.gap_diff, ref.gap_diff, floor.diff_floor, c.diff_block_energy,
+            ref.diff_block_energy, noise.diff)
+        diff = (c.improvement_diff_rel >= margin and wins >= 1 and losses <= allowed
+                and c.block_losses <= allowed)
+    c.significant = bool(c.feasible and (total or diff) and floor.usable)
 
 
-def block_noise(engine: Engine, floor: Floor) -> np.ndarray:
-    """Each held-out block's noise-floor energy: gap_floor times its door energy."""
-    return floor.gap_floor * engine.base_res.ref_block_energies(engine.split)
+def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, noise):
+    """Improvement over the gap above the floor, blocks won and lost (beyond a tie)."""
+    excess = max(ref_gap - floor_gap, 1e-3 * floor_gap, 1e-12)
+    change = energy - ref_energy
+    return ((ref_gap - gap) / excess, int(np.sum(change < 0)),
+            int(np.sum(change > TIE_REL * noise)))
+
+
+def block_noise(engine: Engine, floor: Floor) -> BlockNoise:
+    res, split = engine.base_res, engine.split
+    diff = res.diff_block_energies(split, ref=True)
+    return BlockNoise(floor.gap_floor * res.ref_block_energies(split),
+                      None if diff is None or not np.isfinite(floor.diff_floor)
+                      else floor.diff_floor * diff)
 
 
 def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
@@ -118,4 +145,7 @@ def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Can
         other = engine.single(names[1])
         c.significant = c.significant and c.gap < other.gap
     c.improvement_rel = (none.gap - c.gap) / max(none.gap - floor.gap_floor, 1e-12)
+    if np.isfinite(floor.diff_floor):
+        c.improvement_diff_rel = ((none.gap_diff - c.gap_diff)
+                                  / max(none.gap_diff - floor.diff_floor, 1e-12))
     return c
