@@ -491,3 +491,28 @@ def test_one_door_has_no_difference_mode():
     diag = diagnose(one, settings=SETTINGS)
     assert math.isnan(diag.floor.diff_floor) and math.isnan(diag.gap_diff_base)
     assert not diag.floor.diff_significant(1e9) and diag.verdict == "adequate"
+
+
+def test_the_difference_mode_decides_the_verdict_where_the_gap_is_there_alone():
+    """Adequate needs both gaps in their floors. Where the total gap is significant, explained
+    is the total's (a small difference mode shows a 1 % misfit of either leaf); where the
+    difference mode alone holds the gap, it must come into its floor too."""
+    from busdoor_ros.core.gap.diagnose import verdict_of
+    from busdoor_ros.core.gap.engine import Candidate
+    from busdoor_ros.core.gap.floor import Floor
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {}, diff_floor=0.3, diff_sd=0.01,
+                  diff_threshold=0.39)
+    blocks = np.ones(4)
+
+    def cand(names, gap, gap_diff):
+        return Candidate(names, None, (), gap, blocks, gap_diff=gap_diff)
+
+    assert verdict_of(cand((), 0.011, 0.35), cand((), 0.011, 0.35), floor) == "adequate"
+    loud = cand((), 0.5, 0.9)
+    assert verdict_of(loud, cand(("tonal_force",), 0.011, 0.6), floor) == "explained"
+    assert verdict_of(loud, cand(("tonal_force",), 0.05, 0.3), floor) == "partly_explained"
+    hidden = cand((), 0.011, 0.9)
+    assert verdict_of(hidden, cand((), 0.011, 0.9), floor) == "unexplained"
+    assert verdict_of(hidden, cand(("coupled_leaf",), 0.011, 0.6), floor) == "partly_explained"
+    assert verdict_of(hidden, cand(("coupled_leaf",), 0.011, 0.35), floor) == "explained"

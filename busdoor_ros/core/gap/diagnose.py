@@ -113,15 +113,14 @@ class Diagnosis:
 
     @property
     def unexplained_share(self) -> float:
-        """Part of the baseline's gap above the floor left after the chosen effects: the larger
-        of the total's and, when significant, the difference mode's."""
+        """Part of the baseline's gap above the floor left after the chosen effects: of the
+        difference mode's when the gap is there alone (the verdict's rule)."""
         if self.verdict == "adequate":
             return 0.0
         f = self.floor
-        shares = [_share(self.gap_base, self.gap_after, f.gap_floor)]
-        if f.diff_significant(self.gap_diff_base):
-            shares.append(_share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor))
-        return max(shares)
+        if hidden_in_difference(self.gap_base, self.gap_diff_base, f):
+            return _share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor)
+        return _share(self.gap_base, self.gap_after, f.gap_floor)
 
     def to_json(self) -> dict:
         params = {"baseline": self.base.baseline_json(), "mass_assumed_kg": MASS_KG,
@@ -245,12 +244,23 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
 
 
 def verdict_of(none: Candidate, chosen: Candidate, floor: Floor) -> str:
-    """On both gaps: the total and, with two leaves, the difference mode's."""
+    """Adequate: both gaps (the total and, with two leaves, the difference mode's) within their
+    floors. Explained: the total within its floor, and the difference mode too when the gap was
+    in it alone (a gap the total hides). Where the total gap is significant, the difference
+    mode of the right model is often not in its floor: a small signal, it shows a 1 % error of
+    either leaf's fit (a tone's or a delay's): a fifth of the right single answers of the
+    benchmark read `partly_explained` for that alone."""
     if floor.consistent(none.gap, none.gap_diff):
         return "adequate"
     if not chosen.names:
         return "unexplained"
-    return "explained" if floor.consistent(chosen.gap, chosen.gap_diff) else "partly_explained"
+    diff = chosen.gap_diff if hidden_in_difference(none.gap, none.gap_diff, floor) else math.nan
+    return "explained" if floor.consistent(chosen.gap, diff) else "partly_explained"
+
+
+def hidden_in_difference(gap: float, gap_diff: float, floor: Floor) -> bool:
+    """The baseline's gap is significant in the difference mode only."""
+    return floor.consistent(gap) and floor.diff_significant(gap_diff)
 
 
 def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None,
