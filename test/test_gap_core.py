@@ -516,3 +516,26 @@ def test_the_difference_mode_decides_the_verdict_where_the_gap_is_there_alone():
     assert verdict_of(hidden, cand((), 0.011, 0.9), floor) == "unexplained"
     assert verdict_of(hidden, cand(("coupled_leaf",), 0.011, 0.6), floor) == "partly_explained"
     assert verdict_of(hidden, cand(("coupled_leaf",), 0.011, 0.35), floor) == "explained"
+
+
+def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
+    """While the total gap is significant the leaves' misfits fill the small difference mode
+    and a coupling takes them up: a candidate that lowers only the difference mode is then not
+    significant. Once the total is within its floor, the same change names it."""
+    from busdoor_ros.core.gap.engine import Candidate
+    from busdoor_ros.core.gap.floor import Floor
+    from busdoor_ros.core.gap.search import BlockNoise, judge
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {}, diff_floor=0.3, diff_sd=0.01,
+                  diff_threshold=0.39)
+    noise = BlockNoise(np.full(4, 0.1), np.full(4, 1.0))
+
+    def cand(names, gap, gap_diff, diff_blocks):
+        return Candidate(names, None, (), gap, np.full(4, 10.0 * gap), gap_diff=gap_diff,
+                         diff_block_energy=np.asarray(diff_blocks, dtype=float))
+
+    for total, named in ((0.2, False), (0.011, True)):
+        ref = cand((), total, 0.9, [9.0, 9.0, 9.0, 9.0])
+        seal = cand(("coupled_leaf",), total, 0.5, [5.0, 5.0, 5.0, 5.0])
+        judge(seal, ref, floor, 0.05, 3, noise)
+        assert seal.significant is named

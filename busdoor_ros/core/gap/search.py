@@ -3,9 +3,13 @@
 Singles: every candidate effect is fitted and simulated; it is significant when it lowers the
 held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND raises
 the residual energy in at most one held-out block (a change below TIE_REL of a block's
-noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves, the same
-of the difference mode's gap (a significant one, against its own floor and blocks), the total
-residual energy raised in no more blocks: a coupling of in-phase leaves shows there only.
+noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves and the
+reference's total gap within its floor, the same of the difference mode's gap (a significant
+one, against its own floor and blocks), the total residual energy raised in no more blocks: a
+coupling of in-phase leaves shows there only. Not while the total is significant: the two
+leaves' misfits then differ a little and fill the small difference mode, and a coupling takes
+them up (a door-sensor delay withheld: coupling cut the difference mode's gap by 80-96 % and
+was named, the total gap falling 1-4 %).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
@@ -56,8 +60,9 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     allowed = c.block_energy.size - wins_needed
     total = (ref.gap > floor.threshold and c.improvement_rel >= margin and c.block_wins >= 1
              and c.block_losses <= allowed)
-    diff = False
-    if noise.diff is not None and floor.diff_significant(ref.gap_diff):
+    diff = False  # the difference mode only once the total is in its floor (see the module doc)
+    if (noise.diff is not None and floor.consistent(ref.gap)
+            and floor.diff_significant(ref.gap_diff)):
         c.improvement_diff_rel, wins, losses = _blocks(
             c.gap_diff, ref.gap_diff, floor.diff_floor, c.diff_block_energy,
             ref.diff_block_energy, noise.diff)
