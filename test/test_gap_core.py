@@ -539,3 +539,23 @@ def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
         seal = cand(("coupled_leaf",), total, 0.5, [5.0, 5.0, 5.0, 5.0])
         judge(seal, ref, floor, 0.05, 3, noise)
         assert seal.significant is named
+
+
+def test_a_door_sensor_noisier_than_the_others_is_no_gap():
+    """Half of a sensor pair's x / z difference is the noise of each only when both are equally
+    noisy: for a door sensor with three times the others' noise it was 40 % low, and the
+    difference of the leaves (where the portal's noise cancels) read as a significant gap. The
+    leaves' difference holds both their noises: its rest goes to the noisier one."""
+    sim = simulate(Scenario(duration_s=DURATION_S), seed=7)
+    rec = sim.recording
+    accel = {s: rec.accel_ms2(s).copy() for s in rec.sensors}
+    extra_g = 0.004
+    accel["right"] += np.random.default_rng(99).standard_normal(accel["right"].shape) * (
+        extra_g * G_MS2)
+    noisy = Recording(rec.time_s, accel, "m/s^2", "one noisy door sensor")
+    engine = Engine(noisy, SETTINGS)
+    quiet = G_MS2 * np.hypot(Scenario().noise_g, (1 / 1024) / np.sqrt(12))
+    levels = noise_levels(engine)
+    assert levels["left"] == pytest.approx(quiet, rel=0.1)
+    assert levels["right"] == pytest.approx(np.hypot(quiet, extra_g * G_MS2), rel=0.1)
+    assert diagnose(noisy, settings=SETTINGS, engine=engine).verdict == "adequate"

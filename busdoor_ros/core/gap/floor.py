@@ -9,17 +9,19 @@ measured per recording.
 How: a parametric bootstrap of the fitted baseline.
 1. Noise spectra from the data (noise_spectra): per channel the PSD of 1 s Hann periodograms,
    the median over time (bursts such as impacts, in fewer than half of the seconds, do not
-   count), smoothed over 5 Hz. A door's noise PSD is, per frequency, the smallest of its y
-   axis' (above 0.3 fs only, where its motion has fallen away; a y-only file: that level, as
-   white, below) and of its x / z axes' minus the portal's and minus the other leaf's (halved:
-   two sensors' noise): a sensor's axes share one noise level, in x and z a door moves with the
+   count), smoothed over 5 Hz. A door's noise PSD is, per frequency, the smallest of its y axis'
+   (above 0.3 fs only, where its motion has fallen away; a y-only file: that level, as white,
+   below) and of its x / z axes' minus the portal's and minus the other leaf's (halved: two
+   sensors' noise): a sensor's axes share one noise level, in x and z a door moves with the
    portal and the other leaf, while its y holds the door's motion, and broadband content of
    unmodelled effects (impacts, clipping), and a lagging door sensor leaves the portal's x / z
-   content in door minus portal. A spectrum, not one white level: a real sensor's
-   anti-alias filter empties the top of the band, and a level read there (0.3-0.48 fs, as
-   before) called a linear door's gap significant. The portal's own content may reach any
-   band (a real bus floor does), so its noise PSD is the smaller of its own and the doors'
-   mean (same sensor type).
+   content in door minus portal. Half a difference is each sensor's noise only when the two are
+   equally noisy; the leaves' difference holds both their noises, and where the two doors'
+   estimates add up to less, the noisier one takes the rest. A spectrum, not one white level: a
+   real sensor's anti-alias filter empties the top of the band, and a level read there (0.3-0.48
+   fs, as before) called a linear door's gap significant. The portal's own content may reach any
+   band (a real bus floor does), so its noise PSD is the smaller of its own and the doors' mean
+   (same sensor type).
 2. Replicates: the baseline's simulated door response to the measured portal plus fresh door
    noise, and the measured portal plus fresh portal noise (white noise shaped to the PSDs),
    then the whole baseline procedure (fit on the training blocks, simulate on the held-out
@@ -135,7 +137,7 @@ def noise_spectra(engine) -> dict[str, np.ndarray]:
     n_segments = int(engine.data.n_samples // round(NOISE_SEGMENT_S * fs))
     f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
     high = f_hz >= Y_NOISE_FROM_REL * fs
-    out = {}
+    out, leaves_diff = {}, None
     for d in doors:
         y = noise_psd(engine.data.accel_ms2[d], fs)
         est = []
@@ -143,16 +145,32 @@ def noise_spectra(engine) -> dict[str, np.ndarray]:
             diffs = [raw[d][:, i] - raw[other][:, i] for i in (0, 2)
                      if np.ptp(raw[d][:, i]) > 0 and np.ptp(raw[other][:, i]) > 0]
             if diffs:  # axes that were measured (a y-only file has constant x / z)
-                est.append(np.mean([noise_psd(x, fs) for x in diffs], axis=0) / 2.0)
+                psd = np.mean([noise_psd(x, fs) for x in diffs], axis=0)
+                est.append(psd / 2.0)
+                leaves_diff = psd if other != "portal" else leaves_diff
         if est:  # the door's y holds its motion below Y_NOISE_FROM_REL fs: not noise there
             est.append(np.where(high, y, np.inf))
         else:  # y alone: its level there, taken as white below (a band-limited sensor's
             est.append(np.where(high, y, np.median(y[high])))  # is then underestimated)
         out[d] = _smallest(est, n_segments)
+    if leaves_diff is not None:
+        _share_the_leaves_difference(out, doors, leaves_diff)
     doors_mean = np.mean([out[d] for d in doors], axis=0)
     out["portal"] = _smallest([noise_psd(engine.data.portal_ms2, fs), doors_mean],
                               n_segments)
     return out
+
+
+def _share_the_leaves_difference(out: dict, doors, d_lr: np.ndarray) -> None:
+    """The two leaves' x / z difference holds both their noises (the leaves move alike in x and
+    z): where the two estimates add up to less, the larger one, half that difference (a sensor
+    noisier than the other: its own y is above it), takes the rest. Half a difference is low
+    for the noisier of two sensors (24 % for one three times as noisy as the others, and the
+    leaves' difference mode, where the portal's noise cancels, read it as a gap). The sum never
+    exceeds the difference, so motion in it (leaves that move apart) raises it at most to it."""
+    a, b = (out[d] for d in doors)
+    rest = np.maximum(d_lr - a - b, 0.0)
+    out[doors[0]], out[doors[1]] = a + np.where(a >= b, rest, 0.0), b + np.where(a < b, rest, 0.0)
 
 
 def _smallest(estimates: list[np.ndarray], n_segments: int) -> np.ndarray:
