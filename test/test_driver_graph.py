@@ -34,6 +34,8 @@ from busdoor_ros.nodes.common import (
 )
 from busdoor_ros.nodes.driver_node import DriverNode
 
+STALL_S = 0.05  # a line this late: the fake device itself did not keep its rate
+
 
 class PtyLogger(threading.Thread):
     """A fake data logger writing paced lines to a pty behind a symlink, following a script.
@@ -52,6 +54,7 @@ class PtyLogger(threading.Thread):
                        "time_backward": 0, "time_jump": 0}  # fmt: skip
         self.ready = threading.Event()  # the driver connected: start writing
         self.done = threading.Event()
+        self.stalls: list[float] = []  # monotonic times the writer itself fell behind
         self._open_pty()
 
     def _open_pty(self) -> None:
@@ -80,6 +83,8 @@ class PtyLogger(threading.Thread):
             due = start + k * period
             if due > now:
                 time.sleep(due - now)
+            elif now - due > STALL_S:  # a starved writer: the device did not stream at rate
+                self.stalls.append(now)
             line, values = self._line(k)
             event = self.script.get(k)
             if event is None:
@@ -157,7 +162,8 @@ class Listener(Node):
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
-            self.diagnostics.append({"level": status.level, "message": status.message, **values})
+            self.diagnostics.append({"level": status.level, "message": status.message,
+                                     "received_s": time.monotonic(), **values})
 
 
 def _run(ros_graph, tmp_path, rate_hz: float, n_lines: int, script: dict, expected_hz=None):
@@ -264,8 +270,11 @@ def test_driver_time_glitches_cost_one_line_each_and_health_stays_ok(ros_graph, 
     assert int(final["device_reboots"]) == 0
     stamps = np.array([s for s, _, _ in listener.samples]) * 1e-9
     assert np.max(np.diff(stamps)) < 3 / 256  # no hole, no jump into the future
-    # Once streaming, every report but the first and the last (partial periods) is OK.
-    streaming = [d for d in listener.diagnostics if "torn" in d and float(d["samples_per_s"]) > 0]
+    # Once streaming, every report but the first and the last (partial periods) is OK, but
+    # those whose period saw the fake device itself stall (a starved writer thread on a loaded
+    # machine: the driver then rightly reports the low rate).
+    streaming = [d for d in listener.diagnostics if "torn" in d and float(d["samples_per_s"]) > 0
+                 and not any(0.0 <= d["received_s"] - t <= 1.0 for t in logger.stalls)]
     levels = [_level(d) for d in streaming]
     assert levels[1:-1] and set(levels[1:-1]) == {0}, [d["message"] for d in streaming]
 
