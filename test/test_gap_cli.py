@@ -61,6 +61,11 @@ def test_diagnose_json_contract_and_report(tonal_csv, tmp_path, capsys):
         assert (report / png).stat().st_size > 1000
     printed = capsys.readouterr().out
     assert printed.startswith(d["verdict"]) and "effect tonal_force" in printed
+    # two leaves: the difference mode's gaps and floor, printed where it holds a gap
+    dm = d["difference_mode"]
+    assert set(dm) >= {"gap_before", "gap_after", "gap_floor", "significant_before"}
+    assert d["floor"]["difference_mode"]["threshold"] >= dm["gap_floor"] > 0
+    assert ("difference mode" in printed) == dm["significant_before"]
 
 
 @pytest.mark.parametrize("content,needle", [
