@@ -235,6 +235,16 @@ def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
     return True
 
 
+def _try_shutdown() -> None:
+    """rclpy.try_shutdown, which races rclpy's signal thread: both may see the context ok and
+    the second then fails 'rcl_shutdown already called' (a SIGINT during start-up, CI)."""
+    try:
+        rclpy.try_shutdown()
+    except Exception:
+        if rclpy.ok():
+            raise
+
+
 def run(node_class, args=None) -> None:
     """Entry point body shared by every node: init, spin until Ctrl-C, shut down cleanly.
 
@@ -261,7 +271,7 @@ def run(node_class, args=None) -> None:
         executor.add_node(node)
         spinning.append(True)
     except KeyboardInterrupt:  # a signal before the spin: a clean exit, the process ends
-        rclpy.try_shutdown()
+        _try_shutdown()
         return
     except Exception:
         if rclpy.ok():
@@ -280,6 +290,6 @@ def run(node_class, args=None) -> None:
             executor.remove_node(node)
         node.destroy_node()
         executor.shutdown()
-        rclpy.try_shutdown()
+        _try_shutdown()
     if error:
         raise SystemExit(1)
