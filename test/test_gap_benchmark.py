@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from busdoor_ros.core.effects import NAMED, REGISTRY
-from busdoor_ros.core.gap.benchmark import BenchmarkResult, Case, draw_effects
+from busdoor_ros.core.gap.benchmark import (
+    BenchmarkResult,
+    Case,
+    _visible_draw,
+    draw_effects,
+    imprint_snr,
+)
+from busdoor_ros.core.sim import Effect, LeafParams, Scenario, simulate
 
 
 def _case(table, truth, verdict, effects, before=1.0, after=0.5, withheld=""):
@@ -62,3 +70,20 @@ def test_drawn_strengths_stay_in_the_registry_ranges():
     # the delay is drawn as a lag or a lead of 5-12 ms
     delays = [draw_effects(("sensor_delay",), rng)[0].params["delay_s"] for _ in range(200)]
     assert min(delays) < 0 < max(delays) and min(abs(d) for d in delays) >= 0.005
+
+
+def test_an_effect_that_leaves_no_imprint_is_not_a_case():
+    """A clip level above every door reading changes no sample: imprint 0, so the case is drawn
+    again; a clip a little above the door's rms pins many samples, far above the noise."""
+    door = LeafParams.from_modal(10.4, 0.06)
+    base = Scenario(duration_s=10.0, leaves={"left": door, "right": door})
+    peak_g = max(np.abs(simulate(base, seed=1).recording.accel[leaf][:, 1]).max()
+                 for leaf in ("left", "right"))
+    high = dataclasses.replace(base, effects=(Effect("sensor_clipping",
+                                                     {"full_scale_g": 2 * peak_g}),))
+    assert imprint_snr(high, seed=1) == {"sensor_clipping": 0.0}
+    low = dataclasses.replace(base, effects=(Effect("sensor_clipping",
+                                                    {"full_scale_g": 0.5 * peak_g}),))
+    assert imprint_snr(low, seed=1)["sensor_clipping"] > 10
+    scenario, _, seed, _, redraws = _visible_draw(("sensor_clipping",), high, "test", 1, None, 0)
+    assert redraws >= 1 and imprint_snr(scenario, seed)["sensor_clipping"] >= 1.0

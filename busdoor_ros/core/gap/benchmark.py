@@ -9,6 +9,13 @@ Tables (each `n` recordings):
   never `explained` by a wrong effect;
 - pairs: two distinct named effects at once (pairs drawn uniformly); `effects` should hold both.
 
+An effect must be in the recording to be found: every drawn effect must leave an imprint on the
+door y readings (the readings with it minus the same draw without it, same noise) of at least
+the sensor noise's energy there, SNR >= 0 dB. A clip level above the door's peak, stops the door
+never reaches on a quiet floor excerpt, a coupling whose difference mode stays below the noise
+hold no effect that any diagnosis could see; such a case is drawn again from its own generator
+(the other cases keep their draws) and counted (`redrawn`).
+
 Every recording: random doors (f0 9.5-11.5 Hz, leaves detuned 0.5-2 %, zeta 0.04-0.09), road
 class C or D at 30-50 km/h, 52.836 s at 256 Hz; with base_dir the portal motion is a random
 52.836 s excerpt of a real bus floor recording (busdoor_ros.core.sim.read_floor_csv). The
@@ -30,10 +37,13 @@ from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap.diagnose import Settings, diagnose, exclude_bad_sensors
 from busdoor_ros.core.gap.engine import Engine
-from busdoor_ros.core.sim import Effect, LeafParams, Scenario, read_floor_csv, simulate
+from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.sim import LEAVES, Effect, LeafParams, Scenario, read_floor_csv, simulate
 
 DURATION_S = 52.836  # the thesis' record length
 MIN_FLOOR_S = 60.0  # floor recordings shorter than this are not used
+MIN_IMPRINT_SNR = 1.0  # an effect's imprint on the door y readings / their noise energy
+MAX_REDRAWS = 20
 TABLES = ("linear", "single", "loo", "pairs")
 HONEST = ("unexplained", "partly_explained")
 
@@ -54,6 +64,7 @@ class Case:
     elapsed_s: float
     source: str
     withheld: str = ""
+    redrawn: int = 0  # draws rejected first: an effect's imprint below the sensor noise
 
     @property
     def shrink(self) -> float:
@@ -149,6 +160,7 @@ class BenchmarkResult:
                       "confusion": self.confusion("loo").tolist()}
         out["pairs"] = {"both_named": self.pairs_both(), "verdicts": self.verdicts("pairs"),
                         "matrix": self.pairs_matrix()}
+        out["redrawn"] = {t: sum(c.redrawn > 0 for c in self.table(t)) for t in TABLES}
         out["median_shrink_right"] = self.median_shrink()
         times = [c.elapsed_s for c in self.cases]
         out["median_diagnosis_s"] = statistics.median(times) if times else math.nan
@@ -185,6 +197,7 @@ class BenchmarkResult:
                      f"n = {s['n']['loo']}")
         lines.append(f"pairs: both named {_pc(s['pairs']['both_named'])} (>= 80 %), "
                      f"n = {s['n']['pairs']}")
+        lines.append(f"drawn again (an effect's imprint below the sensor noise): {s['redrawn']}")
         lines.append(f"median gap_after / gap_before of right answers "
                      f"{s['median_shrink_right']:.3f} (<= 0.3); median diagnosis "
                      f"{s['median_diagnosis_s']:.1f} s")
@@ -253,11 +266,41 @@ def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = Non
     return Scenario(**kwargs), source
 
 
-def _case(table, i, truth, scenario, diag, source, withheld="") -> Case:
+def imprint_snr(scenario: Scenario, seed: int, rec: Recording | None = None) -> dict[str, float]:
+    """Per effect: the energy its presence puts on the door y readings (the recording minus the
+    same draw without it; the noise is drawn alike) over the door y noise energy."""
+    def door_y(r: Recording) -> np.ndarray:
+        return np.concatenate([r.accel[leaf][:, 1] for leaf in LEAVES])
+
+    full = door_y(rec if rec is not None else simulate(scenario, seed=seed).recording)
+    noise_g2 = full.size * (scenario.noise_g**2 + scenario.quantum_g**2 / 12)
+    out = {}
+    for effect in scenario.effects:
+        rest = tuple(e for e in scenario.effects if e is not effect)
+        without = door_y(simulate(dataclasses.replace(scenario, effects=rest), seed=seed).recording)
+        out[effect.name] = float(np.sum((full - without) ** 2) / noise_g2)
+    return out
+
+
+def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed):
+    """The drawn case, or one drawn again from its own generator while an effect's imprint is
+    below the noise: (scenario, source, sim_seed, recording, redraws)."""
+    rng = np.random.default_rng(case_seed)
+    for redraws in range(MAX_REDRAWS + 1):
+        rec = simulate(scenario, seed=sim_seed).recording
+        if min(imprint_snr(scenario, sim_seed, rec).values(), default=np.inf) >= MIN_IMPRINT_SNR:
+            break
+        if redraws < MAX_REDRAWS:
+            scenario, source = draw_scenario(truth, rng, pool)
+            sim_seed = int(rng.integers(2**31))
+    return scenario, source, sim_seed, rec, redraws
+
+
+def _case(table, i, truth, scenario, diag, source, withheld="", redrawn=0) -> Case:
     params = {e.name: dict(e.params) for e in scenario.effects}
     return Case(table, i, tuple(truth), params, diag.verdict, diag.effect, tuple(diag.effects),
                 diag.gap_before, diag.gap_after, diag.gap_floor, diag.unexplained_share,
-                diag.elapsed_s, source, withheld)
+                diag.elapsed_s, source, withheld, redrawn)
 
 
 def _refused(table, i, truth, scenario, source, why) -> Case:
@@ -314,7 +357,8 @@ def run_benchmark(
             sim_seed = int(rng.integers(2**31))
             if not wanted or i < start or (stop is not None and i >= stop):
                 continue
-            rec = simulate(scenario, seed=sim_seed).recording
+            scenario, source, sim_seed, rec, redrawn = _visible_draw(
+                truth, scenario, source, sim_seed, pool, (seed, TABLES.index(table), i))
             try:  # what the CLI does first: a door sensor pinned all through reads nothing
                 rec, _ = exclude_bad_sensors(rec)
             except RecordingError as err:
@@ -325,12 +369,13 @@ def run_benchmark(
             engine = Engine(rec, settings)
             diag = diagnose(rec, settings=settings, engine=engine)
             if table in tables:
-                emit(_case(table, i, truth if truth != ("none",) else (), scenario, diag, source))
+                emit(_case(table, i, truth if truth != ("none",) else (), scenario, diag, source,
+                           redrawn=redrawn))
             if table == "single" and "loo" in tables:
                 loo = dataclasses.replace(
                     settings, candidates=tuple(c for c in settings.candidates if c != truth[0]))
                 engine.cache = {k: v for k, v in engine.cache.items() if truth[0] not in k}
                 d2 = diagnose(rec, settings=loo, engine=engine, floor=diag.floor)
-                emit(_case("loo", i, truth, scenario, d2, source, truth[0]))
+                emit(_case("loo", i, truth, scenario, d2, source, truth[0], redrawn))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"
     return BenchmarkResult(cases, excitation)
