@@ -130,12 +130,16 @@ IMPACTS = EffectSpec(
     {"k_stop_n_per_m": Param(None, 1.0e6, 4.0e6, "N/m", "stop stiffness"),
      "gap_m": Param(None, 2.0e-4, 3.0e-4, "m", "clearance to the stop")},
     "k_stop (|z| - gap) sign(z) when |z| > gap",
-    "equation error, gap at 9 quantiles of |z|; k_stop > k/4; refitted on its own simulation",
+    "equation error, gap at 9 quantiles of |z|; k_stop > k/4; refitted on its own simulation;"
+    " k_stop then rescaled 0.84-2 x by output error on the training blocks",
     check=lambda p: None if p["k_stop_n_per_m"] >= 0 and p["gap_m"] > 0
     else "k_stop_n_per_m >= 0 and gap_m > 0",
     force_text=_impact_text,
     rate=lambda p, k, c: (p["k_stop_n_per_m"], 0.0),
     variants=_impact_variants,
+    # the filtered states dilute the stop force: the equation error puts k_stop low (up to 5 x)
+    fit_extra={"output_error_scale": ("k_stop_n_per_m",
+                                      tuple(2 ** (k / 4) for k in (-1, 1, 2, 3, 4)))},
 )
 
 

@@ -242,7 +242,34 @@ class Engine:
             if refined is not None:
                 states = refined
                 fit = fit_single(name, data, mask, base, refined, extra, fixed)
+        scale = s.fit_extra.get("output_error_scale")
+        if scale and fit.feasible:
+            fit = self._scaled_by_output_error(fit, name, *scale, meas)
         return fit, states, False
+
+    def _scaled_by_output_error(self, fit: Fit, name: str, param: str, grid, meas) -> Fit:
+        """`param` of term `name` rescaled over `grid` (log-spaced; the equation-error value,
+        scale 1, competes) and then to the vertex of the parabola in log scale through the best
+        and its neighbours: the simulated training residual picks."""
+        term = fit.term(name)
+
+        def scaled(g: float) -> Fit:
+            return dataclasses.replace(fit, terms=tuple(
+                dataclasses.replace(t, params={**t.params, param: g * t.params[param]})
+                if t is term else t for t in fit.terms))
+
+        scales = sorted({1.0, *grid})
+        errors = [self._train_output_error(scaled(g), meas) for g in scales]
+        best = int(np.argmin(errors))
+        if 0 < best < len(scales) - 1 and all(np.isfinite(errors[best - 1:best + 2])):
+            x, y = np.log(scales[best - 1:best + 2]), errors[best - 1:best + 2]
+            a, b, _ = np.polyfit(x, y, 2)
+            if a > 0:
+                g = float(np.exp(-b / (2 * a)))
+                scales.append(g)
+                errors.append(self._train_output_error(scaled(g), meas))
+        best = int(np.argmin(errors))
+        return fit if scales[best] == 1.0 else scaled(scales[best])
 
     def combo(self, names: tuple[str, ...]) -> Candidate:
         """names[:-1] a combination already judged (or one effect), names[-1] the one added: the
