@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +20,14 @@ from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
 from busdoor_ros.core.gap.split import split_blocks
 from busdoor_ros.core.recording import G_MS2, Recording
-from busdoor_ros.core.sim import EFFECT_RANGES, Effect, Scenario, simulate
+from busdoor_ros.core.sim import (
+    EFFECT_RANGES,
+    Effect,
+    LeafParams,
+    Scenario,
+    read_floor_csv,
+    simulate,
+)
 
 DURATION_S = 30.0
 SETTINGS = Settings(n_blocks=6, combos=False, discovery=False)
@@ -282,6 +290,27 @@ def test_the_true_model_predicts_the_held_out_blocks():
                 (Term("impacts", doors, dict(effects[0].params), True, 2),))
     assert engine.none.gap > 0.3  # the stops matter
     assert engine.evaluate(("truth",), truth, (), engine.data).gap < 1e-6
+
+
+FLOOR_L20 = Path("/work/shared/data/bratislava-bus/L20_3014_Zaluhy_Drobneho.csv")
+
+
+def test_stops_on_bursty_bus_floor_outfit_a_hardening_spring():
+    """A benchmark case (floor single 12): on bursty floor excitation few stop hits fall in the
+    training blocks and the equation error put k_stop 12 % low (2.66e6 for 3.0e6 N/m); those
+    stops simulated worse than a cubic spring (held-out 0.228 against 0.192) and the door was
+    named `cubic_stiffness`. Rescaled by the training output error the stops fit better."""
+    if not FLOOR_L20.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(FLOOR_L20)[16856:16856 + 13526]
+    leaves = {"left": LeafParams(80.0, 308951.3, 770.04),
+              "right": LeafParams(80.0, 317924.4, 781.14)}
+    effects = (Effect("impacts", {"k_stop_n_per_m": 3.006e6, "gap_m": 2.429e-4}),)
+    sim = simulate(Scenario(leaves=leaves, effects=effects,
+                            base_accel_ms2=base - base.mean(axis=0)), seed=1610517709)
+    engine = Engine(sim.recording, Settings(discovery=False))
+    stops, spring = engine.single("impacts"), engine.single("cubic_stiffness")
+    assert stops.gap < 0.8 * spring.gap, (stops.gap, spring.gap)
 
 
 def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
