@@ -313,6 +313,20 @@ def test_stops_on_bursty_bus_floor_outfit_a_hardening_spring():
     assert stops.gap < 0.8 * spring.gap, (stops.gap, spring.gap)
 
 
+def test_a_hardening_seal_beside_a_clip_is_fitted_through_the_clip():
+    """The clip pins the peaks where a hardening shows, and the equation error sees them filled
+    with the linear prediction: k3 came out a quarter of the simulator's and the pair barely
+    beat the clip alone (0.237 against 0.261). By output error over the cubic's share of the
+    restoring force at the door's peak, k3 is within a factor 2 and the pair needed."""
+    effects = (Effect("cubic_stiffness", {"k3_n_per_m3": 1.0e12}),
+               Effect("sensor_clipping", {"full_scale_g": 0.07}))
+    sim = simulate(Scenario(duration_s=40.0, road_class="D", effects=effects), seed=2)
+    engine = Engine(sim.recording, Settings(n_blocks=6, discovery=False))
+    pair = engine.combo(("sensor_clipping", "cubic_stiffness"))
+    assert 0.4e12 < pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] < 2e12
+    assert pair.gap < 0.67 * engine.single("sensor_clipping").gap
+
+
 def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
     """The block rule: an effect acting in bursts (a clip, a stop) changes nothing in the blocks
     without them; a change there below a tenth of the block's noise floor is a tie. Two real

@@ -75,12 +75,24 @@ def _cubic_variants(ctx):
                       lambda th, _: ({"k3_n_per_m3": float(MASS_KG * th[0])}, True), 1)
 
 
+def _k3_grid(fit, data) -> list[float]:
+    """k3 at which the cubic force is 1/32 .. 1 of the linear one at the door's peak
+    displacement (99 % quantile of |z|): a grid of the door's own scale."""
+    k = MASS_KG * float(np.mean([fit.b_z[d] for d in data.doors]))
+    z_peak = float(np.quantile(np.abs(np.concatenate([data.z_f[d] for d in data.doors])), 0.99))
+    return [share * k / z_peak**2 for share in 2.0 ** -np.arange(6)] if z_peak > 0 else []
+
+
 CUBIC = EffectSpec(
     "cubic_stiffness", "force", False,
     {"k3_n_per_m3": Param(None, 4.0e11, 1.5e12, "N/m^3", "hardening seal")},
-    "k3 z^3", "equation error on full-band z (model below 3 Hz), refitted on its own simulation",
+    "k3 z^3", "equation error on full-band z (model below 3 Hz), refitted on its own simulation;"
+    " beside a clip by output error over k3 z_peak^2 / k = 1/32 .. 1",
     force_text=lambda p, leaf: f"{_r(p['k3_n_per_m3'])} * {leaf.z} * {leaf.z} * {leaf.z}",
     variants=_cubic_variants,
+    # the clip pins the peaks where a hardening shows and the fit sees them filled with the
+    # linear prediction: the equation error put k3 100 x low (floor pair 44)
+    fit_extra={"output_error_beside_clip": ("k3_n_per_m3", _k3_grid)},
 )
 
 

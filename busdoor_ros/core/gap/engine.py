@@ -234,7 +234,11 @@ class Engine:
         if grid:
             return self._coupled_by_output_error(fit, grid, data, mask, base, states, extra,
                                                  fixed, meas), states, False
-        if screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss:
+        # beside a clip the pinned samples hold the linear prediction, where a hardening shows
+        beside_clip = s.fit_extra.get("output_error_beside_clip") if any(
+            spec(t.name).fit_extra.get("pinned") for t in meas) else None
+        if (screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss
+                and not beside_clip):
             return fit, states, True
         if refine and fit.feasible and not all(spec(t.name).linear for t in fit.terms
                                                if t.name in REGISTRY):
@@ -244,32 +248,39 @@ class Engine:
                 fit = fit_single(name, data, mask, base, refined, extra, fixed)
         scale = s.fit_extra.get("output_error_scale")
         if scale and fit.feasible:
-            fit = self._scaled_by_output_error(fit, name, *scale, meas)
+            param, grid = scale
+            own = fit.term(name).params[param]
+            fit = self._by_output_error(fit, name, param, [g * own for g in grid], meas)
+        if beside_clip and fit.feasible:
+            param, values = beside_clip
+            fit = self._by_output_error(fit, name, param, values(fit, data), meas)
         return fit, states, False
 
-    def _scaled_by_output_error(self, fit: Fit, name: str, param: str, grid, meas) -> Fit:
-        """`param` of term `name` rescaled over `grid` (log-spaced; the equation-error value,
-        scale 1, competes) and then to the vertex of the parabola in log scale through the best
-        and its neighbours: the simulated training residual picks."""
+    def _by_output_error(self, fit: Fit, name: str, param: str, values, meas) -> Fit:
+        """`param` of term `name` set to each of `values` (> 0) and then to the vertex of the
+        parabola in log value through the best and its neighbours; the fitted value competes:
+        the simulated training residual picks."""
         term = fit.term(name)
 
-        def scaled(g: float) -> Fit:
+        def valued(v: float) -> Fit:
             return dataclasses.replace(fit, terms=tuple(
-                dataclasses.replace(t, params={**t.params, param: g * t.params[param]})
-                if t is term else t for t in fit.terms))
+                dataclasses.replace(t, params={**t.params, param: v}) if t is term else t
+                for t in fit.terms))
 
-        scales = sorted({1.0, *grid})
-        errors = [self._train_output_error(scaled(g), meas) for g in scales]
+        own = term.params[param]
+        values = sorted({float(v) for v in values if v > 0} | ({own} if own > 0 else set()))
+        errors = [self._train_output_error(valued(v), meas) for v in values]
         best = int(np.argmin(errors))
-        if 0 < best < len(scales) - 1 and all(np.isfinite(errors[best - 1:best + 2])):
-            x, y = np.log(scales[best - 1:best + 2]), errors[best - 1:best + 2]
-            a, b, _ = np.polyfit(x, y, 2)
+        if 0 < best < len(values) - 1 and all(np.isfinite(errors[best - 1:best + 2])):
+            a, b, _ = np.polyfit(np.log(values[best - 1:best + 2]), errors[best - 1:best + 2], 2)
             if a > 0:
-                g = float(np.exp(-b / (2 * a)))
-                scales.append(g)
-                errors.append(self._train_output_error(scaled(g), meas))
-        best = int(np.argmin(errors))
-        return fit if scales[best] == 1.0 else scaled(scales[best])
+                values.append(float(np.exp(-b / (2 * a))))
+                errors.append(self._train_output_error(valued(values[-1]), meas))
+        if own <= 0:
+            values.append(own)
+            errors.append(self._train_output_error(fit, meas))
+        v = values[int(np.argmin(errors))]
+        return fit if v == own else valued(v)
 
     def combo(self, names: tuple[str, ...]) -> Candidate:
         """names[:-1] a combination already judged (or one effect), names[-1] the one added: the
