@@ -248,6 +248,7 @@ class AnalyzerNode(Node):
 
     # ---------------------------------------------------------------- output
 
+    @common.quiet_on_shutdown
     def _publish(self, result: WindowResult) -> None:
         stamp = common.time_from_ns(int(round(result.t_end_s * 1e9)))
         baseline = self.get_parameter("baseline_f0_hz").value

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import sys
 import time
@@ -233,6 +234,21 @@ def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
             raise
         return False
     return True
+
+
+def quiet_on_shutdown(method):
+    """A callback of a node (or of an object with its `context`) that a signal's shutdown
+    overtakes, a publish or a graph query on the context rclpy's signal thread has just shut
+    down, ends quietly: the events executor logs an escaping exception as FATAL. On a live
+    context every failure propagates."""
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except Exception:
+            if self.context.ok():
+                raise
+    return guarded
 
 
 def _try_shutdown() -> None:

@@ -12,6 +12,8 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
+from busdoor_ros.nodes.common import quiet_on_shutdown
+
 LEVELS = {
     "OK": DiagnosticStatus.OK,
     "WARN": DiagnosticStatus.WARN,
@@ -59,6 +61,11 @@ class Diagnostics:
         self.statuses[task] = status
         return status
 
+    @property
+    def context(self):
+        return self.node.context
+
+    @quiet_on_shutdown
     def publish(self) -> None:
         """Every task's last status in one array, stamped with the node clock's now."""
         if self._update is not None:
@@ -67,10 +74,5 @@ class Diagnostics:
             return
         msg = DiagnosticArray(status=list(self.statuses.values()))
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        try:
-            self._pub.publish(msg)
-        except Exception:
-            if self.node.context.ok():
-                raise
-            return  # a signal shut the context down under this timer (FATAL otherwise)
+        self._pub.publish(msg)
         self.published += 1

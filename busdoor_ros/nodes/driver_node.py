@@ -39,6 +39,7 @@ from busdoor_ros.nodes.common import (
     frame_id,
     imu_topic,
     make_imu,
+    quiet_on_shutdown,
     run,
     with_namespace,
 )
@@ -285,6 +286,7 @@ class DriverNode(Node):
             self.counts[result.kind] += 1
             self.get_logger().debug(f"{self.port}: {result.kind}: {result.detail}")
 
+    @quiet_on_shutdown
     def _publish(self, stamp_ns: int, sample: Sample) -> None:
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         for pub, msg, (ax, ay, az) in zip(self.imu_pubs, self._msgs, sample.accel_ms2.tolist(),

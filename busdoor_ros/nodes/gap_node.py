@@ -226,6 +226,7 @@ class GapNode(Node):
                 f"(effects {'+'.join(d.effects) or 'none'}), held-out gap {d.gap_before:.4g} -> "
                 f"{d.gap_after:.4g}, floor {d.gap_floor:.3g}; where: {where}")
 
+    @common.quiet_on_shutdown
     def _publish(self, diag, error: str | None) -> None:
         self._published_run = self._running_since
         if error is not None:

@@ -49,6 +49,7 @@ from busdoor_ros.nodes.common import (
     imu_stamp_accel,
     make_imu,
     model_imu_topic,
+    quiet_on_shutdown,
     run,
     topic,
     with_namespace,
@@ -283,6 +284,7 @@ class ModelNode(Node):
         self._out = model.n * 2 + model.index(self.get_parameter("output_coordinate").value)
         self._publish_modal()
 
+    @quiet_on_shutdown
     def _publish_modal(self) -> None:
         info = {
             "model": self._model.kind,
@@ -364,6 +366,7 @@ class ModelNode(Node):
         force = float(self._forcing().signal(np.array([t_s]))[0])
         self._step(self._t0_ns + round(t_s * 1e9), force, 0.0)
 
+    @quiet_on_shutdown
     def _step(self, stamp_ns: int, force_n: float, base_ms2: float) -> None:
         y = self._stream.step(np.array((force_n, base_ms2)))
         self._k += 1

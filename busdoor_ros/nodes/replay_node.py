@@ -172,14 +172,10 @@ class ReplayNode(Node):
 
     # ---------------------------------------------------------------- running
 
+    @common.quiet_on_shutdown
     def _wait_for_subscribers(self) -> None:
         need = self.get_parameter("min_subscribers").value
-        try:
-            ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
-        except Exception:
-            if self.context.ok():
-                raise
-            return  # a signal shut the context down under this check (FATAL otherwise): stop
+        ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
         waited_s = time.monotonic() - self._wait_started_s
         if not ready and waited_s < self.get_parameter("wait_for_subscribers_s").value:
             return
@@ -227,6 +223,7 @@ class ReplayNode(Node):
             self._anchor_clock_ns = self.get_clock().now().nanoseconds
             self._anchor_row = 0
 
+    @common.quiet_on_shutdown
     def _publish_row(self) -> None:
         if not self.context.ok():  # SIGINT/SIGTERM shut the context down: stop quietly
             return
@@ -238,12 +235,7 @@ class ReplayNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             accel = msg.linear_acceleration
             accel.x, accel.y, accel.z = self._rows[s][i]
-            try:
-                pub.publish(msg)
-            except Exception:
-                if self.context.ok():
-                    raise
-                return  # a signal shut the context down between the check and the publish
+            pub.publish(msg)
             self.counts[pub.topic_name] += 1
         self._row += 1
         if self._row < len(self._stamps_ns):
