@@ -236,29 +236,25 @@ def spin_until(executor, stop=lambda: False, timeout_s: float | None = None,
     return True
 
 
+def unless_shut_down(context, fn, *args, **kwargs):
+    """fn(*args, **kwargs), except that a failure because a signal shut `context` down under it
+    (rclpy's signal thread won the race: a publish or graph query on the dead context,
+    'rcl_shutdown already called') ends quietly, returning None. On a live context every
+    failure propagates."""
+    try:
+        return fn(*args, **kwargs)
+    except Exception:
+        if context.ok():
+            raise
+
+
 def quiet_on_shutdown(method):
-    """A callback of a node (or of an object with its `context`) that a signal's shutdown
-    overtakes, a publish or a graph query on the context rclpy's signal thread has just shut
-    down, ends quietly: the events executor logs an escaping exception as FATAL. On a live
-    context every failure propagates."""
+    """unless_shut_down for a callback of a node (or of an object with its `context`): the
+    events executor logs an exception escaping a callback as FATAL."""
     @functools.wraps(method)
     def guarded(self, *args, **kwargs):
-        try:
-            return method(self, *args, **kwargs)
-        except Exception:
-            if self.context.ok():
-                raise
+        return unless_shut_down(self.context, method, self, *args, **kwargs)
     return guarded
-
-
-def _try_shutdown() -> None:
-    """rclpy.try_shutdown, which races rclpy's signal thread: both may see the context ok and
-    the second then fails 'rcl_shutdown already called' (a SIGINT during start-up, CI)."""
-    try:
-        rclpy.try_shutdown()
-    except Exception:
-        if rclpy.ok():
-            raise
 
 
 def run(node_class, args=None) -> None:
@@ -287,17 +283,14 @@ def run(node_class, args=None) -> None:
         executor.add_node(node)
         spinning.append(True)
     except KeyboardInterrupt:  # a signal before the spin: a clean exit, the process ends
-        _try_shutdown()
+        unless_shut_down(rclpy.get_default_context(), rclpy.try_shutdown)
         return
     except Exception:
         if rclpy.ok():
             raise
         return  # a signal during start-up: the context is gone, nothing to clean up
-    try:
-        spin_until(executor)  # until a signal or the node shuts the context down
-    except Exception:
-        if node.context.ok():
-            raise  # a real failure; a publish on a context a signal shut down is none
+    try:  # until a signal or the node shuts the context down
+        unless_shut_down(node.context, spin_until, executor)
     finally:
         error = getattr(node, "error", None)
         # the node's callbacks leave the executor before it goes: the events executor aborts
@@ -306,6 +299,6 @@ def run(node_class, args=None) -> None:
             executor.remove_node(node)
         node.destroy_node()
         executor.shutdown()
-        _try_shutdown()
+        unless_shut_down(rclpy.get_default_context(), rclpy.try_shutdown)
     if error:
         raise SystemExit(1)

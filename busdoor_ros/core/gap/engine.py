@@ -269,6 +269,8 @@ class Engine:
 
         own = term.params[param]
         values = sorted({float(v) for v in values if v > 0} | ({own} if own > 0 else set()))
+        if not values:  # nothing to scan (a door that does not move)
+            return fit
         errors = [self._train_output_error(valued(v), meas) for v in values]
         best = int(np.argmin(errors))
         if 0 < best < len(values) - 1 and all(np.isfinite(errors[best - 1:best + 2])):
