@@ -582,6 +582,39 @@ def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
         seal = cand(("coupled_leaf",), total, 0.5, [5.0, 5.0, 5.0, 5.0])
         judge(seal, ref, floor, 0.05, 3, noise)
         assert seal.significant is named
+    # a total just above its floor that the candidate brings into it: the misfits are gone
+    # from the total, so what it takes out of the difference mode counts (floor pair 28: a
+    # door-sensor delay left 0.0182 for a threshold of 0.0178, the delay and the coupling 0.0173)
+    ref = cand(("sensor_delay",), 0.0135, 0.9, [9.0, 9.0, 9.0, 9.0])
+    pair = cand(("sensor_delay", "coupled_leaf"), 0.0129, 0.5, [5.0, 5.0, 5.0, 5.0])
+    judge(pair, ref, floor, 0.2, 3, noise)
+    assert pair.significant and pair.improvement_rel < 0.2  # by the difference mode alone
+
+
+def test_a_combination_ties_where_its_new_member_does_not_act():
+    """One more effect is judged against the combination without it, whose members are
+    refitted beside it: where the new one does not act, the residual left there moves by a
+    share of itself (floor pair 45: friction then a clip, 0.257 -> 0.079, two quiet blocks up
+    6 %, far above a tenth of their noise-floor energy). Below TIE_REL of that residual it is a
+    tie; above it, or judged against the baseline, it is a loss."""
+    from busdoor_ros.core.gap.engine import Candidate
+    from busdoor_ros.core.gap.floor import Floor
+    from busdoor_ros.core.gap.search import TIE_REL, BlockNoise, judge
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {})
+    noise = BlockNoise(np.full(4, 1.0))
+    left = np.array([50.0, 50.0, 300.0, 200.0])  # what the sub-combination leaves
+    ref = Candidate(("coulomb_friction",), None, (), 0.26, left)
+    rise = 1 + 0.6 * TIE_REL
+    clip = Candidate(("coulomb_friction", "sensor_clipping"), None, (), 0.08,
+                     np.array([50.0 * rise, 50.0 * rise, 20.0, 20.0]))
+    judge(clip, ref, floor, 0.2, 3, noise, nested=True)
+    assert clip.significant and clip.block_losses == 0
+    judge(clip, ref, floor, 0.2, 3, noise)
+    assert not clip.significant and clip.block_losses == 2
+    worse = Candidate(clip.names, None, (), 0.08, np.array([60.0, 60.0, 20.0, 20.0]))
+    judge(worse, ref, floor, 0.2, 3, noise, nested=True)
+    assert not worse.significant and worse.block_losses == 2
 
 
 def test_a_door_sensor_noisier_than_the_others_is_no_gap():

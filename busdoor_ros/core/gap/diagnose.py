@@ -218,7 +218,8 @@ def decision_rule(settings: Settings, split: BlockSplit) -> dict:
                   "in one at least",
         "combination": f"one more effect lowers the held-out gap of the combination without it "
                        f"by >= {settings.combo_margin_rel:g} of its gap above the floor, on "
-                       "the same block rule",
+                       f"the same block rule (a rise below {TIE_REL:g} of the residual the "
+                       "combination without it leaves in the block is a tie too)",
         "explained": "the chosen effects' gap is within the floor's threshold",
         "margin_rel": settings.margin_rel, "combo_margin_rel": settings.combo_margin_rel,
         "max_block_losses": len(split.held_out) - min_wins(split),

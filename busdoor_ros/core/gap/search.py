@@ -4,19 +4,20 @@ Singles: every candidate effect is fitted and simulated; it is significant when 
 held-out gap by at least margin_rel of the gap above the floor (gap_before - floor) AND raises
 the residual energy in at most one held-out block (a change below TIE_REL of a block's
 noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves and the
-reference's total gap within its floor, the same of the difference mode's gap (a significant
-one, against its own floor and blocks), the total residual energy raised in no more blocks: a
-coupling of in-phase leaves shows there only. Not while the total is significant: the two
-leaves' misfits then differ a little and fill the small difference mode, and a coupling takes
-them up (a door-sensor delay withheld: coupling cut the difference mode's gap by 80-96 % and
-was named, the total gap falling 1-4 %).
+reference's or the candidate's total gap within its floor, the same of the difference mode's
+gap (a significant one, against its own floor and blocks), the total residual energy raised in
+no more blocks: a coupling of in-phase leaves shows there only. Not while both totals are
+significant: the two leaves' misfits then differ a little and fill the small difference mode,
+and a coupling takes them up (a door-sensor delay withheld: coupling cut the difference mode's
+gap by 80-96 % and was named, the total gap falling 1-4 %).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
 effect to the best combination until max_effects. A
 combination is significant when it is significant against the baseline AND lowers the gap of
 its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
-one's gap above the floor, raising no more than one block's energy: every member is needed.
+one's gap above the floor, raising no more than one block's energy (a rise below TIE_REL of the
+residual the sub-combination leaves in the block is a tie): every member is needed.
 """
 
 from __future__ import annotations
@@ -52,31 +53,36 @@ class BlockNoise:
 
 
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
-          noise: BlockNoise) -> None:
+          noise: BlockNoise, nested: bool = False) -> None:
     """TIE_REL of a block's noise-floor energy is a tie: an effect that acts in bursts, a clip
-    or a stop, changes nothing in the blocks without."""
+    or a stop, changes nothing in the blocks without. Nested (one more effect against the
+    combination without it): TIE_REL of the residual that one leaves in the block, if more;
+    the shared members are refitted with the new one, and where the new one does not act that
+    moves the residual by a share of what is left there, not of the noise."""
+    tie = np.maximum(noise.total, ref.block_energy) if nested else noise.total
     c.improvement_rel, c.block_wins, c.block_losses = _blocks(
-        c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, noise.total)
+        c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, tie)
     allowed = c.block_energy.size - wins_needed
     total = (ref.gap > floor.threshold and c.improvement_rel >= margin and c.block_wins >= 1
              and c.block_losses <= allowed)
-    diff = False  # the difference mode only once the total is in its floor (see the module doc)
-    if (noise.diff is not None and floor.consistent(ref.gap)
+    diff = False  # the difference mode only with a total in its floor (see the module doc)
+    if (noise.diff is not None and floor.consistent(min(ref.gap, c.gap))
             and floor.diff_significant(ref.gap_diff)):
+        tie_diff = np.maximum(noise.diff, ref.diff_block_energy) if nested else noise.diff
         c.improvement_diff_rel, wins, losses = _blocks(
             c.gap_diff, ref.gap_diff, floor.diff_floor, c.diff_block_energy,
-            ref.diff_block_energy, noise.diff)
+            ref.diff_block_energy, tie_diff)
         diff = (c.improvement_diff_rel >= margin and wins >= 1 and losses <= allowed
                 and c.block_losses <= allowed)
     c.significant = bool(c.feasible and (total or diff) and floor.usable)
 
 
-def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, noise):
-    """Improvement over the gap above the floor, blocks won and lost (beyond a tie)."""
+def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, tie):
+    """Improvement over the gap above the floor, blocks won and lost (beyond TIE_REL tie)."""
     excess = max(ref_gap - floor_gap, 1e-3 * floor_gap, 1e-12)
     change = energy - ref_energy
     return ((ref_gap - gap) / excess, int(np.sum(change < 0)),
-            int(np.sum(change > TIE_REL * noise)))
+            int(np.sum(change > TIE_REL * tie)))
 
 
 def block_noise(engine: Engine, floor: Floor) -> BlockNoise:
@@ -144,7 +150,7 @@ def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Can
     c = engine.combo(names)
     judge(c, none, floor, settings.margin_rel, wins_needed, noise)
     against_none = c.significant
-    judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise)
+    judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise, nested=True)
     c.significant = c.significant and against_none
     if len(names) == 2:
         other = engine.single(names[1])
