@@ -307,12 +307,18 @@ class Engine:
             if screened:
                 cand = self._infeasible(key)  # the added term gains nothing on training data
                 cand.screened = True
-                self.cache[key] = cand
-                return cand
-            if meas and fit.terms:
-                fit, meas = self._realign(key, fit, meas)
-            cand = self.evaluate(key, fit, meas, self.data_for(meas))
+            else:
+                if meas and fit.terms:
+                    fit, meas = self._realign(key, fit, meas)
+                cand = self.evaluate(key, fit, meas, self.data_for(meas))
         self.cache[key] = cand
+        if len(key) == 2 and not cand.feasible and prev.feasible and new.feasible:
+            # the added member's variants are searched beside the first one's single choice;
+            # what the first already covers in equation error can screen the second out or fit
+            # it infeasible (a cubic spring beside stops): the other order may fit both
+            other = self.combo(key[::-1])
+            if other.feasible:
+                cand = self.cache[key] = dataclasses.replace(other, names=key)
         return cand
 
     def _combo_fit(self, key, prev: Candidate, meas) -> tuple[Fit, bool]:
