@@ -313,6 +313,28 @@ def test_stops_on_bursty_bus_floor_outfit_a_hardening_spring():
     assert stops.gap < 0.8 * spring.gap, (stops.gap, spring.gap)
 
 
+def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
+    """A benchmark case (floor pair 16): beside stops, a cubic spring gains under 0.2 % of the
+    stops' equation-error residual and was screened out, the pair never simulated, and a
+    stiffness step was named in its place. Cubic first, the stops' clearance and stiffness
+    searched beside it, the pair predicts the held-out blocks far better than the stops."""
+    if not FLOOR_L20.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(FLOOR_L20)[25649:25649 + 13526]
+    leaves = {"left": LeafParams(80.0, 303783.6, 713.64),
+              "right": LeafParams(80.0, 325868.8, 739.12)}
+    k3 = 1.284e12
+    effects = (Effect("cubic_stiffness", {"k3_n_per_m3": k3}),
+               Effect("impacts", {"k_stop_n_per_m": 2.094e6, "gap_m": 2.149e-4}))
+    sim = simulate(Scenario(leaves=leaves, effects=effects,
+                            base_accel_ms2=base - base.mean(axis=0)), seed=1915959456)
+    engine = Engine(sim.recording, Settings(discovery=False))
+    stops = engine.single("impacts")
+    pair = engine.combo(("impacts", "cubic_stiffness"))
+    assert pair.feasible and pair.gap < 0.3 * stops.gap, (pair.gap, stops.gap)
+    assert pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] == pytest.approx(k3, rel=0.5)
+
+
 def test_a_hardening_seal_beside_a_clip_is_fitted_through_the_clip():
     """The clip pins the peaks where a hardening shows, and the equation error sees them filled
     with the linear prediction: k3 came out a quarter of the simulator's and the pair barely
