@@ -116,6 +116,16 @@ def test_stiffness_change_is_relative_to_the_leafs_own_k(cases, name):
                                                                         rel=0.08)
 
 
+def test_friction_smoothing_is_picked_by_the_simulated_training_residual(cases):
+    """The filtered states of the equation error smooth the law's tanh, and it preferred the
+    smoother v_eps (0.5 mm/s for the simulator's 0.2 mm/s, on floor pair 2 too); each v_eps's
+    fit simulated on the training blocks, the simulator's is picked."""
+    sim, diag, _ = cases["coulomb_friction"]
+    truth = next(e for e in sim.truth.effects if e.name == "coulomb_friction")
+    assert diag.chosen.fit.term("coulomb_friction").params["v_eps_m_per_s"] == pytest.approx(
+        truth.params["v_eps_m_per_s"])
+
+
 def test_misalignment_tilt_near_truth(cases):
     _, diag, truth = cases["sensor_misalignment"]
     p = diag.chosen.terms[0].params

@@ -17,7 +17,9 @@ from busdoor_ros.core.effects import EffectSpec, Param, Variant
 
 MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from accelerations
 V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
-GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.8, 0.87, 0.93, 0.97, 0.99)
+# clearances to try: 3-4 % of the peak apart near the peaks, where the stops of the benchmark
+# sit (9 quantiles put it 20 % off beside friction and the pair lost to a cubic stand-in)
+GAP_QUANTILES = (0.3, 0.45, 0.6, 0.7, 0.76, 0.8, 0.84, 0.87, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99)
 STOP_MIN_REL = 0.25  # a stop is stiff: k_stop below k/4 is a stiffness correction, not play
 TONAL_MIN_HZ = 2.0
 STEP_GRID_S = 0.25
@@ -109,12 +111,15 @@ FRICTION = EffectSpec(
     "coulomb_friction", "force", False,
     {"f_c_n": Param(None, 5.0, 15.0, "N", "dry friction force"),
      "v_eps_m_per_s": Param(2e-4, None, None, "m/s", "smoothing velocity (1/40 of z' rms)")},
-    "f_c tanh(z' / v_eps)", "equation error, v_eps scanned 0.2, 0.5, 1, 3 mm/s; f_c > 0",
+    "f_c tanh(z' / v_eps)", "equation error, v_eps 0.2, 0.5, 1, 3 mm/s each; f_c > 0; "
+    "v_eps picked by output error on the training blocks (combinations keep it)",
     check=lambda p: None if p["f_c_n"] >= 0 and p["v_eps_m_per_s"] > 0
     else "f_c_n >= 0 and v_eps_m_per_s > 0",
     force_text=lambda p, leaf: f"{_r(p['f_c_n'])} * tanh({leaf.v} * {_r(1 / p['v_eps_m_per_s'])})",
     rate=lambda p, k, c: (0.0, p["f_c_n"] / p["v_eps_m_per_s"]),
     variants=_friction_variants,
+    # the filtered states smooth the tanh: equation error put v_eps 2.5 x high (floor pair 2)
+    fit_extra={"knob_by_output_error": V_EPS_GRID_M_PER_S},
 )
 
 
@@ -142,7 +147,7 @@ IMPACTS = EffectSpec(
     {"k_stop_n_per_m": Param(None, 1.0e6, 4.0e6, "N/m", "stop stiffness"),
      "gap_m": Param(None, 2.0e-4, 3.0e-4, "m", "clearance to the stop")},
     "k_stop (|z| - gap) sign(z) when |z| > gap",
-    "equation error, gap at 9 quantiles of |z|; k_stop > k/4; refitted on its own simulation;"
+    "equation error, gap at 14 quantiles of |z|; k_stop > k/4; refitted on its own simulation;"
     " k_stop then rescaled 0.84-2 x by output error on the training blocks",
     check=lambda p: None if p["k_stop_n_per_m"] >= 0 and p["gap_m"] > 0
     else "k_stop_n_per_m >= 0 and gap_m > 0",

@@ -248,10 +248,12 @@ def nonlinear_states(data: GapData, z_model: dict, zd_model: dict) -> dict:
 
 
 def fit_single(name: str, data: GapData, mask: np.ndarray, base: Fit, states=None,
-               extra: tuple[Term, ...] = (), fixed: tuple[Term, ...] = ()) -> Fit:
-    """The best training fit of force effect `name` over its variants; `extra` fitted members
-    (of a combination) keep their variants and are refitted jointly, `fixed` ones keep their
-    parameters (their force is subtracted from the target: the output-error coupling)."""
+               extra: tuple[Term, ...] = (), fixed: tuple[Term, ...] = (),
+               knobs: tuple | None = None) -> Fit:
+    """The best training fit of force effect `name` over its variants (those with a knob in
+    `knobs`, if given); `extra` fitted members (of a combination) keep their variants and are
+    refitted jointly, `fixed` ones keep their parameters (their force is subtracted from the
+    target: the output-error coupling)."""
     ctx = FitContext(data, mask, base, states)
     n_base = 2 * len(data.doors)
     best: Fit | None = None
@@ -260,6 +262,8 @@ def fit_single(name: str, data: GapData, mask: np.ndarray, base: Fit, states=Non
     if free or fixed:
         ctx.joined = _joined_residual(ctx, free, offsets)
     for v in spec(name).variants(ctx):
+        if knobs is not None and v.knob not in knobs:
+            continue
         theta, rss, widths = _solve(ctx, [*free, v], offsets)
         if best is not None and rss >= best.train_rss:
             continue

@@ -158,6 +158,7 @@ class Engine:
         self._data: dict[tuple, GapData] = {}
         self._single_states: dict[str, dict] = {}
         self._forward: dict[tuple, Fit] = {}
+        self._knob: dict[str, float] = {}  # effect -> the knob its single fit chose
 
     @property
     def none(self) -> Candidate:
@@ -228,7 +229,8 @@ class Engine:
         simulated states (refine). Coupled leaves: by output error over a k_c grid."""
         s = spec(name)
         grid = s.fit_extra.get("coupling_grid_rel") if len(data.doors) == 2 else None
-        fit = fit_single(name, data, mask, base, states, extra, fixed)
+        knobs = (self._knob[name],) if name in self._knob else None
+        fit = fit_single(name, data, mask, base, states, extra, fixed, knobs)
         if grid and (extra or fixed) and (name,) in self.cache:
             grid = _near(grid, self.cache[(name,)], base)
         if grid:
@@ -240,12 +242,16 @@ class Engine:
         if (screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss
                 and not beside_clip):
             return fit, states, True
+        knob_grid = s.fit_extra.get("knob_by_output_error")
+        if knob_grid and knobs is None and fit.feasible and not (extra or fixed or meas):
+            fit = self._knob_by_output_error(name, knob_grid, fit, data, mask, base, states)
+            knobs = (self._knob[name],)
         if refine and fit.feasible and not all(spec(t.name).linear for t in fit.terms
                                                if t.name in REGISTRY):
             refined = self._refined_states(fit, data)
             if refined is not None:
                 states = refined
-                fit = fit_single(name, data, mask, base, refined, extra, fixed)
+                fit = fit_single(name, data, mask, base, refined, extra, fixed, knobs)
         scale = s.fit_extra.get("output_error_scale")
         if scale and fit.feasible:
             param, grid = scale
@@ -255,6 +261,16 @@ class Engine:
             param, values = beside_clip
             fit = self._by_output_error(fit, name, param, values(fit, data), meas)
         return fit, states, False
+
+    def _knob_by_output_error(self, name, grid, fit, data, mask, base, states) -> Fit:
+        """The single fit's knob (friction's v_eps) by the simulated training residual, each
+        knob's equation-error fit competing; combinations keep it. The filtered states smooth
+        a sharp law, and equation error preferred the smoother one (v_eps 0.5 for 0.2 mm/s)."""
+        options = [fit_single(name, data, mask, base, states, knobs=(k,)) for k in grid]
+        best = min((f for f in options if f.feasible), key=self._train_output_error,
+                   default=fit)  # the equation-error fit is one of them
+        self._knob[name] = best.term(name).variant.knob
+        return best
 
     def _by_output_error(self, fit: Fit, name: str, param: str, values, meas) -> Fit:
         """`param` of term `name` set to each of `values` (> 0) and then to the vertex of the
