@@ -78,7 +78,8 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
 
 
 def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, tie):
-    """Improvement over the gap above the floor, blocks won and lost (beyond TIE_REL tie)."""
+    """Improvement over the gap above the floor, blocks won and lost (a rise above TIE_REL
+    times `tie`)."""
     excess = max(ref_gap - floor_gap, 1e-3 * floor_gap, 1e-12)
     change = energy - ref_energy
     return ((ref_gap - gap) / excess, int(np.sum(change < 0)),
