@@ -15,6 +15,7 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
+from busdoor_ros.core.gap import engine as engine_module
 from busdoor_ros.core.gap.candidates import Fit, Term
 from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
@@ -265,6 +266,28 @@ def test_two_effects_at_once_are_both_named():
     tone_alone = engine.single("tonal_force").gap
     assert diag.gap_after < 0.5 * tone_alone and not diag.floor.consistent(tone_alone)
     assert diag.verdict in ("explained", "partly_explained")
+
+
+def test_keeping_simulated_responses_changes_no_result(monkeypatch):
+    """The engine's memo of whole-record simulations (SIM_MEMO) is a cache only: the search
+    on a door with stops (output-error scans, refits, every pair with them) simulates less
+    and gives the same numbers as with none kept."""
+    effects = (Effect("impacts", {"k_stop_n_per_m": 2e6, "gap_m": 2.5e-4}),)
+    sim = simulate(Scenario(duration_s=20.0, effects=effects), seed=3)
+    settings = Settings(n_blocks=6, discovery=False)
+    calls = []
+    real = engine_module.simulate_model
+    monkeypatch.setattr(engine_module, "simulate_model", lambda *a: calls.append(1) or real(*a))
+    runs = []
+    for memo in (engine_module.SIM_MEMO, 0):
+        monkeypatch.setattr(engine_module, "SIM_MEMO", memo)
+        calls.clear()
+        d = diagnose(sim.recording, settings=settings).to_json()
+        del d["elapsed_s"], d["timing_s"]
+        runs.append((d, len(calls)))
+    (kept, n_kept), (none, n_none) = runs
+    assert n_kept < n_none, (n_kept, n_none)
+    assert kept == none
 
 
 @pytest.mark.parametrize("seed", [5, 6])

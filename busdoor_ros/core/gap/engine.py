@@ -21,6 +21,7 @@ the raw recording's door energy.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import itertools
 import math
@@ -48,6 +49,7 @@ WARM_S = 2.0
 # A force effect whose equation-error fit lowers the training residual by less than this share
 # is not simulated (it cannot lower the held-out gap by the margin): it keeps the baseline's gap.
 SCREEN_REL = 2e-3
+SIM_MEMO = 16  # whole-record responses kept (1.5 MB each: two doors, 120 s at 256 Hz)
 
 
 @dataclass
@@ -143,6 +145,7 @@ class Engine:
     def __init__(self, rec: Recording, settings):
         self.settings = settings
         self.rec = rec
+        self._sims: collections.OrderedDict = collections.OrderedDict()  # see _simulated
         self.raw = {s: rec.accel_ms2(s) for s in rec.sensors}
         self.data = prepare(rec, settings.f_lo_hz)
         self.split = split_blocks(self.data.n_samples, self.data.fs_hz, settings.n_blocks,
@@ -150,7 +153,7 @@ class Engine:
         self.train = self.split.mask("train")
         self.held = self.split.mask("held_out")
         self.base = fit_baseline(self.data, self.train)
-        self.base_sim = simulate_model(self.base, self.data)
+        self.base_sim = self._simulated(self.base, self.data)
         self.states = nonlinear_states(self.data, self.base_sim.z_m, self.base_sim.v_m_per_s)
         self.base_res = metrics.residual(self.data, self.base_sim.accel_ms2, self.split)
         none = Candidate.judged((), self.base, (), self.base_res, self.split)
@@ -353,7 +356,7 @@ class Engine:
         elif data is self.data:
             states = self._single_states[nonlinear[-1]]
         else:
-            sim = simulate_model(base, data)
+            sim = self._simulated(base, data)
             states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
         if s.kind != "force":
             fit = fit_joint(free, data, mask, base, states, fixed)
@@ -370,7 +373,7 @@ class Engine:
         falls (training blocks only: the held-out blocks stay the judge)."""
         if not any(spec(t.name).fit_extra.get("against_model") for t in meas):
             return fit, meas
-        ctx = MeasurementContext(self, simulate_model(fit, self.data_for(meas)).accel_ms2)
+        ctx = MeasurementContext(self, self._simulated(fit, self.data_for(meas)).accel_ms2)
         new_meas = []
         for t in meas:
             if spec(t.name).fit_extra.get("against_model"):
@@ -483,7 +486,7 @@ class Engine:
     def _read(self, fit: Fit, data: GapData, meas) -> dict:
         """Door y the sensors would read of the model's simulation over the record: the
         simulator's response through the forward sensor maps."""
-        acc = dict(simulate_model(fit, data).accel_ms2)
+        acc = dict(self._simulated(fit, data).accel_ms2)
         offsets = {d: float(np.mean(self.raw[d][:, 1])) for d in data.doors}
         for t in meas:
             fwd = spec(t.name).forward
@@ -491,10 +494,26 @@ class Engine:
                 acc = fwd(acc, t.params, offsets)
         return acc
 
+    def _simulated(self, fit: Fit, data: GapData):
+        """simulate_model, the last SIM_MEMO responses kept (read-only): an output-error scan's
+        pick is simulated again by the held-out judge, a refit can land on the same law (14 of
+        97 whole-record simulations on an impacts recording)."""
+        key = (id(data), repr((sorted(fit.leaf_params().items()),
+                               [(e.name, sorted(e.params.items()), e.leaves)
+                                for e in fit.sim_effects()], fit.extra_force())))
+        if key in self._sims:
+            self._sims.move_to_end(key)
+            return self._sims[key][1]
+        resp = simulate_model(fit, data)
+        self._sims[key] = (data, resp)  # data kept with it: its id names no other object
+        if len(self._sims) > SIM_MEMO:
+            self._sims.popitem(last=False)
+        return resp
+
     def _refined_states(self, fit: Fit, data: GapData):
         """nonlinear_states with the candidate's simulated z, v: a strong nonlinearity changes
         even the quasi-static motion."""
-        resp = simulate_model(fit, data)
+        resp = self._simulated(fit, data)
         if not all(np.all(np.isfinite(x)) for x in (*resp.z_m.values(),
                                                      *resp.v_m_per_s.values())):
             return None  # the first fit diverges: keep it, the held-out simulation will judge
