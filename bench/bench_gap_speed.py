@@ -4,6 +4,10 @@ combinations and discovery against the single-effect search, and (--main DIR, e.
 diagnosis in its own process (the machine's load is printed beside them).
 
     .venv/bin/python bench/bench_gap_speed.py [--main /tmp/main_tree] [--dir /tmp/gap_speed]
+        [--repeat 3]
+
+Each diagnosis runs --repeat times, interleaved, and the least CPU and wall seconds are
+printed (as timeit does): this shared VM's speed moves by 1.5 x within minutes.
 """
 
 from __future__ import annotations
@@ -41,25 +45,31 @@ def main() -> int:
     ap.add_argument("--main", help="a checkout of main to compare with (PYTHONPATH)")
     ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "busdoor_gap_speed"),
                     help="where the recordings go (outside the checkout: they are generated)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each diagnosis (least kept)")
     args = ap.parse_args()
     out = Path(args.dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     for name, sim_args in RECORDINGS.items():
         csv = out / f"{name}120.csv"
         run(["simulate", "--duration", "120", *sim_args, "--csv", str(csv)])
-        rows = []
+        jobs = []
         if args.main:
             env = {**os.environ, "PYTHONPATH": args.main}
-            rows.append(("main (single-effect search)",
-                         run(["gap", "diagnose", str(csv), "--json", str(out / "m.json")], env,
-                             cwd=args.main)))
-        rows.append(("this tree, --no-combos --no-discovery",
-                     run(["gap", "diagnose", str(csv), "--json", str(out / "s.json"),
-                          "--no-combos", "--no-discovery"])))
-        rows.append(("this tree, combinations + discovery",
-                     run(["gap", "diagnose", str(csv), "--json", str(out / "f.json")])))
-        print(f"{name} 120 s (load average {os.getloadavg()[0]:.1f}):")
-        for label, (cpu, wall) in rows:
+            jobs.append(("main (single-effect search)",
+                         ["gap", "diagnose", str(csv), "--json", str(out / "m.json")], env,
+                         args.main))
+        jobs.append(("this tree, --no-combos --no-discovery",
+                     ["gap", "diagnose", str(csv), "--json", str(out / "s.json"), "--no-combos",
+                      "--no-discovery"], None, None))
+        jobs.append(("this tree, combinations + discovery",
+                     ["gap", "diagnose", str(csv), "--json", str(out / "f.json")], None, None))
+        times = {label: [] for label, *_ in jobs}
+        for _ in range(args.repeat):  # interleaved: a slow spell of the VM hits every row
+            for label, cli, env, cwd in jobs:
+                times[label].append(run(cli, env, cwd))
+        print(f"{name} 120 s (least of {args.repeat}; load average {os.getloadavg()[0]:.1f}):")
+        for label, runs in times.items():
+            cpu, wall = min(c for c, _ in runs), min(w for _, w in runs)
             print(f"  {label:40s} cpu {cpu:6.1f} s  wall {wall:6.1f} s")
     return 0
 
