@@ -73,6 +73,8 @@ def test_effect_found_and_gap_shrinks(cases, name):
         assert diag.gap_after < 0.5 * diag.gap_before
         assert diag.verdict in ("explained", "partly_explained") and diag.effects[0] == name
         assert 0.0 <= diag.unexplained_share < 0.5
+        # a clear effect is told from every other one: no rival within the noise
+        assert diag.alternatives == [], [(c.names, c.gap) for c in diag.alternatives]
 
 
 def test_baseline_recovers_the_leaves(cases):
@@ -326,6 +328,7 @@ def test_the_true_model_predicts_the_held_out_blocks():
 
 
 FLOOR_L20 = Path("/work/shared/data/bratislava-bus/L20_3014_Zaluhy_Drobneho.csv")
+FLOOR_L35 = FLOOR_L20.with_name("L35_1915_Borska_Zaluhy.csv")
 
 
 def test_stops_on_bursty_bus_floor_outfit_a_hardening_spring():
@@ -366,6 +369,33 @@ def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
     pair = engine.combo(("impacts", "cubic_stiffness"))
     assert pair.feasible and pair.gap < 0.3 * stops.gap, (pair.gap, stops.gap)
     assert pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] == pytest.approx(k3, rel=0.5)
+
+
+def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
+    """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, the held-out door
+    motion 4 x the sensor noise, floor 0.10): the clip alone leaves a significant gap and a
+    second effect brings it into the floor, but a tone, a coupling and a tilt do so to within
+    1 % of each other. The diagnosis lists the rivals it cannot tell
+    from its choice, each with the clip and within the noise of the chosen gap."""
+    if not FLOOR_L35.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(FLOOR_L35)[2203:2203 + 13526]
+    leaves = {"left": LeafParams(80.0, 372251.2, 920.07),
+              "right": LeafParams(80.0, 383992.0, 934.47)}
+    effects = (Effect("impacts", {"k_stop_n_per_m": 3.691e6, "gap_m": 2.769e-4}),
+               Effect("sensor_clipping", {"full_scale_g": 0.08658}))
+    sim = simulate(Scenario(leaves=leaves, effects=effects,
+                            base_accel_ms2=base - base.mean(axis=0)), seed=1088007735)
+    diag = diagnose(sim.recording, settings=Settings(discovery=False))
+    assert "sensor_clipping" in diag.effects and len(diag.effects) == 2, diag.effects
+    rivals = diag.alternatives
+    assert len(rivals) >= 2, [c.names for c in rivals]
+    band = diag.floor.threshold - diag.floor.gap_floor
+    for c in rivals:
+        assert "sensor_clipping" in c.names and set(c.names) != set(diag.effects)
+        assert c.significant and diag.gap_after <= c.gap <= diag.gap_after + band
+    assert [a["effects"] for a in diag.to_json()["alternatives"]] == [list(c.names)
+                                                                      for c in rivals]
 
 
 def test_a_hardening_seal_beside_a_clip_is_fitted_through_the_clip():

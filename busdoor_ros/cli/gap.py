@@ -93,6 +93,9 @@ def run_diagnose(args) -> int:
           f"{diag.gap_before:.4g} -> {diag.gap_after:.4g}, floor {diag.gap_floor:.3g}, "
           f"unexplained share {diag.unexplained_share:.2f} (baseline {diag.baseline}); "
           f"where: {top}; {diag.elapsed_s:.1f} s")
+    if diag.alternatives:
+        print("  as good within the noise: " + ", ".join(
+            f"{'+'.join(c.names)} ({c.gap:.4g})" for c in diag.alternatives))
     if diag.floor.diff_significant(diag.gap_diff_base):  # a gap the total may hide
         print(f"  difference mode (left - right): gap {diag.gap_diff_base:.3g} -> "
               f"{diag.chosen.gap_diff:.3g}, floor {diag.floor.diff_floor:.3g}")

@@ -24,8 +24,9 @@ and, deprecated (kept for one release):
   /diagnostics            diagnostic_msgs/DiagnosticArray  '<ns>/gap_node: gap' at 1 Hz: OK
                                                      (adequate), WARN (any other verdict),
                                                      ERROR (diagnosis failed); key/values:
-                                                     verdict, effect, effects, gaps, floor,
-                                                     where entries
+                                                     verdict, effect, effects, alternatives
+                                                     (as good within the noise, ';'-separated),
+                                                     gaps, floor, where entries
 """
 
 from __future__ import annotations
@@ -260,6 +261,7 @@ class GapNode(Node):
                        f"{diag.gap_floor:.3g})")
             values = [("verdict", diag.verdict), ("effect", diag.effect),
                       ("effects", ",".join(diag.effects)),
+                      ("alternatives", ";".join(",".join(c.names) for c in diag.alternatives)),
                       ("gap_before", f"{diag.gap_before:.6g}"),
                       ("gap_after", f"{diag.gap_after:.6g}"),
                       ("gap_floor", f"{diag.gap_floor:.6g}"),

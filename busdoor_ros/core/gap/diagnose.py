@@ -122,6 +122,21 @@ class Diagnosis:
             return _share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor)
         return _share(self.gap_base, self.gap_after, f.gap_floor)
 
+    @property
+    def alternatives(self) -> list[Candidate]:
+        """Significant models with one effect of the chosen ones swapped whose held-out gap is
+        within what noise makes of a gap (the floor's threshold above its mean) of the chosen
+        one's: the data do not tell them from it (beside a clip on a quiet excerpt a tone, a
+        coupling and a tilt all took the second place to within 1 %)."""
+        if self.verdict == "adequate" or not self.chosen.names:
+            return []
+        band = self.floor.threshold - self.floor.gap_floor
+        mine = set(self.chosen.names)
+        pool = self.ranking if len(mine) == 1 else self.combinations
+        return sorted((c for c in pool if c.significant and len(c.names) == len(mine)
+                       and len(mine - set(c.names)) == 1 and c.gap <= self.chosen.gap + band),
+                      key=lambda c: c.gap)
+
     def to_json(self) -> dict:
         params = {"baseline": self.base.baseline_json(), "mass_assumed_kg": MASS_KG,
                   "effects": [t.to_json() for t in self.chosen.terms]}
@@ -139,6 +154,8 @@ class Diagnosis:
             "gap_floor": self.gap_floor,
             "unexplained_share": self.unexplained_share,
             "shrink": self.shrink,
+            "alternatives": [{"effects": list(c.names), "gap": c.gap}
+                             for c in self.alternatives],
             "difference_mode": {
                 "gap_before": self.gap_diff_base, "gap_after": self.chosen.gap_diff,
                 "gap_floor": self.floor.diff_floor,
