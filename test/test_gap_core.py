@@ -5,6 +5,7 @@ simulator's noise, verdicts, pairs and withheld effects."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -289,7 +290,8 @@ def test_keeping_simulated_responses_changes_no_result(monkeypatch):
         runs.append((d, len(calls)))
     (kept, n_kept), (none, n_none) = runs
     assert n_kept < n_none, (n_kept, n_none)
-    assert kept == none
+    # as text: NaN fields (a one-leaf quantity, an unfitted term) compare equal there
+    assert json.dumps(kept, sort_keys=True) == json.dumps(none, sort_keys=True)
 
 
 @pytest.mark.parametrize("seed", [5, 6])
@@ -375,8 +377,8 @@ def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
     """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, the held-out door
     motion 4 x the sensor noise, floor 0.10): the clip alone leaves a significant gap and a
     second effect brings it into the floor, but a tone, a coupling and a tilt do so to within
-    1 % of each other. The diagnosis lists the rivals it cannot tell
-    from its choice, each with the clip and within the noise of the chosen gap."""
+    1 % of each other. The diagnosis lists the rivals it cannot tell from its choice, each
+    with the clip and within the noise of the chosen gap."""
     if not FLOOR_L35.exists():
         pytest.skip("bratislava bus data not present")
     base = read_floor_csv(FLOOR_L35)[2203:2203 + 13526]

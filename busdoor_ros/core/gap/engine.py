@@ -496,8 +496,8 @@ class Engine:
 
     def _simulated(self, fit: Fit, data: GapData):
         """simulate_model, the last SIM_MEMO responses kept (read-only): an output-error scan's
-        pick is simulated again by the held-out judge, a refit can land on the same law (14 of
-        97 whole-record simulations on an impacts recording)."""
+        pick is simulated again by the held-out judge, a refit can land on the same law (12 of
+        97 whole-record simulations saved on an impacts recording)."""
         key = (id(data), repr((sorted(fit.leaf_params().items()),
                                [(e.name, sorted(e.params.items()), e.leaves)
                                 for e in fit.sim_effects()], fit.extra_force())))
