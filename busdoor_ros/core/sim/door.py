@@ -23,6 +23,7 @@ import scipy.signal
 
 from busdoor_ros.core import effects
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.sim import rk4
 
 LEAVES = ("left", "right")
 UPSAMPLE = 4  # band-limited interpolation of the portal input before integration
@@ -131,7 +132,9 @@ class ForceLaw:
         missing = [leaf for leaf in LEAVES if leaf not in leaves]
         if missing:
             raise ParameterError(f"leaves: missing {missing}; need {LEAVES}")
-        self.effects = tuple(e for e in effects_on if e.spec.kind == "force")
+        # registry order: one order of the terms' sum whatever the caller's (the RK4 loop's)
+        self.effects = tuple(sorted((e for e in effects_on if e.spec.kind == "force"),
+                                    key=lambda e: effects.EFFECT_NAMES.index(e.name)))
         self.duration_s = float(duration_s)
         names = [e.name for e in effects_on if e.name != "none"]
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -223,57 +226,37 @@ class ForceLaw:
         return max(rates)
 
     def rk4_stepper(self):
-        """A compiled loop: RK4 over both leaves in plain floats with the law's text inlined."""
-        fl, fr = self.expressions
-        im0, im1 = 1.0 / self.laws[0].m, 1.0 / self.laws[1].m
-        source = _RK4_TEMPLATE.format(FL=fl, FR=fr, IM0=repr(im0), IM1=repr(im1))
-        names = {"tanh": math.tanh, "sin": math.sin, "copysign": math.copysign}
-        exec(compile(source, "<rk4 force law>", "exec"), names)  # noqa: S102 (our own text)
-        return names["rk4_run"]
+        """RK4 over both leaves in floats, compiled (numba) once for every law of the registry:
+        the loop's law holds every force effect on both leaves, in registry order, its numbers
+        an argument array where the effects off (and leaves without them) have zeros, so each
+        term adds an exact 0 and every fit shares one machine-code loop; a discovered term
+        (extra_force) makes a loop of its own."""
+        values = [1.0 / self.laws[0].m, 1.0 / self.laws[1].m]
+        texts = []
+        for i, law in enumerate(self.laws):
+            sym = self._leaf_term(i)
+            on = {e.name: e for e in self._terms(i)}
+            terms = [rk4.numbers_as_arguments(f"{law.k!r} * {sym.z} + {law.c!r} * {sym.v}", values)]
+            for spec in effects.of_kind("force"):
+                terms.append(_every_term(spec, on.get(spec.name), sym, values))
+            if self.extra_force and self.extra_force[i]:
+                terms.append(f"({rk4.numbers_as_arguments(self.extra_force[i], values)})")
+            texts.append(" + ".join(terms))
+        run, p = rk4.compiled(*texts), np.array(values)
+        return lambda *args: run(*args, p)
 
 
-# One RK4 step per sub-step; stage states are written into zl, vl, zr, vr, t so that the force
-# law's text applies unchanged. Base acceleration `ab` is given at every half sub-step.
-_RK4_TEMPLATE = """
-def rk4_run(ab, n, n_sub, h, t0, zl, vl, zr, vr):
-    hh = 0.5 * h
-    h6 = h / 6.0
-    out_zl = [zl] * n
-    out_vl = [vl] * n
-    out_zr = [zr] * n
-    out_vr = [vr] * n
-    j = 0
-    for s in range(1, n):
-        for _ in range(n_sub):
-            Zl = zl; Vl = vl; Zr = zr; Vr = vr
-            T = t0 + j * hh
-            a0 = ab[j]; a1 = ab[j + 1]; a2 = ab[j + 2]
-            t = T
-            k1zl = vl; k1zr = vr
-            k1vl = -a0 - ({FL}) * {IM0}
-            k1vr = -a0 - ({FR}) * {IM1}
-            t = T + hh
-            zl = Zl + hh * k1zl; vl = Vl + hh * k1vl; zr = Zr + hh * k1zr; vr = Vr + hh * k1vr
-            k2zl = vl; k2zr = vr
-            k2vl = -a1 - ({FL}) * {IM0}
-            k2vr = -a1 - ({FR}) * {IM1}
-            zl = Zl + hh * k2zl; vl = Vl + hh * k2vl; zr = Zr + hh * k2zr; vr = Vr + hh * k2vr
-            k3zl = vl; k3zr = vr
-            k3vl = -a1 - ({FL}) * {IM0}
-            k3vr = -a1 - ({FR}) * {IM1}
-            t = T + h
-            zl = Zl + h * k3zl; vl = Vl + h * k3vl; zr = Zr + h * k3zr; vr = Vr + h * k3vr
-            k4zl = vl; k4zr = vr
-            k4vl = -a2 - ({FL}) * {IM0}
-            k4vr = -a2 - ({FR}) * {IM1}
-            zl = Zl + h6 * (k1zl + 2.0 * (k2zl + k3zl) + k4zl)
-            vl = Vl + h6 * (k1vl + 2.0 * (k2vl + k3vl) + k4vl)
-            zr = Zr + h6 * (k1zr + 2.0 * (k2zr + k3zr) + k4zr)
-            vr = Vr + h6 * (k1vr + 2.0 * (k2vr + k3vr) + k4vr)
-            j += 2
-        out_zl[s] = zl; out_vl[s] = vl; out_zr[s] = zr; out_vr[s] = vr
-    return out_zl, out_vl, out_zr, out_vr
-"""
+def _every_term(spec: effects.EffectSpec, effect: Effect | None, sym, values: list) -> str:
+    """An effect's term in the loop's law: its numbers when on, else zeros in the same places
+    (the term's shape at its weakest parameters; every force term is 0 with all its numbers
+    0, tested)."""
+    if effect is not None:
+        return rk4.numbers_as_arguments(spec.force_text(effect.params, sym), values)
+    n = len(values)
+    text = rk4.numbers_as_arguments(spec.force_text(spec.complete(spec.weak_params()), sym),
+                                    values)
+    values[n:] = [0.0] * (len(values) - n)
+    return text
 
 
 @dataclass
@@ -451,8 +434,9 @@ def _rk4(law: ForceLaw, a_b: np.ndarray, fs_hz: float, n_sub: int, z0, v0, t0_s:
     n = a_b.size
     # base acceleration at every half sub-step (RK4 evaluates at t, t + h/2, t + h)
     fine_t = np.arange(2 * n_sub * (n - 1) + 1) / (2 * n_sub)
-    ab = np.interp(fine_t, np.arange(n), a_b).tolist()
+    ab = np.interp(fine_t, np.arange(n), a_b)
     zl, vl, zr, vr = law.rk4_stepper()(
-        ab, n, n_sub, 1.0 / (fs_hz * n_sub), t0_s, z0[0], v0[0], z0[1], v0[1]
+        ab, n, n_sub, 1.0 / (fs_hz * n_sub), float(t0_s), float(z0[0]), float(v0[0]),
+        float(z0[1]), float(v0[1])
     )
-    return [np.array(zl), np.array(zr)], [np.array(vl), np.array(vr)]
+    return [zl, zr], [vl, vr]
