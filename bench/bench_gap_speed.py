@@ -1,7 +1,8 @@
 """Speed of `busdoor gap diagnose` on a 120 s, 3-sensor recording: this tree with the floor,
 combinations and discovery against the single-effect search, and (--main DIR, e.g. from
 `git archive main | tar -x -C DIR`) today's main in the same run. CPU and wall seconds of each
-diagnosis in its own process (the machine's load is printed beside them).
+diagnosis in its own process (the machine's load is printed beside them); the full diagnosis
+also with an empty cache of compiled RK4 loops (BUSDOOR_CACHE_DIR), as on a new machine.
 
     .venv/bin/python bench/bench_gap_speed.py [--main /tmp/main_tree] [--dir /tmp/gap_speed]
         [--repeat 3]
@@ -21,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+COLD = {}  # marks the job run with an empty cache of compiled RK4 loops
 CLI = "import sys; from busdoor_ros.cli import main; sys.exit(main(sys.argv[1:]))"
 RECORDINGS = {
     "impacts": ["--seed", "3", "--effect", "impacts", "--set", "gap_m=2.5e-4",
@@ -61,11 +63,14 @@ def main() -> int:
         jobs.append(("this tree, --no-combos --no-discovery",
                      ["gap", "diagnose", str(csv), "--json", str(out / "s.json"), "--no-combos",
                       "--no-discovery"], None, None))
-        jobs.append(("this tree, combinations + discovery",
-                     ["gap", "diagnose", str(csv), "--json", str(out / "f.json")], None, None))
+        full = ["gap", "diagnose", str(csv), "--json", str(out / "f.json")]
+        jobs.append(("this tree, combinations + discovery", full, None, None))
+        jobs.append(("the same, RK4 loop not compiled yet", full, COLD, None))
         times = {label: [] for label, *_ in jobs}
         for _ in range(args.repeat):  # interleaved: a slow spell of the VM hits every row
             for label, cli, env, cwd in jobs:
+                if env is COLD:  # a new machine: numba compiles the loop (an empty cache)
+                    env = {**os.environ, "BUSDOOR_CACHE_DIR": tempfile.mkdtemp(dir=out)}
                 times[label].append(run(cli, env, cwd))
         print(f"{name} 120 s (least of {args.repeat}; load average {os.getloadavg()[0]:.1f}):")
         for label, runs in times.items():

@@ -113,8 +113,9 @@ class ForceLaw:
 
     The law is written once, as one expression per leaf in the symbols zl, vl, zr, vr, t: the
     linear spring and damper plus the `force_text` of every force effect switched on (the effect
-    registry, busdoor_ros.core.effects), coefficients as literals. The same text is evaluated on
-    numpy arrays for the outputs and inlined into the RK4 loop for floats, so both see one law:
+    registry, busdoor_ros.core.effects) in registry order, coefficients as literals. The same
+    text is evaluated on numpy arrays for the outputs and inlined into the compiled RK4 loop
+    (busdoor_ros.core.sim.rk4, its numbers as arguments), so both see one law:
 
         F_i = k_i z_i + c_i z_i' + sum of the effects' terms on leaf i
 

@@ -1,0 +1,97 @@
+"""The compiled RK4 loop (busdoor_ros.core.sim.rk4): the same law, the same float operations."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from busdoor_ros.core import effects
+from busdoor_ros.core.sim import LEAVES, Effect, LeafParams, respond, rk4
+from busdoor_ros.core.sim.door import ForceLaw
+from busdoor_ros.core.sim.rk4 import numbers_as_arguments
+
+FS = 256.0
+LEAF_PARAMS = {"left": LeafParams(), "right": LeafParams(k_n_per_m=3.6e5, c_ns_per_m=720.0)}
+NAMES = {"tanh": math.tanh, "sin": math.sin, "copysign": math.copysign}
+# every force effect at once, some on one leaf only: the law the loop must hold exactly
+EVERY_FORCE = (
+    Effect("impacts", {"k_stop_n_per_m": 2e6, "gap_m": 2.5e-4}, ("left",)),
+    Effect("coulomb_friction", {"f_c_n": 12.0, "v_eps_m_per_s": 5e-4}),
+    Effect("tonal_force", {"f_n": 20.0, "freq_hz": 23.0}, ("right",)),
+    Effect("cubic_stiffness", {"k3_n_per_m3": 4e11}, ("right",)),
+    Effect("stiffness_step", {"dk_rel": -0.2, "t_step_s": 0.7}),
+    Effect("coupled_leaf", {"k_c_n_per_m": 8e4, "c_c_ns_per_m": 40.0}),
+)
+
+
+def portal(n: int = 256) -> np.ndarray:
+    return np.random.default_rng(7).standard_normal(n) * 2.0
+
+
+def test_numbers_become_arguments_with_their_signs():
+    text = "-2 ** 2 + 3 * -1e5 * zl - 4 * (-0.5) - -7e-3 + abs(zl - 2.5e-4) * -vl"
+    values: list[float] = []
+    shape = numbers_as_arguments(text, values)
+    assert not re.search(r"\d", re.sub(r"P\[\d+\]", "", shape))
+    assert values == [2.0, 2.0, 3.0, -1e5, 4.0, -0.5, -7e-3, 2.5e-4]  # -2 ** 2 is -(2 ** 2)
+    state = {"zl": 3.1e-4, "vl": -0.02, "P": values, "abs": abs}
+    assert eval(shape, state) == eval(text, state)  # noqa: S307 (our own text), bit for bit
+
+
+@pytest.mark.parametrize("name", [s.name for s in effects.of_kind("force")])
+def test_every_force_term_is_zero_with_its_numbers_zero(name):
+    """The loop holds every effect; those off have zeros for numbers and must add exactly 0."""
+    spec = effects.spec(name)
+    rng = np.random.default_rng(3)
+    for i in range(2):
+        law = ForceLaw(LEAF_PARAMS, (), 10.0)
+        values: list[float] = []
+        shape = numbers_as_arguments(
+            spec.force_text(spec.complete(spec.weak_params()), law._leaf_term(i)), values)
+        for _ in range(20):
+            x = rng.standard_normal(5) * 1e-3
+            state = dict(zip(("zl", "vl", "zr", "vr", "t"), x, strict=True))
+            assert eval(shape, {**NAMES, **state, "P": [0.0] * len(values)}) == 0.0  # noqa: S307
+
+
+def test_the_order_effects_are_given_in_changes_nothing():
+    a = respond(portal(), FS, LEAF_PARAMS, EVERY_FORCE)
+    b = respond(portal(), FS, LEAF_PARAMS, EVERY_FORCE[::-1])
+    for leaf in LEAVES:
+        assert np.array_equal(a.z_m[leaf], b.z_m[leaf])
+        assert np.array_equal(a.accel_ms2[leaf], b.accel_ms2[leaf])
+
+
+def _response_json(env: dict) -> dict:
+    code = (
+        "import json, sys; sys.path[:0] = [sys.argv[1]]; import test_rk4 as t;"
+        "r = t.respond(t.portal(), t.FS, t.LEAF_PARAMS, t.EVERY_FORCE);"
+        "print(json.dumps({k: [float.hex(float(x)) for x in r.z_m[k]] for k in t.LEAVES}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code, os.path.dirname(__file__)], env=env,
+                         check=True, capture_output=True, text=True, timeout=300)
+    return json.loads(out.stdout)
+
+
+def test_compiled_loop_equals_the_law_run_in_python_bit_for_bit():
+    """numba's machine code against the same source interpreted (NUMBA_DISABLE_JIT): every
+    effect's term in both leaves' law, stops and a step included."""
+    compiled = _response_json(dict(os.environ))
+    interpreted = _response_json({**os.environ, "NUMBA_DISABLE_JIT": "1"})
+    assert compiled == interpreted
+    moved = respond(portal(), FS, LEAF_PARAMS, EVERY_FORCE).z_m["left"]
+    assert np.max(np.abs(moved)) > 2.5e-4  # the stops were hit
+
+
+def test_loop_source_goes_to_the_cache_directory(tmp_path, monkeypatch):
+    monkeypatch.setenv("BUSDOOR_CACHE_DIR", str(tmp_path))
+    run = rk4.compiled("P[2] * zl", "P[3] * zr")  # numba compiles at the first call
+    assert [p.name for p in (tmp_path / "rk4").glob("rk4_*.py")] == [
+        f"{run.__module__.removeprefix('busdoor_ros_')}.py"]
