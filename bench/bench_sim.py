@@ -72,6 +72,9 @@ def main() -> None:
     err = max(np.abs(ours.z_m[k] - peer[k]).max() / np.abs(peer[k]).max() for k in LEAVES)
     rows.append(("none (exact)", "scipy.signal.lsim", t_ours, t_peer, err))
 
+    # the first nonlinear law of a process loads numba's compiled RK4 loop (or compiles it)
+    _, t_load = cpu(lambda: respond(base[:64], fs, leaves, (Effect("impacts", mid(
+        EFFECT_RANGES["impacts"])),)))
     for name, ranges in EFFECT_RANGES.items():
         if name in ("none", "tonal_force"):
             continue
@@ -100,9 +103,11 @@ def main() -> None:
             np.abs(ours.z_m[k] - sol.y[i]).max() / np.abs(sol.y[i]).max()
             for i, k in enumerate(LEAVES)
         )
-        rows.append((f"{name} (rk4 x{ours.n_substeps})", "solve_ivp DOP853", t_ours, t_peer, err))
+        rows.append((f"{name} ({ours.method} x{ours.n_substeps})", "solve_ivp DOP853", t_ours,
+                     t_peer, err))
 
-    print(f"door response of 2 leaves, {args.duration:g} s at {fs:g} Hz (CPU s)")
+    print(f"door response of 2 leaves, {args.duration:g} s at {fs:g} Hz (CPU s; the compiled RK4 "
+          f"loop loaded once before, {t_load:.2f} s)")
     print(
         f"{'case':32s} {'peer':20s} {'ours':>8s} {'peer':>8s} {'speedup':>8s} {'max rel diff':>13s}"
     )

@@ -95,3 +95,10 @@ def test_loop_source_goes_to_the_cache_directory(tmp_path, monkeypatch):
     run = rk4.compiled("P[2] * zl", "P[3] * zr")  # numba compiles at the first call
     assert [p.name for p in (tmp_path / "rk4").glob("rk4_*.py")] == [
         f"{run.__module__.removeprefix('busdoor_ros_')}.py"]
+
+
+def test_a_cache_directory_that_cannot_be_made_falls_back_to_tmp(tmp_path, monkeypatch):
+    (tmp_path / "a_file").write_text("")
+    monkeypatch.setenv("BUSDOOR_CACHE_DIR", str(tmp_path / "a_file" / "cache"))
+    monkeypatch.setattr(rk4.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    assert rk4._cache_dir() == tmp_path / "tmp" / f"busdoor_ros-{os.getuid()}"

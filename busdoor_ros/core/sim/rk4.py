@@ -62,15 +62,19 @@ def compiled(fl: str, fr: str):
 
 
 def _cache_dir() -> Path:
+    """BUSDOOR_CACHE_DIR, else the user's cache; the temporary directory where that cannot be
+    written (a service without a home): numba refuses to cache a file it cannot write beside."""
     root = os.environ.get("BUSDOOR_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "busdoor_ros")
-    path = Path(root) / "rk4"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:  # a read-only home: the temporary directory
-        path = Path(tempfile.gettempdir()) / f"busdoor_ros-{os.getuid()}" / "rk4"
-        path.mkdir(parents=True, exist_ok=True)
-    return path
+    for path in (Path(root) / "rk4", Path(tempfile.gettempdir()) / f"busdoor_ros-{os.getuid()}"):
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK):
+            return path
+    raise OSError(f"no writable directory for the compiled RK4 loop: {root} or "
+                  f"{tempfile.gettempdir()} (set BUSDOOR_CACHE_DIR)")
 
 
 # One RK4 step per sub-step; stage states are written into zl, vl, zr, vr, t so that the force
