@@ -211,7 +211,7 @@ class Engine:
         if s.kind == "measurement":
             params, ok = s.estimate(MeasurementContext(self))
             term = Term(name, tuple(self.data.doors), params, bool(ok), len(params))
-            cand = self._measurement_model((term,), (), key)
+            cand = self._measurement_model((term,), key)
         else:
             fit, states, screened = self._force_fit(name, self.data, self.train, self.base,
                                                     self.states, screen_rss=self.base.train_rss)
@@ -397,21 +397,17 @@ class Engine:
         new_err = self._train_output_error(new_fit, new_meas)
         return (new_fit, new_meas) if new_err < old_err else (fit, meas)
 
-    def _measurement_model(self, meas, force: tuple[Term, ...], key) -> Candidate:
+    def _measurement_model(self, meas, key) -> Candidate:
+        """The baseline refitted on what correct sensors would have read (or, under a forward
+        map that pins readings, by output error through it)."""
         if any(not t.feasible for t in meas):
             return self._infeasible(key)
         data = self.data_for(meas)
-        mask = self.train
-        base = fit_baseline(data, mask)
+        base = fit_baseline(data, self.train)
         if any(spec(t.name).fit_extra.get("pinned") for t in meas):
             raw = self.data_for(meas, filled=False)
-            base, meas = self._forward_baseline(fit_baseline(raw, mask), raw, meas)
-        if not force:
-            return self.evaluate(key, base, meas, data)
-        fixed = tuple(t for t in force if t.variant is None)
-        free = tuple(t for t in force if t not in fixed)
-        fit = fit_joint(free, data, mask, base, None, fixed)
-        return self.evaluate(key, fit, meas, data)
+            base, meas = self._forward_baseline(fit_baseline(raw, self.train), raw, meas)
+        return self.evaluate(key, base, meas, data)
 
     def _forward_baseline(self, base: Fit, data: GapData, meas) -> tuple[Fit, tuple[Term, ...]]:
         """Per leaf k/m, c/m and the reading's offset by output error through the forward
