@@ -102,3 +102,51 @@ def test_a_cache_directory_that_cannot_be_made_falls_back_to_tmp(tmp_path, monke
     monkeypatch.setenv("BUSDOOR_CACHE_DIR", str(tmp_path / "a_file" / "cache"))
     monkeypatch.setattr(rk4.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
     assert rk4._cache_dir() == tmp_path / "tmp" / f"busdoor_ros-{os.getuid()}"
+
+
+def test_a_diverging_leaf_leaves_the_other_finite():
+    """A softening spring on the left blows up; the right leaf, without effects and uncoupled,
+    must not see it (an off coupling's 0 * (zl - zr) would carry the inf over as NaN)."""
+    with np.errstate(all="ignore"):
+        r = respond(portal(2000), 200.0, {"left": LeafParams(), "right": LeafParams()},
+                    (Effect("cubic_stiffness", {"k3_n_per_m3": -1e13}, ("left",)),))
+    assert not np.all(np.isfinite(r.z_m["left"]))
+    assert np.all(np.isfinite(r.z_m["right"]))
+
+
+def _compile_in_a_process(cache: str) -> None:
+    code = "from busdoor_ros.core.sim import rk4; rk4.compiled('P[2] * zl', 'P[3] * zr')"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300,
+                   env={**os.environ, "BUSDOOR_CACHE_DIR": cache})
+
+
+def test_a_damaged_cache_entry_is_compiled_again(tmp_path):
+    """A power cut mid-write leaves empty or truncated files: the loop is built again."""
+    _compile_in_a_process(str(tmp_path))
+    files = list((tmp_path / "rk4").glob("rk4_*.py")) + list(
+        (tmp_path / "rk4" / "__pycache__").glob("rk4_*"))
+    assert len(files) >= 3  # the source, numba's index and its data
+    for f in files:
+        f.write_bytes(f.read_bytes()[:5])
+    _compile_in_a_process(str(tmp_path))
+
+
+def test_threads_compiling_one_loop_at_once(tmp_path, monkeypatch):
+    import threading
+
+    monkeypatch.setenv("BUSDOOR_CACHE_DIR", str(tmp_path))
+    start, runs, errors = threading.Barrier(3), [], []
+
+    def compile_it():
+        start.wait()
+        try:
+            runs.append(rk4.compiled("P[2] * zl + 0.0", "P[3] * zr"))
+        except Exception as e:  # noqa: BLE001 (collected: a thread's error fails the test)
+            errors.append(e)
+
+    threads = [threading.Thread(target=compile_it) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(runs) == 3 and all(r is runs[0] for r in runs)

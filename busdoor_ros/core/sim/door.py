@@ -228,10 +228,11 @@ class ForceLaw:
 
     def rk4_stepper(self):
         """RK4 over both leaves in floats, compiled (numba) once for every law of the registry:
-        the loop's law holds every force effect on both leaves, in registry order, its numbers
-        an argument array where the effects off (and leaves without them) have zeros, so each
-        term adds an exact 0 and every fit shares one machine-code loop; a discovered term
-        (extra_force) makes a loop of its own."""
+        the loop's law holds every force effect of one leaf on both leaves, in registry order,
+        its numbers an argument array where the effects off (and leaves without them) have
+        zeros, so each term adds an exact 0 and every fit shares one machine-code loop (two:
+        with and without the coupling between leaves); a discovered term (extra_force) makes a
+        loop of its own."""
         values = [1.0 / self.laws[0].m, 1.0 / self.laws[1].m]
         texts = []
         for i, law in enumerate(self.laws):
@@ -239,6 +240,8 @@ class ForceLaw:
             on = {e.name: e for e in self._terms(i)}
             terms = [rk4.numbers_as_arguments(f"{law.k!r} * {sym.z} + {law.c!r} * {sym.v}", values)]
             for spec in effects.of_kind("force"):
+                if spec.between_leaves and spec.name not in on:
+                    continue  # off, its 0 * (other leaf) would carry a diverging leaf's inf over
                 terms.append(_every_term(spec, on.get(spec.name), sym, values))
             if self.extra_force and self.extra_force[i]:
                 terms.append(f"({rk4.numbers_as_arguments(self.extra_force[i], values)})")

@@ -9,6 +9,7 @@ runs the loop with numba's JIT off and compares bit for bit).
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.util
@@ -16,6 +17,7 @@ import io
 import os
 import sys
 import tempfile
+import threading
 import tokenize
 from pathlib import Path
 
@@ -31,9 +33,10 @@ def numbers_as_arguments(text: str, values: list[float]) -> str:
         unary = (tok.string == "-" and i + 1 < len(toks) and toks[i + 1].type == tokenize.NUMBER
                  and (prev is None or (prev[0] == tokenize.OP and prev[1] not in ")]"))
                  and not (i + 2 < len(toks) and toks[i + 2].string == "**"))
-        if unary or tok.type == tokenize.NUMBER:
-            number = toks[i + 1].string if unary else tok.string
-            values.append(-float(number) if unary else float(number))
+        number = toks[i + 1].string if unary else tok.string
+        if (unary or tok.type == tokenize.NUMBER) and not number.lower().endswith("j"):
+            value = float(ast.literal_eval(number))  # 1e5, 0x1f, 1_000 (a complex stays)
+            values.append(-value if unary else value)
             out.append((tokenize.NAME, f"P[{len(values) - 1}]"))
             i += 2 if unary else 1
             continue
@@ -42,17 +45,39 @@ def numbers_as_arguments(text: str, values: list[float]) -> str:
     return tokenize.untokenize(out).strip()
 
 
-@functools.cache
 def compiled(fl: str, fr: str):
     """The RK4 loop of one law shape, compiled by numba and cached on disk (numba caches
     functions of files: the loop's source goes to a file named by its hash, in the user's
-    cache, BUSDOOR_CACHE_DIR to move it)."""
+    cache, BUSDOOR_CACHE_DIR to move it). One compile per shape, also across threads."""
+    with _LOCK:
+        return _compiled(fl, fr)
+
+
+_LOCK = threading.Lock()
+
+
+@functools.cache
+def _compiled(fl: str, fr: str):
     source = TEMPLATE.format(FL=fl, FR=fr)
     path = _cache_dir() / f"rk4_{hashlib.sha1(source.encode()).hexdigest()[:16]}.py"
-    if not path.exists():
+    try:
+        return _load(path, source)
+    except Exception:  # noqa: BLE001 (a damaged cache entry, e.g. a power cut mid-write)
+        for stale in (path, *path.parent.glob(f"__pycache__/{path.stem}.*")):
+            stale.unlink(missing_ok=True)
+        return _load(path, source)  # compiled again; a second failure is a real one
+
+
+def _load(path: Path, source: str):
+    """The module of `source` at `path` (written if missing or not that source); the loop's
+    signature is given, so numba loads or compiles it here, not at the first call."""
+    if not path.exists() or path.read_text() != source:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(source)
-        os.replace(tmp, path)  # atomic: another process may write the same file
+        try:
+            tmp.write_text(source)
+            os.replace(tmp, path)  # atomic: another process may write the same file
+        finally:
+            tmp.unlink(missing_ok=True)
     name = f"busdoor_ros_{path.stem}"  # numba's cache imports the module by its name
     module_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(module_spec)
@@ -63,18 +88,20 @@ def compiled(fl: str, fr: str):
 
 def _cache_dir() -> Path:
     """BUSDOOR_CACHE_DIR, else the user's cache; the temporary directory where that cannot be
-    written (a service without a home): numba refuses to cache a file it cannot write beside."""
+    written (a service without a home): numba refuses to cache a file it cannot write beside.
+    Only a directory of this user that no other can write: numba's cache files are pickles."""
     root = os.environ.get("BUSDOOR_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "busdoor_ros")
     for path in (Path(root) / "rk4", Path(tempfile.gettempdir()) / f"busdoor_ros-{os.getuid()}"):
         try:
-            path.mkdir(parents=True, exist_ok=True)
+            path.mkdir(mode=0o700, parents=True, exist_ok=True)
+            st = path.stat()
         except OSError:
             continue
-        if os.access(path, os.W_OK):
+        if st.st_uid == os.getuid() and not st.st_mode & 0o022 and os.access(path, os.W_OK):
             return path
-    raise OSError(f"no writable directory for the compiled RK4 loop: {root} or "
-                  f"{tempfile.gettempdir()} (set BUSDOOR_CACHE_DIR)")
+    raise OSError(f"no directory of this user's to cache the compiled RK4 loop in: {root}/rk4 "
+                  f"or {tempfile.gettempdir()} (set BUSDOOR_CACHE_DIR)")
 
 
 # One RK4 step per sub-step; stage states are written into zl, vl, zr, vr, t so that the force
@@ -87,7 +114,8 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit("UniTuple(float64[::1], 4)(float64[::1], int64, int64, float64, float64, float64, "
+            "float64, float64, float64, float64[::1])", cache=True, nogil=True)
 def rk4_run(ab, n, n_sub, h, t0, zl, vl, zr, vr, P):
     hh = 0.5 * h
     h6 = h / 6.0
