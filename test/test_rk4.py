@@ -150,3 +150,12 @@ def test_threads_compiling_one_loop_at_once(tmp_path, monkeypatch):
     for t in threads:
         t.join()
     assert not errors and len(runs) == 3 and all(r is runs[0] for r in runs)
+
+
+def test_a_cache_directory_others_can_write_is_not_used(tmp_path, monkeypatch):
+    """numba's cache files are pickles: one planted by another user would run as this one."""
+    (tmp_path / "shared" / "rk4").mkdir(parents=True)
+    (tmp_path / "shared" / "rk4").chmod(0o777)
+    monkeypatch.setenv("BUSDOOR_CACHE_DIR", str(tmp_path / "shared"))
+    monkeypatch.setattr(rk4.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    assert rk4._cache_dir() == tmp_path / "tmp" / f"busdoor_ros-{os.getuid()}"
