@@ -51,6 +51,14 @@ def test_the_shipped_bus_config_writes_only_where_the_unit_may():
     assert doc["driver_node"]["ros__parameters"]["allow_reconfigure"] is False
 
 
+def test_the_unit_keeps_the_compiled_rk4_loop_where_it_may_write():
+    """ProtectHome hides ~/.cache and PrivateTmp's /tmp lives one start: the loop's cache goes
+    to the unit's CacheDirectory, so a restart does not compile it again."""
+    unit = _unit()
+    cache = dict(e.split("=", 1) for e in unit["Environment"])["BUSDOOR_CACHE_DIR"]
+    assert cache in [f"/var/cache/{d}" for d in unit.get("CacheDirectory", [])]
+
+
 def test_the_unit_has_the_sandbox_the_issue_asks_for():
     unit = _unit()
     for key in ("ProtectKernelTunables", "ProtectKernelModules", "ProtectControlGroups",
