@@ -116,10 +116,13 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
     assert last.header.stamp.sec == int(good[-1].t_end_s) and last.header.frame_id == "busdoor_left"
     assert last.vector.y < last.vector.x < last.vector.z
     assert last.vector.x == pytest.approx(good[-1].estimates["left"].f0_hz, rel=1e-12)
-    # each node publishes its own /diagnostics at 1 Hz: the last few messages may all be the
-    # replay's (a clean-clone CI run saw three in a row); the latest status of each name counts
-    levels = {s.name: s.level for msg in got["diag"] for s in msg.status}
-    assert levels.get("busdoor/analyzer_node: left") is not None
+    # each node publishes its own /diagnostics at 1 Hz: the messages so far may all be the
+    # replay's (a clean-clone CI run replayed the sample before the analyzer's first), so wait
+    # for one of the analyzer's; the latest status of each name counts
+    def levels() -> dict:
+        return {s.name: s.level for msg in got["diag"] for s in msg.status}
+
+    assert ros_graph.spin_until(lambda: "busdoor/analyzer_node: left" in levels(), timeout_s=5.0)
     assert analyzer.settled() or ros_graph.spin_until(analyzer.settled, timeout_s=3.0)
     assert "left" in analyzer.report() and f"t = {node[-1].t_end_s:g} s" in analyzer.report()
 
