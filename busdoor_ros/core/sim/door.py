@@ -160,16 +160,25 @@ class ForceLaw:
         return effects.LeafTerm(own[0], own[1], other[0], other[1], ("", "-")[i],
                                 self.laws[i].k, self.duration_s)
 
+    def _law_terms(self, i: int, every: bool = False) -> list[tuple[str, bool]]:
+        """(text, on) of each term of leaf i's law, in the order they are summed. every: also
+        each force effect that is off, at its weakest parameters (the compiled loop's law puts
+        zeros in its numbers), except the coupling between leaves: its 0 times a diverging other
+        leaf would carry that leaf's inf over as NaN."""
+        law, sym = self.laws[i], self._leaf_term(i)
+        on = {e.name: e for e in self._terms(i)}
+        terms = [(f"{law.k!r} * {sym.z}", True), (f"{law.c!r} * {sym.v}", True)]
+        for spec in effects.of_kind("force"):
+            if spec.name in on:
+                terms.append((spec.force_text(on[spec.name].params, sym), True))
+            elif every and not spec.between_leaves:
+                terms.append((spec.force_text(spec.complete(spec.weak_params()), sym), False))
+        if self.extra_force and self.extra_force[i]:
+            terms.append((f"({self.extra_force[i]})", True))
+        return terms
+
     def _expressions(self) -> tuple[str, str]:
-        exprs = []
-        for i, law in enumerate(self.laws):
-            sym = self._leaf_term(i)
-            terms = [f"{law.k!r} * {sym.z}", f"{law.c!r} * {sym.v}"]
-            terms += [e.spec.force_text(e.params, sym) for e in self._terms(i)]
-            if self.extra_force and self.extra_force[i]:
-                terms.append(f"({self.extra_force[i]})")
-            exprs.append(" + ".join(terms))
-        return exprs[0], exprs[1]
+        return tuple(" + ".join(text for text, _ in self._law_terms(i)) for i in range(2))
 
     @property
     def linear(self) -> bool:
@@ -228,39 +237,22 @@ class ForceLaw:
 
     def rk4_stepper(self):
         """RK4 over both leaves in floats, compiled (numba) once for every law of the registry:
-        the loop's law holds every force effect of one leaf on both leaves, in registry order,
-        its numbers an argument array where the effects off (and leaves without them) have
-        zeros, so each term adds an exact 0 and every fit shares one machine-code loop (two:
-        with and without the coupling between leaves); a discovered term (extra_force) makes a
-        loop of its own."""
+        the loop's law holds every force effect of one leaf on both leaves (`_law_terms`,
+        every), its numbers an argument array with zeros for the effects off, so each such term
+        adds an exact 0 (tested) and every fit shares one machine-code loop (two: with and
+        without the coupling); a discovered term (extra_force) makes a loop of its own."""
         values = [1.0 / self.laws[0].m, 1.0 / self.laws[1].m]
         texts = []
-        for i, law in enumerate(self.laws):
-            sym = self._leaf_term(i)
-            on = {e.name: e for e in self._terms(i)}
-            terms = [rk4.numbers_as_arguments(f"{law.k!r} * {sym.z} + {law.c!r} * {sym.v}", values)]
-            for spec in effects.of_kind("force"):
-                if spec.between_leaves and spec.name not in on:
-                    continue  # off, its 0 * (other leaf) would carry a diverging leaf's inf over
-                terms.append(_every_term(spec, on.get(spec.name), sym, values))
-            if self.extra_force and self.extra_force[i]:
-                terms.append(f"({rk4.numbers_as_arguments(self.extra_force[i], values)})")
+        for i in range(2):
+            terms = []
+            for text, on in self._law_terms(i, every=True):
+                n = len(values)
+                terms.append(rk4.numbers_as_arguments(text, values))
+                if not on:
+                    values[n:] = [0.0] * (len(values) - n)
             texts.append(" + ".join(terms))
         run, p = rk4.compiled(*texts), np.array(values)
         return lambda *args: run(*args, p)
-
-
-def _every_term(spec: effects.EffectSpec, effect: Effect | None, sym, values: list) -> str:
-    """An effect's term in the loop's law: its numbers when on, else zeros in the same places
-    (the term's shape at its weakest parameters; every force term is 0 with all its numbers
-    0, tested)."""
-    if effect is not None:
-        return rk4.numbers_as_arguments(spec.force_text(effect.params, sym), values)
-    n = len(values)
-    text = rk4.numbers_as_arguments(spec.force_text(spec.complete(spec.weak_params()), sym),
-                                    values)
-    values[n:] = [0.0] * (len(values) - n)
-    return text
 
 
 @dataclass

@@ -21,6 +21,8 @@ import threading
 import tokenize
 from pathlib import Path
 
+from busdoor_ros.core.outputs import write_text_atomic
+
 
 def numbers_as_arguments(text: str, values: list[float]) -> str:
     """text with each number (a unary minus before it included, unless a power follows)
@@ -72,12 +74,7 @@ def _load(path: Path, source: str):
     """The module of `source` at `path` (written if missing or not that source); the loop's
     signature is given, so numba loads or compiles it here, not at the first call."""
     if not path.exists() or path.read_text() != source:
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        try:
-            tmp.write_text(source)
-            os.replace(tmp, path)  # atomic: another process may write the same file
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_text_atomic(path, source)  # another process may write the same file
     name = f"busdoor_ros_{path.stem}"  # numba's cache imports the module by its name
     module_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(module_spec)
