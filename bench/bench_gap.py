@@ -7,7 +7,11 @@ is withheld), pairs (both named), the median gap_after / gap_before of the right
 beside them the diagnosis time against the single-effect search without the floor and
 combinations (what the open-world checks cost), checked against the targets of issue 11.
 
-    .venv/bin/python bench/bench_gap.py [--n 70] [--seed 0] [--only sim|floor]
+Every recording also carries what real doors and loggers add (unmeasured forcing on the
+leaves, real sensor chains: core.gap.benchmark.draw_real) unless --plain (the simulator's
+white noise and the portal alone, as the earlier tables).
+
+    .venv/bin/python bench/bench_gap.py [--n 70] [--seed 0] [--only sim|floor] [--plain]
         [--tables linear,single,loo,pairs] [--jsonl CASES.jsonl] [--json OUT.json]
 """
 
@@ -57,6 +61,8 @@ def main() -> int:
     ap.add_argument("--only", choices=("sim", "floor"), help="run one excitation only")
     ap.add_argument("--start", type=int, default=0, help="first case index of each table")
     ap.add_argument("--stop", type=int, default=None, help="stop before this case index")
+    ap.add_argument("--plain", action="store_true",
+                    help="white sensor noise and the portal alone (no unmeasured forcing)")
     args = ap.parse_args()
     tables = tuple(t for t in args.tables.split(",") if t)
     runs = []
@@ -83,7 +89,7 @@ def main() -> int:
         t0 = time.perf_counter()
         result = run_benchmark(args.n, args.seed, base, settings=settings, tables=tables,
                                progress=lambda c, label=label: progress(c, label),
-                               start=args.start, stop=args.stop)
+                               start=args.start, stop=args.stop, real=not args.plain)
         wall = time.perf_counter() - t0
         print()
         print(result.text())

@@ -24,6 +24,12 @@ DELAY_COARSE_S = 0.004
 DELAY_FINE_S = (0.001, 0.00025)
 DELAY_GRID_MAX_S = 0.024
 CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at its extreme
+SOFT_TOP = 0.2  # soft_rails: the top share of |y| searched for a pile-up
+SOFT_BIN_REL = 0.01  # of max |y|: the histogram's bin (at least one quantum)
+SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edge above it
+SOFT_EDGE = 0.05  # of the level: the span above it where the density must have fallen
+SOFT_SYMMETRY = 0.15  # the two signs' levels within this share of each other
+SOFT_PILE_OTHER = 1.3  # the other sign's pile-up
 TILT_MAX_RAD = 0.5
 TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
@@ -120,11 +126,65 @@ def rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     return out
 
 
+def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
+    """Rails seen through the sensor's own filter: a sensor that saturates before its digital
+    low-pass has no flat tops (the clipped tops ring), but its amplitude distribution still
+    piles up at the rail with a sharp edge above it. Per sign, the densest histogram bin of
+    the top SOFT_TOP share of |y|: a pile-up when it is >= SOFT_PILE x as dense as the span
+    below it (no smooth signal's density rises towards its extreme) and the density falls by
+    as much within SOFT_EDGE of the level above it. A rail: one sign's pile-up holding
+    >= CLIP_MIN_SHARE of the samples, and the other sign at the same level (within
+    SOFT_SYMMETRY) piling up too (SOFT_PILE_OTHER: a door moves less far one way) or never
+    reaching it. Returns the rail level, or nothing."""
+    y = np.asarray(y_ms2, dtype=np.float64)
+    y = y[np.isfinite(y)]
+    if y.size < 100:
+        return []
+    width = max(quantum_ms2, SOFT_BIN_REL * float(np.max(np.abs(y))))
+    lo = float(np.quantile(np.abs(y), 1 - SOFT_TOP))
+    sides = [_pile_up(x, lo, width) for x in (y, -y)]
+    strong = [sd for sd in sides if sd[1] >= SOFT_PILE and sd[2] >= CLIP_MIN_SHARE * y.size]
+    if not strong:
+        return []
+    level = max(strong, key=lambda sd: sd[1])[0]
+    for x in (y, -y):  # a sign that reaches the rail piles up there too
+        reaches = np.max(x) >= (1 - SOFT_SYMMETRY) * level
+        if reaches and _pile_up(x, lo, width, near=level)[1] < SOFT_PILE_OTHER:
+            return []
+    return [level]
+
+
+def _pile_up(x: np.ndarray, lo: float, width: float,
+             near: float | None = None) -> tuple[float, float, int]:
+    """(level, how many times denser than the span below and the edge above, count) of the
+    densest bin of x above lo (near: within SOFT_SYMMETRY of that level)."""
+    edges = np.arange(lo - 0.5 * width, float(np.max(x)) + 1.5 * width, width)
+    if edges.size < 12:
+        return math.nan, 0.0, 0
+    counts = np.histogram(x, edges)[0]
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    if near is not None:
+        counts = np.where(np.abs(centres - near) <= SOFT_SYMMETRY * near, counts, 0)
+    k = int(np.argmax(counts))
+    counts = np.histogram(x, edges)[0]
+    level = 0.5 * (edges[k] + edges[k + 1])
+    below = counts[max(0, k - 8):max(0, k - 2)]
+    above = counts[k + 2:k + 2 + max(1, int(round(SOFT_EDGE * level / width)))]
+    if below.size < 3:
+        return level, 0.0, int(counts[k])
+    ratio = counts[k] / max(float(np.median(below)), 1.0)
+    if above.size:
+        ratio = min(ratio, counts[k] / max(float(np.max(above)), 1.0))
+    return level, float(ratio), int(counts[k])
+
+
 def _clip_estimate(ctx):
-    """Flat tops: a share of the door y samples sits at the same extreme."""
+    """Flat tops: a share of the door y samples sits at the same extreme; else rails seen
+    through the sensor's filter (soft_rails)."""
     levels = {}
     for door in ctx.doors:
-        found = rails(ctx.raw_y(door), ctx.quantum_ms2(door))
+        found = (rails(ctx.raw_y(door), ctx.quantum_ms2(door))
+                 or soft_rails(ctx.raw_y(door), ctx.quantum_ms2(door)))
         if found:
             levels[door] = min(found)
     if not levels:
@@ -144,16 +204,24 @@ def _clip_forward(pred_ms2, p, offsets_ms2):
 
 
 def _clip_pinned(ctx, p) -> dict[str, np.ndarray]:
-    """Per door, the y samples at the rails: they say only that |a| >= full scale."""
+    """Per door, the y samples at the rails: they say only that |a| >= full scale (a rail
+    seen through a filter: within its pile-up's width)."""
     fs = p["full_scale_g"] * G_MS2
-    return {d: np.abs(ctx.raw_y(d)) >= fs - 1.5 * ctx.quantum_ms2(d) for d in ctx.doors}
+    out = {}
+    for d in ctx.doors:
+        y, q = ctx.raw_y(d), ctx.quantum_ms2(d)
+        tol = 1.5 * q if rails(y, q) else max(1.5 * q, SOFT_EDGE * fs)
+        out[d] = np.abs(y) >= fs - tol
+    return out
 
 
 CLIPPING = EffectSpec(
     "sensor_clipping", "measurement", False,
     {"full_scale_g": Param(None, 0.06, 0.09, "g", "door y readings pinned at +- this")},
     "a_door,read = clip(a_door, +- full_scale_g) on the door sensors' y (flat tops)",
-    "full scale = a door y extreme where >= 0.2 % of the samples sit (a rail); the "
+    "full scale = a door y extreme where >= 0.2 % of the samples sit (a rail), or behind "
+    "the sensor's filter a pile-up of the amplitude distribution at both extremes with a "
+    "sharp edge; the "
     "leaves fitted by output error through the clip, its prediction clipped; pinned samples "
     "filled with that prediction for effects fitted beside it",
     check=lambda p: None if p["full_scale_g"] > 0 else "full_scale_g > 0",

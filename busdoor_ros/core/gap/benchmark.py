@@ -18,7 +18,11 @@ hold no effect that any diagnosis could see; such a case is drawn again from its
 
 Every recording: random doors (f0 9.5-11.5 Hz, leaves detuned 0.5-2 %, zeta 0.04-0.09), road
 class C or D at 30-50 km/h, 52.836 s at 256 Hz; with base_dir the portal motion is a random
-52.836 s excerpt of a real bus floor recording (busdoor_ros.core.sim.read_floor_csv). The
+52.836 s excerpt of a real bus floor recording (busdoor_ros.core.sim.read_floor_csv). With
+`real` (the default) each recording is also what a real door and logger make (draw_real): an
+unmeasured force on each leaf (5-20 % of its response), a sensor chain drawn from those of
+real loggers (the sensor's own low-pass 35-80 Hz or none, 12-bit words at +-2 / 4 / 8 g or
+16-bit at +-2 g, noise 0.001-0.004 g with axes 0.6-1.6 x apart, 200 / 256 / 500 Hz). The
 diagnosis sees only the recording.
 """
 
@@ -38,7 +42,15 @@ from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap.diagnose import Settings, diagnose, exclude_bad_sensors
 from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.recording import Recording
-from busdoor_ros.core.sim import LEAVES, Effect, LeafParams, Scenario, read_floor_csv, simulate
+from busdoor_ros.core.sim import (
+    LEAVES,
+    Effect,
+    LeafParams,
+    Scenario,
+    read_floor_csv,
+    resample_base,
+    simulate,
+)
 
 DURATION_S = 52.836  # the thesis' record length
 MIN_FLOOR_S = 60.0  # floor recordings shorter than this are not used
@@ -243,7 +255,24 @@ def draw_effect(name: str, rng: np.random.Generator) -> tuple[Effect, ...]:
     return draw_effects((name,), rng)
 
 
-def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = None):
+RATES_HZ = (200.0, 256.0, 256.0, 500.0)  # a real logger's rates, 256 Hz the thesis'
+WORDS = ((12, 2.0), (12, 4.0), (12, 8.0), (16, 2.0))  # (bits, full range +- g)
+
+
+def draw_real(rng: np.random.Generator) -> dict:
+    """What a real door and logger add (module doc): Scenario keyword arguments."""
+    bits, range_g = WORDS[int(rng.integers(len(WORDS)))]
+    fs = float(RATES_HZ[int(rng.integers(len(RATES_HZ)))])
+    lowpass = float(rng.uniform(35.0, 80.0)) if rng.random() < 0.75 else None
+    return dict(disturbance_rel=float(rng.uniform(0.05, 0.20)),
+                noise_g=float(rng.uniform(0.001, 0.004)),
+                noise_axes_rel=tuple(float(x) for x in rng.uniform(0.6, 1.6, 3)),
+                quantum_g=2.0 * range_g / 2 ** bits, fs_hz=fs,
+                lowpass_hz=lowpass if lowpass is None or lowpass < 0.45 * fs else None)
+
+
+def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = None,
+                  real: bool = False):
     names = (names,) if isinstance(names, str) else tuple(names)
     f0 = rng.uniform(9.5, 11.5)
     detune = rng.uniform(0.005, 0.02)
@@ -263,6 +292,12 @@ def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = Non
     if pool is not None:
         source, base = pool.excerpt(rng, int(round(DURATION_S * 256.0)))
         kwargs["base_accel_ms2"] = base
+    if real:  # drawn after the rest: the plain world's draws stay as they were
+        kwargs.update(draw_real(rng))
+        if pool is not None and kwargs["fs_hz"] != 256.0:
+            kwargs["base_accel_ms2"] = resample_base(base, 256.0, kwargs["fs_hz"])
+        source += (f", {kwargs['fs_hz']:g} Hz, low-pass {kwargs['lowpass_hz'] or 0:.0f} Hz, "
+                   f"disturbance {kwargs['disturbance_rel']:.2f}")
     return Scenario(**kwargs), source
 
 
@@ -273,7 +308,9 @@ def imprint_snr(scenario: Scenario, seed: int, rec: Recording | None = None) -> 
         return np.concatenate([r.accel[leaf][:, 1] for leaf in LEAVES])
 
     full = door_y(rec if rec is not None else simulate(scenario, seed=seed).recording)
-    noise_g2 = full.size * (scenario.noise_g**2 + scenario.quantum_g**2 / 12)
+    passed = min(1.0, (scenario.lowpass_hz or scenario.fs_hz) / (scenario.fs_hz / 2))
+    noise_y_g = scenario.noise_g * scenario.noise_axes_rel[1]
+    noise_g2 = full.size * (noise_y_g**2 * passed + scenario.quantum_g**2 / 12)
     out = {}
     for effect in scenario.effects:
         rest = tuple(e for e in scenario.effects if e is not effect)
@@ -282,7 +319,7 @@ def imprint_snr(scenario: Scenario, seed: int, rec: Recording | None = None) -> 
     return out
 
 
-def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed):
+def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed, real):
     """The drawn case, or one drawn again from its own generator while an effect's imprint is
     below the noise: (scenario, source, sim_seed, recording, redraws)."""
     rng = np.random.default_rng(case_seed)
@@ -291,7 +328,7 @@ def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed):
         if min(imprint_snr(scenario, sim_seed, rec).values(), default=np.inf) >= MIN_IMPRINT_SNR:
             break
         if redraws < MAX_REDRAWS:
-            scenario, source = draw_scenario(truth, rng, pool)
+            scenario, source = draw_scenario(truth, rng, pool, real)
             sim_seed = int(rng.integers(2**31))
     return scenario, source, sim_seed, rec, redraws
 
@@ -328,9 +365,11 @@ def run_benchmark(
     tables: tuple[str, ...] = TABLES,
     start: int = 0,
     stop: int | None = None,
+    real: bool = True,
 ) -> BenchmarkResult:
     """start, stop: only the cases with index in [start, stop) of each table are diagnosed (the
-    draws of all are made, so slices run in separate processes give the same recordings)."""
+    draws of all are made, so slices run in separate processes give the same recordings).
+    real: unmeasured forcing and real sensor chains on every recording (draw_real)."""
     if n < 1:
         raise ParameterError(f"benchmark: --n must be >= 1, got {n}")
     bad = [t for t in tables if t not in TABLES]
@@ -353,12 +392,12 @@ def run_benchmark(
     for table in ("linear", "single", "pairs"):
         wanted = table in tables or (table == "single" and "loo" in tables)
         for i, truth in enumerate(plan[table]):
-            scenario, source = draw_scenario(truth, rng, pool)
+            scenario, source = draw_scenario(truth, rng, pool, real)
             sim_seed = int(rng.integers(2**31))
             if not wanted or i < start or (stop is not None and i >= stop):
                 continue
             scenario, source, sim_seed, rec, redrawn = _visible_draw(
-                truth, scenario, source, sim_seed, pool, (seed, TABLES.index(table), i))
+                truth, scenario, source, sim_seed, pool, (seed, TABLES.index(table), i), real)
             try:  # what the CLI does first: a door sensor pinned all through reads nothing
                 rec, _ = exclude_bad_sensors(rec)
             except RecordingError as err:
@@ -378,4 +417,6 @@ def run_benchmark(
                 d2 = diagnose(rec, settings=loo, engine=engine, floor=diag.floor)
                 emit(_case("loo", i, truth, scenario, d2, source, truth[0], redrawn))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"
+    if real:
+        excitation += ", unmeasured forcing and real sensor chains"
     return BenchmarkResult(cases, excitation)

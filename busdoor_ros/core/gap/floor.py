@@ -22,6 +22,13 @@ How: a parametric bootstrap of the fitted baseline.
    fs, as before) called a linear door's gap significant. The portal's own content may reach any
    band (a real bus floor does), so its noise PSD is the smaller of its own and the doors' mean
    (same sensor type).
+   That is the sensors' noise. A door is also pushed by forces nobody measures, and real sensor
+   chains colour their noise in ways no x / z difference shows (axes unequally noisy): the part
+   of the baseline's residual that no model of the measured input predicts (disturbance.py,
+   a cross-validated instrumental-variable fit of the door's equation error) holds both. Its
+   PSD, less the portal noise that the replicates add through the door's transmissibility
+   anyway, is the door's floor spectrum where it exceeds the sensor noise: what is left is
+   the unmeasured forcing (`parts` in the JSON, with the shares).
 2. Replicates: the baseline's simulated door response to the measured portal plus fresh door
    noise, and the measured portal plus fresh portal noise (white noise shaped to the PSDs),
    then the whole baseline procedure (fit on the training blocks, simulate on the held-out
@@ -44,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.gap import metrics
+from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.candidates import fit_baseline
 from busdoor_ros.core.gap.prepare import prepare
 from busdoor_ros.core.recording import Recording
@@ -70,6 +77,7 @@ class Floor:
     diff_sd: float = float("nan")
     diff_threshold: float = float("nan")
     diff_replicates: list[float] = field(default_factory=list)
+    parts: dict = field(default_factory=dict)  # per door: sensor noise, unmeasured forcing
 
     @property
     def usable(self) -> bool:
@@ -94,7 +102,10 @@ class Floor:
             "method": self.method,
             "test": f"gap significant when > max(floor + {Z_SIGMA:g} sd, "
                     f"{1 + MIN_REL:g} floor) over {len(self.replicates)} replicates",
-            "noise": "per-frequency minimum of the door y and x / z difference spectra",
+            "noise": "per door the larger of the sensor noise (per-frequency minimum of the "
+                     "door y and x / z difference spectra) and the residual that no model of "
+                     "the measured input predicts (cross-validated instrumental variables)",
+            "parts": self.parts,
             "difference_mode": {"gap_floor": self.diff_floor, "sd": self.diff_sd,
                                 "threshold": self.diff_threshold,
                                 "replicates": self.diff_replicates,
@@ -104,9 +115,10 @@ class Floor:
 
 
 
-def noise_psd(x: np.ndarray, fs_hz: float) -> np.ndarray:
+def noise_psd(x: np.ndarray, fs_hz: float, median: bool = True) -> np.ndarray:
     """One-sided PSD ((m/s^2)^2 / Hz) on the 1 s grid rfftfreq(fs): Hann periodograms of 1 s
-    segments smoothed over NOISE_SMOOTH_HZ, the median over time (unbiased for noise)."""
+    segments smoothed over NOISE_SMOOTH_HZ, the median over time (unbiased for noise; bursts
+    of motion in fewer than half of the seconds do not count), else the mean."""
     n = int(round(NOISE_SEGMENT_S * fs_hz))
     k = x.shape[0] // n
     if k < 1:
@@ -119,6 +131,8 @@ def noise_psd(x: np.ndarray, fs_hz: float) -> np.ndarray:
     padded = np.pad(spec, ((0, 0), (width // 2, width - 1 - width // 2)), mode="edge")
     kernel = np.ones(width) / width
     smooth = np.apply_along_axis(lambda row: np.convolve(row, kernel, mode="valid"), 1, padded)
+    if not median:
+        return np.mean(smooth, axis=0)
     # the median over time of a chi^2 with 2 width dof, divided by its median / mean
     dof = 2 * width
     return np.quantile(smooth, NOISE_TIME_QUANTILE, axis=0) / (1 - 2 / (9 * dof)) ** 3
@@ -183,6 +197,85 @@ def _smallest(estimates: list[np.ndarray], n_segments: int) -> np.ndarray:
     return np.sum(np.where(near, est, 0.0), axis=0) / np.sum(near, axis=0)
 
 
+@dataclass(frozen=True)
+class FloorSpectra:
+    """What the replicates add: per sensor its noise PSD (on the 1 s grid), per door the PSD of
+    an unmeasured force per unit mass ((m/s^2)^2 / Hz), and what they hold."""
+
+    sensor: dict[str, np.ndarray]
+    force: dict[str, np.ndarray]
+    modal: dict[str, tuple[float, float]]  # per door the baseline's k/m, c/m
+    parts: dict[str, dict]
+
+
+def floor_spectra(engine) -> FloorSpectra:
+    """The sensors' noise (noise_spectra) and, per door, the unmeasured force: what no model of
+    the input predicts (disturbance.py), as the door's law leaves it, less what the sensors'
+    noise puts there; a force is smooth in frequency where its response is not, so its PSD is
+    estimated as a force and the replicates pass it through the door (module doc)."""
+    data, fs = engine.data, engine.data.fs_hz
+    sensor = noise_spectra(engine)
+    sim, raw = engine.base_sim, engine.raw
+    axes = {d: {f"{s}_{ax}": raw[s][:, i] for s in (d, "portal") for i, ax in ((0, "x"), (2, "z"))}
+            for d in data.doors}
+    left = disturbance.unpredictable(
+        data, {d: (*engine.states[d], data.accel_ms2[d]) for d in data.doors},
+        {d: (sim.z_m[d], sim.v_m_per_s[d], sim.accel_ms2[d]) for d in data.doors},
+        engine.base.b_z, engine.base.b_zd, axes)
+    f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
+    s = 2j * np.pi * np.maximum(f_hz, 1e-3)  # the fit band's |H|^2 is 0 at 0 Hz
+    band = (1.0 + (data.f_lo_hz / np.maximum(f_hz, 1e-9)) ** 4) ** -6  # |H|^2 of the fit band
+    start = int(round(disturbance.WARM_S * fs))
+    force, modal, parts = {}, {}, {}
+    for d in data.doors:
+        b_z, b_zd = engine.base.b_z[d], engine.base.b_zd[d]
+        modal[d] = (b_z, b_zd)
+        # the sensors' noise as the door's law leaves it: n_d D / s^2 - n_p (c s + k) / s^2
+        noise = band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
+                        + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2)
+        # the mean over time: what no model predicts counts whenever it comes
+        eq = noise_psd(left[d].equation_residual[start:], fs, median=False)
+        inside = band >= 0.5
+        force[d] = np.where(inside, np.maximum(eq - noise, 0.0) / np.maximum(band, 1e-12), 0.0)
+        sensor_ms2 = psd_rms(sensor[d])
+        forced_ms2 = math.sqrt(_response_power(force[d], fs, b_z, b_zd))
+        total = sensor_ms2 ** 2 + forced_ms2 ** 2
+        parts[d] = {
+            "sensor_noise_rms_ms2": sensor_ms2,
+            "unmeasured_forcing_rms_ms2": forced_ms2,
+            "sensor_noise_share": sensor_ms2 ** 2 / total if total > 0 else 1.0,
+            "unmeasured_forcing_share": forced_ms2 ** 2 / total if total > 0 else 0.0,
+            "residual_predictable_share": left[d].predictable_share,
+            "residual_line_share": left[d].line_share,
+            "lines_hz": list(left[d].lines_hz),
+        }
+    return FloorSpectra(sensor, force, modal, parts)
+
+
+def _door_gain(f_hz: np.ndarray, b_z: float, b_zd: float) -> np.ndarray:
+    """s^2 / (s^2 + (c/m) s + k/m): a force per unit mass -> the door's y."""
+    s = 2j * np.pi * f_hz
+    return s * s / (s * s + b_zd * s + b_z)
+
+
+def _response_power(force_psd: np.ndarray, fs_hz: float, b_z: float, b_zd: float) -> float:
+    """Mean square door y (m/s^2)^2 of a force with this PSD (1 s grid), on a fine grid (the
+    resonance is narrower than 1 Hz)."""
+    grid = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
+    fine = np.linspace(0.0, grid[-1], 64 * grid.size)
+    p = np.interp(fine, grid, force_psd) * np.abs(_door_gain(fine, b_z, b_zd)) ** 2
+    return float(np.sum(p) * (fine[1] - fine[0]))
+
+
+def forced_response(rng: np.random.Generator, n: int, fs_hz: float, force_psd: np.ndarray,
+                    b_z: float, b_zd: float) -> np.ndarray:
+    """n samples of the door's y response to a Gaussian force per unit mass with this PSD."""
+    grid = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    gain = np.sqrt(np.interp(f, grid, force_psd) * fs_hz / 2.0) * _door_gain(f, b_z, b_zd)
+    return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
+
+
 def noise_levels(engine) -> dict[str, float]:
     """RMS of each sensor's noise spectrum, m/s^2."""
     return {s: psd_rms(p) for s, p in noise_spectra(engine).items()}
@@ -202,24 +295,28 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
-    spectra = noise_spectra(engine)
+    spectra = floor_spectra(engine)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
     gaps, diffs = [], []
     for _ in range(n_boot):
-        portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra["portal"])
+        portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra.sensor["portal"])
         accel = {"portal": _y_only(portal)}
         for d in data.doors:
-            accel[d] = _y_only(clean[d] + shaped_noise(rng, n, fs, spectra[d]))
+            forced = forced_response(rng, n, fs, spectra.force[d], *spectra.modal[d])
+            accel[d] = _y_only(clean[d] + forced + shaped_noise(rng, n, fs, spectra.sensor[d]))
         rec = Recording(engine.rec.time_s, accel, "m/s^2", "bootstrap")
         rep = prepare(rec, data.f_lo_hz, other_axes=False)
         fit = fit_baseline(rep, engine.train)
         pred = held_out_only(simulate_model(fit, rep).accel_ms2, split, fs)
-        res = metrics.residual(rep, pred, split)
+        # over the recording's own door energy: a replicate's baseline leaves a clean leaves'
+        # difference of their own (the difference mode's energy, not its noise, differs)
+        res = metrics.residual(rep, pred, split, ref=engine.base_res.ref)
         gaps.append(res.gap())
         diffs.append(res.diff_gap())
     mean, sd, threshold, gaps = _test(gaps)
-    floor = Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.items()})
+    floor = Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.sensor.items()},
+                  parts=spectra.parts)
     if len(data.doors) == 2:
         floor.diff_floor, floor.diff_sd, floor.diff_threshold, floor.diff_replicates = \
             _test(diffs)

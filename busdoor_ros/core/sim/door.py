@@ -280,6 +280,7 @@ def respond(
     duration_s: float | None = None,
     upsample: int = UPSAMPLE,
     extra_force: tuple[str, str] = (),
+    force_n: dict[str, np.ndarray] | None = None,
 ) -> DoorResponse:
     """Both leaves' response to the portal y acceleration a_b sampled at fs_hz.
 
@@ -291,6 +292,8 @@ def respond(
     n_substeps: RK4 steps per sample (default: >= 4, more for stiff stops or friction).
     t0_s: time of the first sample in the force law's clock (drift, tonal force);
     duration_s: the span over which stiffness_drift acts (default: the input's length).
+    force_n: per leaf an external force (N) at the same samples that the portal does not see
+      (wind, passengers, the latch: unmeasured forcing); band-limited like the portal.
     """
     a_b = np.asarray(base_accel_ms2, dtype=np.float64)
     if a_b.ndim != 1 or a_b.size < 2:
@@ -309,11 +312,15 @@ def respond(
     up = int(upsample)
     fine, fs_fine = band_limited_upsample(a_b, up), fs_hz * up
     t_fine = t0_s + np.arange(fine.size) / fs_fine
+    forced = _unmeasured(force_n, a_b.size)
+    # a force F on a leaf moves it as the portal's -F / m would (m z'' = -m a_b - F(z) + F_d)
+    base = [fine - band_limited_upsample(forced[i], up) / leaf_law.m if force_n else fine
+            for i, leaf_law in enumerate(law.laws)]
     if method == "exact":
         if not law.linear:
             raise ParameterError(f"method 'exact' needs a linear law; effects {law.effects}")
         z, v = [], []
-        u = [-fine + law.applied_force(i, t_fine, np) / leaf_law.m
+        u = [-base[i] + law.applied_force(i, t_fine, np) / leaf_law.m
              for i, leaf_law in enumerate(law.laws)]
         if law.coupling_matrices() is None:
             for i, leaf_law in enumerate(law.laws):
@@ -330,7 +337,7 @@ def respond(
         if n_substeps is None:
             n_substeps = int(np.clip(math.ceil(law.fastest_rate_rad_s() / fs_hz), 4, 64))
         per_fine = max(1, math.ceil(n_substeps / up))
-        z, v = _rk4(law, fine, fs_fine, per_fine, z0, v0, t0_s)
+        z, v = _rk4(law, base, fs_fine, per_fine, z0, v0, t0_s)
         z, v = [zi[::up] for zi in z], [vi[::up] for vi in v]
         steps = per_fine * up
     else:
@@ -338,8 +345,8 @@ def respond(
     t = t0_s + np.arange(a_b.size) / fs_hz
     f_left, f_right = law.forces(z, v, t, np)
     accel = {
-        "left": -f_left / law.laws[0].m,
-        "right": -f_right / law.laws[1].m,
+        "left": (forced[0] - f_left) / law.laws[0].m,
+        "right": (forced[1] - f_right) / law.laws[1].m,
     }
     return DoorResponse(
         dict(zip(LEAVES, z, strict=True)), dict(zip(LEAVES, v, strict=True)), accel, method, steps
@@ -425,14 +432,30 @@ def _exact_sdof(m, k, c, u, fs_hz, z0, v0):
     return x[:, 0].copy(), x[:, 1].copy()
 
 
-def _rk4(law: ForceLaw, a_b: np.ndarray, fs_hz: float, n_sub: int, z0, v0, t0_s: float):
-    """Fixed-step RK4 over both leaves in plain floats; a_b linearly interpolated."""
-    n = a_b.size
+def _unmeasured(force_n: dict | None, n: int) -> list[np.ndarray]:
+    """The unmeasured force on each leaf (N), zeros where none is given."""
+    force_n = force_n or {}
+    bad = sorted(set(force_n) - set(LEAVES))
+    if bad:
+        raise ParameterError(f"force_n: unknown leaves {bad}; choose from {LEAVES}")
+    out = []
+    for leaf in LEAVES:
+        f = np.zeros(n) if leaf not in force_n else np.asarray(force_n[leaf], dtype=np.float64)
+        if f.shape != (n,) or not np.all(np.isfinite(f)):
+            raise ParameterError(f"force_n[{leaf!r}] must be {n} finite samples, got {f.shape}")
+        out.append(f)
+    return out
+
+
+def _rk4(law: ForceLaw, a_b: list[np.ndarray], fs_hz: float, n_sub: int, z0, v0, t0_s: float):
+    """Fixed-step RK4 over both leaves in plain floats; each leaf's base linearly
+    interpolated."""
+    n = a_b[0].size
     # base acceleration at every half sub-step (RK4 evaluates at t, t + h/2, t + h)
     fine_t = np.arange(2 * n_sub * (n - 1) + 1) / (2 * n_sub)
-    ab = np.interp(fine_t, np.arange(n), a_b)
+    abl, abr = (np.interp(fine_t, np.arange(n), a) for a in a_b)
     zl, vl, zr, vr = law.rk4_stepper()(
-        ab, n, n_sub, 1.0 / (fs_hz * n_sub), float(t0_s), float(z0[0]), float(v0[0]),
+        abl, abr, n, n_sub, 1.0 / (fs_hz * n_sub), float(t0_s), float(z0[0]), float(v0[0]),
         float(z0[1]), float(v0[1])
     )
     return [zl, zr], [vl, vr]

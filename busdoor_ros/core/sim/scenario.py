@@ -20,6 +20,7 @@ from busdoor_ros.core.sim.sensor import measure_g
 # a difference between the leaves to show at all)
 DETUNE_REL = 0.03
 PREROLL_S = 2.0  # door settles from the periodic excitation's tail (time constant 0.24 s)
+DISTURBANCE_BAND_HZ = (2.0, 30.0)  # unmeasured forces: gusts, steps, the latch's knocks
 EXCITATION_BAND_HZ = (0.5, 5.0)
 
 
@@ -43,6 +44,16 @@ class Scenario:
       length sets the recording's length (duration_s is then ignored).
     tonal_portal: (freq_hz, amplitude_ms2) pairs added to the portal y excitation (random phase),
       e.g. a line near f0 to stress estimators; the door sees it through the portal.
+    disturbance_rel: forces nobody measures (wind, passengers leaning, the latch, the other
+      leaf's hardware): an independent band-limited random force on each leaf
+      (DISTURBANCE_BAND_HZ), scaled so that the linear leaf's y response to it alone is this
+      share (rms) of its response to the portal alone. The portal does not see it.
+    The sensor chain, in a real logger's order: the element reads the motion plus white noise
+    (noise_g, times noise_axes_rel per axis x/y/z: MEMS axes differ by 1.5-2 x), saturates
+    (the reading-stage effects, sensor_clipping), the sensor's own digital low-pass
+    (lowpass_hz: 4th-order Butterworth, causal; None = none) filters it, and the word rounds it
+    to quantum_g (full range / 2^bits). Without a low-pass the word comes before the clip, as a
+    logger that clips its stored words.
     """
 
     duration_s: float = 52.836
@@ -59,6 +70,9 @@ class Scenario:
     effects: tuple[Effect, ...] = ()
     base_accel_ms2: np.ndarray | None = None
     tonal_portal: tuple[tuple[float, float], ...] = ()
+    disturbance_rel: float = 0.0
+    noise_axes_rel: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    lowpass_hz: float | None = None
 
     def validate(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -78,6 +92,13 @@ class Scenario:
         )
         need(self.body_zeta > 0, f"body_zeta must be > 0, got {self.body_zeta}")
         need(self.noise_g >= 0 and self.quantum_g >= 0, "noise_g and quantum_g must be >= 0")
+        need(self.disturbance_rel >= 0 and math.isfinite(self.disturbance_rel),
+             f"disturbance_rel must be finite and >= 0, got {self.disturbance_rel}")
+        need(len(self.noise_axes_rel) == 3 and all(
+            math.isfinite(r) and r >= 0 for r in self.noise_axes_rel),
+             f"noise_axes_rel must be 3 finite numbers >= 0 (x, y, z), got {self.noise_axes_rel}")
+        need(self.lowpass_hz is None or 0 < self.lowpass_hz < self.fs_hz / 2,
+             f"lowpass_hz must be in (0, fs/2 = {self.fs_hz / 2:g}), got {self.lowpass_hz}")
         need(set(self.leaves) == set(LEAVES), f"leaves must be {LEAVES}, got {sorted(self.leaves)}")
         for freq, amp in self.tonal_portal:
             need(0 < freq < self.fs_hz / 2, f"tonal_portal frequency {freq} Hz not in (0, fs/2)")
@@ -147,8 +168,10 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
         base_ext = base_ext.copy()
         for freq, amp in scenario.tonal_portal:
             base_ext += amp * np.sin(2 * np.pi * freq * t_ext + rng.uniform(0, 2 * np.pi))
+    force = unmeasured_force(base_ext, fs, scenario.leaves, scenario.disturbance_rel, seed)
     door = respond(
-        base_ext, fs, scenario.leaves, tuple(scenario.effects), t0_s=-pre / fs, duration_s=n / fs
+        base_ext, fs, scenario.leaves, tuple(scenario.effects), t0_s=-pre / fs, duration_s=n / fs,
+        force_n=force,
     )
     sl = slice(pre, pre + n)
     portal_y = base_ext[sl]
@@ -164,10 +187,16 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
         if e.spec.fit_extra.get("stage") == "clean":
             clean = e.spec.measure(clean, e.params, fs, e.leaves)
     clean = {s: v[sl] for s, v in clean.items()}
-    accel_g = {s: measure_g(v, scenario.noise_g, scenario.quantum_g, rng) for s, v in clean.items()}
+    noise_g = scenario.noise_g * np.asarray(scenario.noise_axes_rel, dtype=np.float64)
+    word_first = scenario.lowpass_hz is None
+    quantum = scenario.quantum_g if word_first else 0.0
+    accel_g = {s: measure_g(v, noise_g, quantum, rng) for s, v in clean.items()}
     for e in measurement:  # ... and on the readings (saturation)
         if e.spec.fit_extra.get("stage") == "reading":
             accel_g = e.spec.measure(accel_g, e.params, fs, e.leaves)
+    if not word_first:
+        accel_g = {s: lowpass_word(v, scenario.lowpass_hz, fs, scenario.quantum_g)
+                   for s, v in accel_g.items()}
     rec = Recording(time_s, accel_g, "g", f"sim(seed={seed})")
     freq, psd = scipy.signal.welch(portal_y, fs=fs, nperseg=min(n, int(16 * fs)))
     model_psd = None
@@ -200,6 +229,38 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
         n_substeps=door.n_substeps,
     )
     return SimResult(rec, truth)
+
+
+def unmeasured_force(base_ms2: np.ndarray, fs_hz: float, leaves: dict[str, LeafParams],
+                     rel: float, seed: int) -> dict[str, np.ndarray] | None:
+    """Per leaf an independent band-limited Gaussian force (N) whose linear response is `rel`
+    (rms) of that leaf's response to the portal alone; None when rel is 0. Its own random
+    stream (seed, 1): the rest of the recording is the same with and without it."""
+    if rel <= 0:
+        return None
+    rng = np.random.default_rng([seed, 1])
+    lo, hi = DISTURBANCE_BAND_HZ
+    sos = scipy.signal.butter(2, [lo, min(hi, 0.45 * fs_hz)], "bandpass", fs=fs_hz,
+                              output="sos")
+    raw = {leaf: scipy.signal.sosfilt(sos, rng.standard_normal(base_ms2.size)) for leaf in LEAVES}
+    by_base = respond(base_ms2, fs_hz, leaves).accel_ms2
+    by_force = respond(np.zeros_like(base_ms2), fs_hz, leaves, force_n=raw).accel_ms2
+    return {leaf: raw[leaf] * rel * _rms(by_base[leaf]) / max(_rms(by_force[leaf]), 1e-300)
+            for leaf in LEAVES}
+
+
+def lowpass_word(reading_g: np.ndarray, lowpass_hz: float, fs_hz: float,
+                 quantum_g: float) -> np.ndarray:
+    """The sensor's digital low-pass (causal, started at rest on the first reading: gravity
+    gives no transient), then its word (multiples of quantum_g; 0 = none)."""
+    sos = scipy.signal.butter(4, lowpass_hz, fs=fs_hz, output="sos")
+    zi = scipy.signal.sosfilt_zi(sos)[:, :, None] * reading_g[0][None, None, :]
+    out = scipy.signal.sosfilt(sos, reading_g, axis=0, zi=zi)[0]
+    return np.round(out / quantum_g) * quantum_g if quantum_g > 0 else out
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
 
 
 def _excitation_hz(scenario: Scenario, freq: np.ndarray, psd: np.ndarray) -> float:
