@@ -48,6 +48,21 @@ def register(subparsers) -> None:
         "gravity on z), resampled to --fs; its y drives the doors, its length the duration",
     )
     p.add_argument("--base-fs", type=positive, default=500.0, metavar="HZ", help="rate of --base")
+    p.add_argument("--disturbance-rel", type=non_negative, default=0.0, metavar="R",
+                   help="forces nobody measures on each leaf (wind, passengers, the latch): "
+                   "independent band-limited random forces whose response is R (rms) of the "
+                   "leaf's response to the portal, e.g. 0.1")
+    p.add_argument("--noise-g", type=non_negative, default=0.002, metavar="G",
+                   help="sensor noise in g (rms, white, before the sensor's filter)")
+    p.add_argument("--noise-axes", default="1,1,1", metavar="X,Y,Z",
+                   help="each axis' noise relative to --noise-g (MEMS axes differ 1.5-2 x)")
+    p.add_argument("--lowpass", type=positive, default=None, metavar="HZ",
+                   help="the sensor's own digital low-pass (4th-order Butterworth), after "
+                   "saturation, before the word")
+    p.add_argument("--bits", type=count, default=12, metavar="N",
+                   help="word size of the sensor's readings (default 12)")
+    p.add_argument("--range-g", type=positive, default=2.0, metavar="G",
+                   help="full range +- G of the word (default 2: 1/1024 g steps at 12 bits)")
     p.add_argument("--csv", metavar="OUT.csv", help="write the recording as CSV (g)")
     p.add_argument("--bag", metavar="OUT", help="write the recording as rosbag2 (mcap, m/s^2)")
     p.add_argument("--truth", metavar="OUT.json", help="write the ground truth as JSON")
@@ -123,6 +138,14 @@ def run(args) -> int:
     leaves = tuple(s.strip() for s in args.effect_leaves.split(",") if s.strip())
     effects = () if args.effect == "none" and not params else (Effect(args.effect, params, leaves),)
     base = read_floor_csv(args.base, args.base_fs, args.fs) if args.base else None
+    try:
+        axes = tuple(float(x) for x in args.noise_axes.split(","))
+    except ValueError:
+        axes = ()
+    if len(axes) != 3:
+        raise ParameterError(f"--noise-axes {args.noise_axes!r}: expected three numbers X,Y,Z")
+    if not 1 <= args.bits <= 32:
+        raise ParameterError(f"--bits must be in 1..32, got {args.bits}")
     scenario = Scenario(
         duration_s=args.duration,
         fs_hz=args.fs,
@@ -130,6 +153,11 @@ def run(args) -> int:
         speed_kmh=args.speed,
         effects=effects,
         base_accel_ms2=base,
+        disturbance_rel=args.disturbance_rel,
+        noise_g=args.noise_g,
+        noise_axes_rel=axes,
+        lowpass_hz=args.lowpass,
+        quantum_g=2.0 * args.range_g / 2 ** args.bits,
     )
     result = simulate(scenario, args.seed)
     rec = result.recording

@@ -24,7 +24,7 @@ DELAY_COARSE_S = 0.004
 DELAY_FINE_S = (0.001, 0.00025)
 DELAY_GRID_MAX_S = 0.024
 CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at its extreme
-SOFT_TOP = 0.2  # soft_rails: the top share of |y| searched for a pile-up
+SOFT_TOP = 0.75  # soft_rails: the top share of |y| searched for a pile-up (a heavy clip pins 65 %)
 SOFT_BIN_REL = 0.01  # of max |y|: the histogram's bin (at least one quantum)
 SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edge above it
 SOFT_EDGE = 0.05  # of the level: the span above it where the density must have fallen
@@ -183,8 +183,11 @@ def _clip_estimate(ctx):
     through the sensor's filter (soft_rails)."""
     levels = {}
     for door in ctx.doors:
-        found = (rails(ctx.raw_y(door), ctx.quantum_ms2(door))
-                 or soft_rails(ctx.raw_y(door), ctx.quantum_ms2(door)))
+        hard = rails(ctx.raw_y(door), ctx.quantum_ms2(door))
+        soft = soft_rails(ctx.raw_y(door), ctx.quantum_ms2(door))
+        # behind a filter the clipped tops ring: a repeated extreme is the overshoot, above
+        # the pile-up at the rail
+        found = soft if soft and (not hard or soft[0] < (1 - SOFT_EDGE) * min(hard)) else hard
         if found:
             levels[door] = min(found)
     if not levels:
@@ -210,7 +213,8 @@ def _clip_pinned(ctx, p) -> dict[str, np.ndarray]:
     out = {}
     for d in ctx.doors:
         y, q = ctx.raw_y(d), ctx.quantum_ms2(d)
-        tol = 1.5 * q if rails(y, q) else max(1.5 * q, SOFT_EDGE * fs)
+        hard = rails(y, q)
+        tol = 1.5 * q if hard and min(hard) <= fs + 1.5 * q else max(1.5 * q, SOFT_EDGE * fs)
         out[d] = np.abs(y) >= fs - tol
     return out
 

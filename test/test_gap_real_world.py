@@ -1,0 +1,103 @@
+"""The gap diagnosis on doors as they are: pushed by forces nobody measures, read through real
+sensor chains (their own low-pass, word size, axes unequally noisy), saturating behind a
+filter. Truth is the simulator's: the door is linear, or carries the named effect."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from busdoor_ros.core.effects.measurement import soft_rails
+from busdoor_ros.core.gap.diagnose import Settings, diagnose
+from busdoor_ros.core.recording import G_MS2
+from busdoor_ros.core.sim import LEAVES, Effect, Scenario, simulate
+from busdoor_ros.core.sim.scenario import DISTURBANCE_BAND_HZ
+
+SETTINGS = Settings(n_blocks=6, combos=False, discovery=False)
+# a real logger's chain: 50 Hz low-pass, 12 bits at +-4 g, the door-normal axis 1.6 x as noisy
+# as the vertical one; the doors pushed by an unmeasured force 20 % of their response
+REAL = dict(duration_s=30.0, disturbance_rel=0.2, lowpass_hz=50.0, quantum_g=8.0 / 4096,
+            noise_axes_rel=(1.0, 1.6, 0.6), noise_g=0.003)
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def test_the_unmeasured_force_has_the_asked_share_of_the_door_response():
+    """Superposition (the linear door): the door y with the force minus without it is the
+    force's own response, disturbance_rel of the response to the portal, in its band."""
+    plain = Scenario(duration_s=30.0, noise_g=0.0, quantum_g=0.0)
+    without = simulate(plain, seed=2).truth.door_accel_ms2
+    forced = simulate(dataclasses.replace(plain, disturbance_rel=0.15), seed=2).truth
+    for leaf in LEAVES:
+        response = forced.door_accel_ms2[leaf] - without[leaf]
+        assert _rms(response) == pytest.approx(0.15 * _rms(without[leaf]), rel=0.02)
+        spectrum = np.abs(np.fft.rfft(response)) ** 2
+        f_hz = np.fft.rfftfreq(response.size, 1 / 256.0)
+        lo, hi = DISTURBANCE_BAND_HZ
+        assert spectrum[(f_hz >= lo) & (f_hz <= hi)].sum() > 0.95 * spectrum.sum()
+    left = forced.door_accel_ms2["left"] - without["left"]
+    right = forced.door_accel_ms2["right"] - without["right"]
+    assert abs(np.corrcoef(left, right)[0, 1]) < 0.1  # independent per leaf
+
+
+@pytest.fixture(scope="module")
+def linear():
+    return diagnose(simulate(Scenario(**REAL), seed=11).recording, settings=SETTINGS)
+
+
+def test_a_linear_door_under_unmeasured_forcing_is_adequate(linear):
+    """The force's response is uncorrelated with the portal: no model of the input predicts it,
+    so it is floor, named as unmeasured forcing, and the linear door is `adequate`."""
+    diag = linear
+    assert diag.verdict == "adequate", (diag.gap_before, diag.floor.threshold)
+    for leaf in LEAVES:
+        part = diag.floor.parts[leaf]
+        assert part["unmeasured_forcing_share"] > 0.5, part
+        assert part["residual_predictable_share"] < 0.15, part
+    json_floor = diag.to_json()["floor"]
+    assert set(json_floor["parts"]) == set(LEAVES)
+
+
+def test_the_same_door_with_a_cubic_spring_is_still_explained_cubic(linear):
+    sim = simulate(Scenario(**REAL, effects=(Effect("cubic_stiffness", {"k3_n_per_m3": 1.2e12}),)),
+                   seed=11)
+    diag = diagnose(sim.recording, settings=SETTINGS)
+    assert diag.verdict == "explained" and diag.effects == ("cubic_stiffness",), (
+        diag.verdict, diag.effects, diag.gap_before, diag.gap_after, diag.floor.threshold)
+    k3 = diag.chosen.fit.term("cubic_stiffness").params["k3_n_per_m3"]
+    assert k3 == pytest.approx(1.2e12, rel=0.5)
+    # the floor did not swallow the spring: the same force (same seed) reads about the same
+    for leaf in LEAVES:
+        forced, plain = (d.floor.parts[leaf]["unmeasured_forcing_rms_ms2"] for d in (diag, linear))
+        assert forced < 1.5 * plain, (forced, plain)
+
+
+def test_a_clip_behind_the_sensor_filter_is_found_with_its_rails():
+    """Saturation before the sensor's own low-pass: no flat tops, the clipped tops ring; the
+    amplitude distribution still piles up at +- full scale with a sharp edge."""
+    full_scale_g = 0.07
+    effects = (Effect("sensor_clipping", {"full_scale_g": full_scale_g}),)
+    sim = simulate(Scenario(**{**REAL, "lowpass_hz": 40.0, "disturbance_rel": 0.1},
+                            effects=effects), seed=12)
+    rec = sim.recording
+    y, quantum = rec.axis_ms2("left", "y"), 8.0 / 4096 * G_MS2
+    assert np.max(np.abs(y)) > 1.1 * full_scale_g * G_MS2  # no flat top: the tops ring past it
+    level = soft_rails(y, quantum)
+    assert level and level[0] / G_MS2 == pytest.approx(full_scale_g, rel=0.05)
+    diag = diagnose(rec, settings=SETTINGS)
+    assert "sensor_clipping" in diag.effects, (diag.verdict, diag.effects)
+    found = diag.chosen.terms[list(diag.chosen.names).index("sensor_clipping")].params
+    assert found["full_scale_g"] == pytest.approx(full_scale_g, rel=0.05)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_no_rail_in_a_smooth_random_signal(seed):
+    """A narrow-band Gaussian door response, filtered and quantised, has no pile-up at its
+    extremes: no rail is read into it."""
+    sim = simulate(Scenario(**REAL), seed=seed)
+    for leaf in LEAVES:
+        assert soft_rails(sim.recording.axis_ms2(leaf, "y"), 8.0 / 4096 * G_MS2) == []
