@@ -490,6 +490,19 @@ class Engine:
                 acc = fwd(acc, t.params, offsets)
         return acc
 
+    def states_of(self, cand: Candidate):
+        """(data, measured, simulated) of a judged model over the whole record, for the floor's
+        residual analysis: the data its sensors' corrections make, and per door (z, z', door y)
+        as measured (the model's below the fit band) and as the model gives them (its
+        reading)."""
+        data = self.data_for(cand.meas)
+        sim = self._simulated(cand.fit, data)
+        read = self._read(cand.fit, data, cand.meas)
+        states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
+        raw = self.data_for(cand.meas, filled=False)
+        return (data, {d: (*states[d], raw.accel_ms2[d]) for d in data.doors},
+                {d: (sim.z_m[d], sim.v_m_per_s[d], read[d]) for d in data.doors})
+
     def _simulated(self, fit: Fit, data: GapData):
         """simulate_model, the last SIM_MEMO responses kept (read-only): an output-error scan's
         pick is simulated again by the held-out judge, a refit can land on the same law (12 of

@@ -63,6 +63,7 @@ Y_NOISE_FROM_REL = 0.3  # of fs: a door's y above this holds no modelled motion
 Z_SIGMA = 3.0
 MIN_REL = 0.3
 MAX_FLOOR = 0.5
+FORCE_CLEAR_REL = 0.5  # an unmeasured force: its residual this much above the sensors' noise
 
 
 @dataclass
@@ -127,15 +128,22 @@ def noise_psd(x: np.ndarray, fs_hz: float, median: bool = True) -> np.ndarray:
     segs = segs - segs.mean(axis=1, keepdims=True)
     win = np.hanning(n)
     spec = np.abs(np.fft.rfft(segs * win, axis=1)) ** 2 * 2.0 / (fs_hz * np.sum(win**2))
+    smooth = smoothed(spec)
     width = max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
-    padded = np.pad(spec, ((0, 0), (width // 2, width - 1 - width // 2)), mode="edge")
-    kernel = np.ones(width) / width
-    smooth = np.apply_along_axis(lambda row: np.convolve(row, kernel, mode="valid"), 1, padded)
     if not median:
         return np.mean(smooth, axis=0)
     # the median over time of a chi^2 with 2 width dof, divided by its median / mean
     dof = 2 * width
     return np.quantile(smooth, NOISE_TIME_QUANTILE, axis=0) / (1 - 2 / (9 * dof)) ** 3
+
+
+def smoothed(psd: np.ndarray) -> np.ndarray:
+    """psd (last axis on the 1 s grid) averaged over NOISE_SMOOTH_HZ, as noise_psd smooths."""
+    width = max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
+    pad = [(0, 0)] * (psd.ndim - 1) + [(width // 2, width - 1 - width // 2)]
+    padded = np.pad(psd, pad, mode="edge")
+    kernel = np.ones(width) / width
+    return np.apply_along_axis(lambda row: np.convolve(row, kernel, mode="valid"), -1, padded)
 
 
 def psd_rms(psd: np.ndarray) -> float:
@@ -208,35 +216,47 @@ class FloorSpectra:
     parts: dict[str, dict]
 
 
-def floor_spectra(engine) -> FloorSpectra:
+def floor_spectra(engine, about=None) -> FloorSpectra:
     """The sensors' noise (noise_spectra) and, per door, the unmeasured force: what no model of
     the input predicts (disturbance.py), as the door's law leaves it, less what the sensors'
     noise puts there; a force is smooth in frequency where its response is not, so its PSD is
-    estimated as a force and the replicates pass it through the door (module doc)."""
+    estimated as a force and the replicates pass it through the door (module doc).
+    about: a judged model (Candidate) whose residual is analysed beside the baseline's; per door
+    the smaller unpredictable part counts (each is an upper bound of what no model predicts,
+    and the flexible model about a model nearer the door's own motion predicts more of it)."""
     data, fs = engine.data, engine.data.fs_hz
     sensor = noise_spectra(engine)
-    sim, raw = engine.base_sim, engine.raw
+    raw = engine.raw
     axes = {d: {f"{s}_{ax}": raw[s][:, i] for s in (d, "portal") for i, ax in ((0, "x"), (2, "z"))}
             for d in data.doors}
-    left = disturbance.unpredictable(
-        data, {d: (*engine.states[d], data.accel_ms2[d]) for d in data.doors},
-        {d: (sim.z_m[d], sim.v_m_per_s[d], sim.accel_ms2[d]) for d in data.doors},
-        engine.base.b_z, engine.base.b_zd, axes)
+    best: dict = {}
+    for cand in (engine.none, *((about,) if about is not None and about.names else ())):
+        cand_data, measured, simulated = engine.states_of(cand)
+        b_z, b_zd = cand.fit.b_z, cand.fit.b_zd
+        left = disturbance.unpredictable(cand_data, measured, simulated, b_z, b_zd, axes)
+        for d in data.doors:
+            energy = float(np.sum(left[d].residual ** 2))
+            if d not in best or energy < best[d][0]:
+                best[d] = (energy, left[d], b_z[d], b_zd[d])
     f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
     s = 2j * np.pi * np.maximum(f_hz, 1e-3)  # the fit band's |H|^2 is 0 at 0 Hz
     band = (1.0 + (data.f_lo_hz / np.maximum(f_hz, 1e-9)) ** 4) ** -6  # |H|^2 of the fit band
     start = int(round(disturbance.WARM_S * fs))
     force, modal, parts = {}, {}, {}
     for d in data.doors:
-        b_z, b_zd = engine.base.b_z[d], engine.base.b_zd[d]
-        modal[d] = (b_z, b_zd)
-        # the sensors' noise as the door's law leaves it: n_d D / s^2 - n_p (c s + k) / s^2
-        noise = band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
-                        + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2)
+        _, unpredictable, b_z, b_zd = best[d]
+        modal[d] = (engine.base.b_z[d], engine.base.b_zd[d])  # the replicates' door
+        # the sensors' noise as the door's law leaves it: n_d D / s^2 - n_p (c s + k) / s^2,
+        # smoothed as its estimate is (steep: f^-4 below the resonance)
+        noise = smoothed(band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
+                                 + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2))
         # the mean over time: what no model predicts counts whenever it comes
-        eq = noise_psd(left[d].equation_residual[start:], fs, median=False)
+        eq = noise_psd(unpredictable.equation_residual[start:], fs, median=False)
         inside = band >= 0.5
-        force[d] = np.where(inside, np.maximum(eq - noise, 0.0) / np.maximum(band, 1e-12), 0.0)
+        # a force where the residual clearly stands above the sensors' noise there (the
+        # baseline's own misfit of a noisy record, which the replicates make anew, is not)
+        clear = inside & (eq > (1.0 + FORCE_CLEAR_REL) * noise)
+        force[d] = np.where(clear, (eq - noise) / np.maximum(band, 1e-12), 0.0)
         sensor_ms2 = psd_rms(sensor[d])
         forced_ms2 = math.sqrt(_response_power(force[d], fs, b_z, b_zd))
         total = sensor_ms2 ** 2 + forced_ms2 ** 2
@@ -245,9 +265,9 @@ def floor_spectra(engine) -> FloorSpectra:
             "unmeasured_forcing_rms_ms2": forced_ms2,
             "sensor_noise_share": sensor_ms2 ** 2 / total if total > 0 else 1.0,
             "unmeasured_forcing_share": forced_ms2 ** 2 / total if total > 0 else 0.0,
-            "residual_predictable_share": left[d].predictable_share,
-            "residual_line_share": left[d].line_share,
-            "lines_hz": list(left[d].lines_hz),
+            "residual_predictable_share": unpredictable.predictable_share,
+            "residual_line_share": unpredictable.line_share,
+            "lines_hz": list(unpredictable.lines_hz),
         }
     return FloorSpectra(sensor, force, modal, parts)
 
@@ -288,14 +308,14 @@ def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray
     return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
-def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
+def estimate_floor(engine, n_boot: int = 8, seed: int = 0, about=None) -> Floor:
     """The bootstrap above on the engine's recording (fixed seed: the same data give the same
-    floor)."""
+    floor); about: see floor_spectra."""
     from busdoor_ros.core.gap.engine import held_out_only, simulate_model
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
-    spectra = floor_spectra(engine)
+    spectra = floor_spectra(engine, about)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
     gaps, diffs = [], []
