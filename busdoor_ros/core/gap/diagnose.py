@@ -298,11 +298,6 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     floor = floor or estimate_floor(engine, settings.n_boot)
     timing["floor_s"] = time.perf_counter() - started
     found: Search = search(engine, floor, settings, min_wins(engine.split))
-    if found.chosen.names:  # the residual analysed about the chosen model too (floor.py)
-        nearer = estimate_floor(engine, settings.n_boot, about=found.chosen)
-        if nearer.gap_floor < floor.gap_floor:
-            floor = nearer
-            found = search(engine, floor, settings, min_wins(engine.split))
     timing.update(found.timing_s)
     none, chosen = engine.none, found.chosen
     verdict = verdict_of(none, chosen, floor)

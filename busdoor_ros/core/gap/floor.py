@@ -216,36 +216,27 @@ class FloorSpectra:
     parts: dict[str, dict]
 
 
-def floor_spectra(engine, about=None) -> FloorSpectra:
+def floor_spectra(engine) -> FloorSpectra:
     """The sensors' noise (noise_spectra) and, per door, the unmeasured force: what no model of
     the input predicts (disturbance.py), as the door's law leaves it, less what the sensors'
     noise puts there; a force is smooth in frequency where its response is not, so its PSD is
-    estimated as a force and the replicates pass it through the door (module doc).
-    about: a judged model (Candidate) whose residual is analysed beside the baseline's; per door
-    the smaller unpredictable part counts (each is an upper bound of what no model predicts,
-    and the flexible model about a model nearer the door's own motion predicts more of it)."""
+    estimated as a force and the replicates pass it through the door (module doc)."""
     data, fs = engine.data, engine.data.fs_hz
     sensor = noise_spectra(engine)
     raw = engine.raw
     axes = {d: {f"{s}_{ax}": raw[s][:, i] for s in (d, "portal") for i, ax in ((0, "x"), (2, "z"))}
             for d in data.doors}
-    best: dict = {}
-    for cand in (engine.none, *((about,) if about is not None and about.names else ())):
-        cand_data, measured, simulated = engine.states_of(cand)
-        b_z, b_zd = cand.fit.b_z, cand.fit.b_zd
-        left = disturbance.unpredictable(cand_data, measured, simulated, b_z, b_zd, axes)
-        for d in data.doors:
-            energy = float(np.sum(left[d].residual ** 2))
-            if d not in best or energy < best[d][0]:
-                best[d] = (energy, left[d], b_z[d], b_zd[d])
+    _, measured, simulated = engine.states_of(engine.none)
+    left = disturbance.unpredictable(data, measured, simulated, engine.base.b_z,
+                                     engine.base.b_zd, axes)
     f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
     s = 2j * np.pi * np.maximum(f_hz, 1e-3)  # the fit band's |H|^2 is 0 at 0 Hz
     band = (1.0 + (data.f_lo_hz / np.maximum(f_hz, 1e-9)) ** 4) ** -6  # |H|^2 of the fit band
     start = int(round(disturbance.WARM_S * fs))
     force, modal, parts = {}, {}, {}
     for d in data.doors:
-        _, unpredictable, b_z, b_zd = best[d]
-        modal[d] = (engine.base.b_z[d], engine.base.b_zd[d])  # the replicates' door
+        unpredictable, b_z, b_zd = left[d], engine.base.b_z[d], engine.base.b_zd[d]
+        modal[d] = (b_z, b_zd)
         # the sensors' noise as the door's law leaves it: n_d D / s^2 - n_p (c s + k) / s^2,
         # smoothed as its estimate is (steep: f^-4 below the resonance)
         noise = smoothed(band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
@@ -308,14 +299,14 @@ def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray
     return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
-def estimate_floor(engine, n_boot: int = 8, seed: int = 0, about=None) -> Floor:
+def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     """The bootstrap above on the engine's recording (fixed seed: the same data give the same
-    floor); about: see floor_spectra."""
+    floor)."""
     from busdoor_ros.core.gap.engine import held_out_only, simulate_model
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
-    spectra = floor_spectra(engine, about)
+    spectra = floor_spectra(engine)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
     gaps, diffs = [], []
