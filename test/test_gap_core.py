@@ -374,18 +374,19 @@ def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
 
 
 def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
-    """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, the held-out door
-    motion 4 x the sensor noise, floor 0.10): the clip alone leaves a significant gap and a
-    second effect brings it into the floor, but a tone, a coupling and a tilt do so to within
-    1 % of each other. The diagnosis lists the rivals it cannot tell from its choice, each
-    with the clip and within the noise of the chosen gap."""
+    """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, here at 0.1 g):
+    the clip alone leaves a significant gap and a second effect brings it into the floor, but
+    the stops hide behind the clip, and a drift, a tone, a step, a coupling and a tilt do so to
+    within the noise of each other. The diagnosis lists the rivals it cannot tell from its
+    choice, each with the clip and within the noise of the chosen gap, and the choice among
+    them is the one that fits most held-out blocks better (search.by_blocks)."""
     if not FLOOR_L35.exists():
         pytest.skip("bratislava bus data not present")
     base = read_floor_csv(FLOOR_L35)[2203:2203 + 13526]
     leaves = {"left": LeafParams(80.0, 372251.2, 920.07),
               "right": LeafParams(80.0, 383992.0, 934.47)}
     effects = (Effect("impacts", {"k_stop_n_per_m": 3.691e6, "gap_m": 2.769e-4}),
-               Effect("sensor_clipping", {"full_scale_g": 0.08658}))
+               Effect("sensor_clipping", {"full_scale_g": 0.10}))
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1088007735)
     diag = diagnose(sim.recording, settings=Settings(discovery=False))
@@ -395,7 +396,13 @@ def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
     band = diag.floor.threshold - diag.floor.gap_floor
     for c in rivals:
         assert "sensor_clipping" in c.names and set(c.names) != set(diag.effects)
-        assert c.significant and diag.gap_after <= c.gap <= diag.gap_after + band
+        assert c.significant and c.gap <= diag.gap_after + band
+    contenders = [diag.chosen, *(c for c in rivals if c.gap >= diag.gap_after - band)]
+
+    def wins(c):
+        return sum(int(np.sum(c.block_energy < o.block_energy)) for o in contenders if o is not c)
+
+    assert wins(diag.chosen) == max(wins(c) for c in contenders)
     assert [a["effects"] for a in diag.to_json()["alternatives"]] == [list(c.names)
                                                                       for c in rivals]
 

@@ -63,6 +63,7 @@ Y_NOISE_FROM_REL = 0.3  # of fs: a door's y above this holds no modelled motion
 Z_SIGMA = 3.0
 MIN_REL = 0.3
 MAX_FLOOR = 0.5
+WHERE_KINDS = ("band", "window")  # the splits whose parts `where` weighs against the floor's
 FORCE_CLEAR_REL = 0.5  # an unmeasured force: its residual this much above the sensors' noise
 
 
@@ -79,6 +80,7 @@ class Floor:
     diff_threshold: float = float("nan")
     diff_replicates: list[float] = field(default_factory=list)
     parts: dict = field(default_factory=dict)  # per door: sensor noise, unmeasured forcing
+    part_gaps: dict = field(default_factory=dict)  # 'band' / 'window' -> replicates' mean gaps
 
     @property
     def usable(self) -> bool:
@@ -242,7 +244,7 @@ def floor_spectra(engine) -> FloorSpectra:
         noise = smoothed(band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
                                  + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2))
         # the mean over time: what no model predicts counts whenever it comes
-        eq = noise_psd(unpredictable.equation_residual[start:], fs, median=False)
+        eq = noise_psd(unpredictable.equation_residual[start:], fs)
         inside = band >= 0.5
         # a force where the residual clearly stands above the sensors' noise there (the
         # baseline's own misfit of a noisy record, which the replicates make anew, is not)
@@ -309,7 +311,7 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     spectra = floor_spectra(engine)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
-    gaps, diffs = [], []
+    gaps, diffs, part_gaps = [], [], {kind: [] for kind in WHERE_KINDS}
     for _ in range(n_boot):
         portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra.sensor["portal"])
         accel = {"portal": _y_only(portal)}
@@ -325,9 +327,13 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
         res = metrics.residual(rep, pred, split, ref=engine.base_res.ref)
         gaps.append(res.gap())
         diffs.append(res.diff_gap())
+        parts = metrics.splits(rep, res, split, engine.settings.band_hz, engine.settings.window_s)
+        for kind in WHERE_KINDS:
+            part_gaps[kind].append([p["gap"] for p in parts[kind]])
     mean, sd, threshold, gaps = _test(gaps)
     floor = Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.sensor.items()},
-                  parts=spectra.parts)
+                  parts=spectra.parts,
+                  part_gaps={k: np.nanmean(v, axis=0).tolist() for k, v in part_gaps.items()})
     if len(data.doors) == 2:
         floor.diff_floor, floor.diff_sd, floor.diff_threshold, floor.diff_replicates = \
             _test(diffs)

@@ -187,13 +187,22 @@ def _part(kind, rng, unit, share, gap) -> dict:
     return {"kind": kind, "range": rng, "unit": unit, "share": float(share), "gap": float(gap)}
 
 
-def where(split_parts: dict[str, list[dict]], cover: float = 0.6, max_parts: int = 4) -> list[dict]:
+def where(split_parts: dict[str, list[dict]], cover: float = 0.6, max_parts: int = 4,
+          floor_gaps: dict[str, list[float]] | None = None) -> list[dict]:
     """Per kind, the largest parts that together hold `cover` of the gap (adjacent bands and
-    windows merged), most important first."""
+    windows merged), most important first. floor_gaps: per kind the gap each part holds in a
+    door that IS the model (the floor's replicates): the shares are then of the gap above it,
+    where the model misses the data beyond what noise and unmeasured forcing leave."""
     out = []
     for kind, parts in split_parts.items():
         if not parts:
             continue
+        mine = (floor_gaps or {}).get(kind)
+        if mine is not None and len(mine) == len(parts):
+            excess = np.maximum(np.array([p["gap"] for p in parts]) - np.nan_to_num(mine), 0.0)
+            if excess.sum() > 0:
+                parts = [{**p, "share": float(e / excess.sum()), "floor_gap": float(f)}
+                         for p, e, f in zip(parts, excess, mine, strict=True)]
         if kind in ("band", "window"):
             parts = _merge_adjacent(parts, cover)
         ranked = sorted(parts, key=lambda p: p["share"], reverse=True)

@@ -13,7 +13,8 @@ gap by 80-96 % and was named, the total gap falling 1-4 %).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
-effect to the best combination until max_effects. A
+effect to the best combination until max_effects; among the rivals of the final one within the
+noise of its gap, the one that fits more held-out blocks better is chosen (by_blocks). A
 combination is significant when it is significant against the baseline AND lowers the gap of
 its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
 one's gap above the floor, raising no more than one block's energy (a rise below TIE_REL of the
@@ -139,10 +140,28 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
                 break
             best_combo = grown
         if best_combo is not None and best_combo.gap < chosen.gap:
-            chosen = best_combo
+            chosen = by_blocks(best_combo, combos, floor)
     ranking = sorted([none, *singles], key=lambda c: c.gap)
     timing = {"singles_s": t_single, "combinations_s": time.perf_counter() - t0 - t_single}
     return Search(ranking, sorted(combos, key=lambda c: c.gap), chosen, best_single, timing)
+
+
+def by_blocks(best: Candidate, tried: list[Candidate], floor: Floor) -> Candidate:
+    """Among the significant combinations of best's size within what noise makes of a gap (the
+    floor's threshold above its mean) of best's, the one that leaves less residual than each
+    rival in the most held-out blocks (head to head; ties keep the lower gap): effects that
+    share a symptom (a coupling and stops both move energy between the leaves, a cubic spring
+    and a tone both add lines) part on where they fit, not on one block's outlier."""
+    band = floor.threshold - floor.gap_floor
+    rivals = [c for c in tried if c.significant and len(c.names) == len(best.names)
+              and c.gap <= best.gap + band]
+    if len(rivals) < 2:
+        return best
+
+    def wins(c: Candidate) -> int:
+        return sum(int(np.sum(c.block_energy < o.block_energy)) for o in rivals if o is not c)
+
+    return max(rivals, key=lambda c: (wins(c), -c.gap))
 
 
 def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Candidate:
