@@ -235,6 +235,11 @@ def floor_spectra(engine) -> FloorSpectra:
     s = 2j * np.pi * np.maximum(f_hz, 1e-3)  # the fit band's |H|^2 is 0 at 0 Hz
     band = (1.0 + (data.f_lo_hz / np.maximum(f_hz, 1e-9)) ** 4) ** -6  # |H|^2 of the fit band
     start = int(round(disturbance.WARM_S * fs))
+    if len(data.doors) == 2:  # the portal's noise as the doors see it: their common residual
+        sensor = dict(sensor)
+        sensor["portal"] = _common_portal_noise(
+            [left[d].residual[start:] for d in data.doors], fs,
+            [(engine.base.b_z[d], engine.base.b_zd[d]) for d in data.doors], sensor["portal"])
     force, modal, parts = {}, {}, {}
     for d in data.doors:
         unpredictable, b_z, b_zd = left[d], engine.base.b_z[d], engine.base.b_zd[d]
@@ -263,6 +268,31 @@ def floor_spectra(engine) -> FloorSpectra:
             "lines_hz": list(unpredictable.lines_hz),
         }
     return FloorSpectra(sensor, force, modal, parts)
+
+
+def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -> np.ndarray:
+    """The portal noise PSD that both doors' unpredictable residuals share: each holds -T n_p
+    (T the leaf's transmissibility) beside its own independent sensor noise and force, so
+    their cross-spectrum is T_l conj(T_r) S_p. Per 1 s Hann segment X_l conj(X_r) / (T_l
+    conj(T_r)), the mean over the segments (independent parts average out), smoothed as
+    noise_psd smooths; used where both doors pass the portal (|T_l T_r| >= 1: below about
+    1.4 f0, where it sets their residuals' correlation and so the difference mode's floor),
+    `fallback` (noise_spectra's) elsewhere."""
+    n = int(round(NOISE_SEGMENT_S * fs_hz))
+    k = min(r.size for r in residuals) // n
+    if k < 2:
+        return fallback
+    f_hz = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    s = 2j * np.pi * f_hz
+    t = [(b_zd * s + b_z) / (s * s + b_zd * s + b_z) for b_z, b_zd in modal]
+    win = np.hanning(n)
+    x = [np.fft.rfft((r[: k * n].reshape(k, n) - r[: k * n].reshape(k, n).mean(axis=1,
+                                                                              keepdims=True))
+                     * win, axis=1) for r in residuals]
+    scale = 2.0 / (fs_hz * np.sum(win ** 2))
+    ratio = np.real(x[0] * np.conj(x[1]) / (t[0] * np.conj(t[1]))) * scale
+    cross = np.maximum(smoothed(np.mean(ratio, axis=0)), 0.0)
+    return np.where(np.abs(t[0] * t[1]) >= 1.0, cross, fallback)
 
 
 def _door_gain(f_hz: np.ndarray, b_z: float, b_zd: float) -> np.ndarray:
