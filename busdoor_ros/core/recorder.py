@@ -2,11 +2,17 @@
 
 A split is written into `<directory>/.partial/<name>/` and moved to `<directory>/<name>/` once
 closed (metadata written, files fsync'd), so every bag in the directory is complete and opens
-with core.bags.read_recording or replays with replay_node. rosbags writes the mcap in chunks of
-1 MiB of messages; each chunk is fsync'd as it lands, so a crash or power loss loses at most the
-open split's pending chunk: on the next start salvage() turns what reached the disk into a
-closed split. Splits are cut by data time (split_duration_s) and/or message bytes (split_size_mb);
-the oldest closed splits are deleted beyond max_splits or max_total_mb.
+with core.bags.read_recording or replays with replay_node. rosbags ends an mcap chunk at 1 MiB
+of messages; the recorder ends it sooner (rosbags' own close_chunk) once its oldest message is
+chunk_s older than the newest one or than the wall clock, and fsyncs each chunk as it lands, so
+a crash or a power loss loses at most the open split's pending chunk, chunk_s of data. A
+progress record in the open split (first and newest stamp, messages written: one pwrite per
+message, synced with each chunk) lets the next start say what the crash cost: salvage() turns
+the complete chunks into a closed split and reports per split the messages salvaged, lost and
+the lost span (stats.crashes). Splits are cut by data time (split_duration_s) and/or message
+bytes (split_size_mb); the oldest closed splits are deleted beyond max_splits or max_total_mb.
+Split names carry the wall clock at the split's start (what a person sorts and deletes by);
+stamps stay the data's.
 
 Only splits this recorder wrote are ever deleted or salvaged: their metadata.yaml carries
 custom_data `busdoor_recorder: <prefix>`, and .partial/ entries must have a split's name.
@@ -49,6 +55,21 @@ _RETRY_NS = 1_000_000_000  # after a disk-full failure, data seconds before the 
 _SALVAGE = ".salvage"
 _NAME = re.compile(r"^(?P<prefix>.+)_(?P<index>\d{5,})_\d{8}T\d{6}Z$")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
+PROGRESS_FILE = "busdoor_progress"  # in an open split's folder; removed when the split closes
+_PROGRESS = struct.Struct("<qqq")  # first stamp ns, newest stamp ns, messages written
+
+
+@dataclass(frozen=True)
+class CrashReport:
+    """What a crash cost one split, found at the next start. Exact after a process crash (the
+    progress record is in the page cache); after a power cut they count from the last record
+    that reached the disk (synced with each chunk), so they may fall short by up to chunk_s.
+    lost_* are None when the split has no progress record at all."""
+
+    split: str  # the split's name
+    salvaged_messages: int
+    lost_messages: int | None
+    lost_span_s: float | None  # data time from the last salvaged message to the newest written
 
 
 @dataclass
@@ -61,6 +82,9 @@ class RecorderStats:
     deleted_messages: int = 0  # in splits retention deleted: messages = kept + lost + deleted
     disk_full_events: int = 0
     unsalvaged_splits: int = 0  # left in .partial/ for a later start (no space to salvage)
+    crash_lost_messages: int = 0  # written before a crash, not in a complete chunk (sum)
+    crash_lost_s: float = 0.0  # their data span, summed over the crashed splits
+    crashes: list[CrashReport] = field(default_factory=list)  # one per split a crash left
     current: str = ""  # name of the open split
     closed: list[Path] = field(default_factory=list)  # closed this run, oldest first
 
@@ -76,6 +100,7 @@ class BagRecorder:
         storage: str = "mcap",
         split_duration_s: float | None = 60.0,
         split_size_mb: float | None = None,
+        chunk_s: float = 1.0,
         max_splits: int | None = None,
         max_total_mb: float | None = None,
         fsync: bool = True,
@@ -85,7 +110,7 @@ class BagRecorder:
         if not re.fullmatch(r"[\w.-]+", prefix):
             raise ParameterError(f"prefix: letters, digits, '_', '.', '-' only, got {prefix!r}")
         limits = {"split_duration_s": split_duration_s, "split_size_mb": split_size_mb,
-                  "max_total_mb": max_total_mb}  # fmt: skip
+                  "max_total_mb": max_total_mb, "chunk_s": chunk_s}  # fmt: skip
         for name, value in limits.items():
             if value is not None and not value > 0:
                 raise ParameterError(f"{name}: must be > 0 (or unset), got {value!r}")
@@ -95,6 +120,7 @@ class BagRecorder:
         self.prefix = prefix
         self.split_duration_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
         self.split_size_bytes = None if split_size_mb is None else int(split_size_mb * 1e6)
+        self.chunk_ns = int(chunk_s * 1e9)
         self.max_splits, self.max_total_mb = max_splits, max_total_mb
         # topic -> QoS dicts (core.bag_meta) its publishers offered; written with the topic
         self.offered_qos: dict[str, list[dict]] = {}
@@ -115,6 +141,10 @@ class BagRecorder:
         self._synced_messages = 0  # of the open split, in chunks that reached the disk
         self._synced_bytes = 0  # mcap file size up to the last synced chunk
         self._chunks_synced = 0
+        self._progress_fd: int | None = None
+        self._first_stamp_ns = 0
+        self._newest_stamp_ns = 0
+        self._pending_since = 0.0  # monotonic s of the pending chunk's first message
         self._retry_after_ns: int | None = None
         self._next_index = 1 + max((i for _, i in self._all_names()), default=0)
         self._apply_retention()
@@ -161,6 +191,7 @@ class BagRecorder:
                 self.stats.lost_messages += 1
                 return
             self._retry_after_ns = None
+        untaken = 1  # this message, until the open split counts it
         try:
             if self._writer is not None and self._split_due(stamp_ns, len(data)):
                 self._close_split()
@@ -175,11 +206,28 @@ class BagRecorder:
             self._writer.write(conn, stamp_ns, data)
             self._split_bytes += len(data)
             self._split_messages += 1
+            untaken = 0
+            self._newest_stamp_ns = max(self._newest_stamp_ns, stamp_ns)
+            self._write_progress()
+            self._end_chunk_if_due(stamp_ns)
             self._sync_new_chunks()
         except OSError as exc:
             if exc.errno not in _DISK_FULL:
                 raise
-            self._disk_full(stamp_ns, this_message=1)
+            self._disk_full(stamp_ns, this_message=untaken)
+
+    def flush_due(self) -> None:
+        """End the pending chunk if its first message came chunk_s ago on the wall clock: the
+        bound holds when the stream stops (a node calls this from a timer)."""
+        if self._writer is None:
+            return
+        try:
+            self._end_chunk_if_due(None)
+            self._sync_new_chunks()
+        except OSError as exc:
+            if exc.errno not in _DISK_FULL:
+                raise
+            self._disk_full(None, this_message=0)
 
     def close(self) -> None:
         """Close the open split (flushes its last chunk); the recorder may be written to again."""
@@ -196,6 +244,12 @@ class BagRecorder:
         count what is lost, free space by retention, retry after _RETRY_NS of data time."""
         self.stats.disk_full_events += 1
         lost = this_message
+        if self._progress_fd is not None:  # lost_messages counts the rest: salvage must not
+            with contextlib.suppress(OSError):
+                os.pwrite(self._progress_fd, _PROGRESS.pack(
+                    self._first_stamp_ns, self._first_stamp_ns, self._synced_messages), 0)
+                os.close(self._progress_fd)
+            self._progress_fd = None
         writer, self._writer = self._writer, None
         if writer is not None:
             lost += self._split_messages - self._synced_messages
@@ -229,7 +283,8 @@ class BagRecorder:
         from rosbags.typesys import Stores, get_typestore
 
         self._store = get_typestore(Stores.ROS2_JAZZY)
-        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(max(stamp_ns, 0) / 1e9))
+        # the wall clock, not the data's stamps: a replay of old data must not write 1970 names
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         name = f"{self.prefix}_{self._next_index:05d}_{stamp}"
         self._next_index += 1
         writer = Writer(self.directory / PARTIAL_DIR / name, version=9,
@@ -240,7 +295,37 @@ class BagRecorder:
         self._writer, self._conns = writer, {}
         self._split_start_ns, self._split_bytes, self._chunks_synced = stamp_ns, 0, 0
         self._split_messages = self._synced_messages = self._synced_bytes = 0
+        self._first_stamp_ns = self._newest_stamp_ns = stamp_ns
+        self._pending_since = 0.0
+        self._progress_fd = os.open(writer.path / PROGRESS_FILE, os.O_WRONLY | os.O_CREAT, 0o644)
         self.stats.current = name
+
+    def _write_progress(self) -> None:
+        """One pwrite per message (page cache: survives a process crash, ~1 us)."""
+        record = _PROGRESS.pack(self._first_stamp_ns, self._newest_stamp_ns, self._split_messages)
+        os.pwrite(self._progress_fd, record, 0)
+
+    def _drop_progress(self) -> None:
+        if self._progress_fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._progress_fd)
+            with contextlib.suppress(OSError):
+                (self._writer.path / PROGRESS_FILE).unlink()
+        self._progress_fd = None
+
+    def _end_chunk_if_due(self, stamp_ns: int | None) -> None:
+        """rosbags ends a chunk at 1 MiB; end it sooner once its oldest message is chunk_s older
+        than `stamp_ns` (data time) or than the wall clock (stamp_ns None: no new message)."""
+        storage = self._writer.storage
+        pending = storage.chunk
+        if not pending.msgs:
+            return
+        now = time.monotonic()
+        if self._pending_since == 0.0:
+            self._pending_since = now
+        old_data = stamp_ns is not None and stamp_ns - pending.message_start_time >= self.chunk_ns
+        if old_data or now - self._pending_since >= self.chunk_ns / 1e9:
+            storage.close_chunk()
 
     def _sync_new_chunks(self) -> None:
         """fsync each mcap chunk as rosbags writes it: what a crash can lose is the pending one."""
@@ -249,16 +334,19 @@ class BagRecorder:
         if chunks is None or len(chunks) == self._chunks_synced:
             return
         self._chunks_synced = len(chunks)
+        self._pending_since = 0.0
         storage.bio.flush()
         pending = sum(len(v) for v in storage.chunk.msgs.values())
         self._synced_messages = self._split_messages - pending
         self._synced_bytes = storage.bio.tell()
         if self.fsync:
             os.fsync(storage.bio.fileno())
+            os.fsync(self._progress_fd)  # a power cut then still finds a record this recent
 
     def _close_split(self) -> None:
         writer = self._writer
         writer.close()  # on disk full the writer stays set: _disk_full counts its messages
+        self._drop_progress()
         self._writer = None
         self._finish(writer.path)
 
@@ -336,6 +424,7 @@ class BagRecorder:
         messages = []
         with contextlib.suppress(BagError, OSError):
             messages = read_mcap_prefix(mcaps[0]) if mcaps else []
+        self._report_crash(partial, messages)
         if not messages:
             shutil.rmtree(partial, ignore_errors=True)
             return
@@ -359,6 +448,20 @@ class BagRecorder:
         shutil.rmtree(partial)
         self.stats.salvaged_messages += len(messages)
         self._finish(copy, name=partial.name)
+
+    def _report_crash(self, partial: Path, messages: list) -> None:
+        """What the crash cost `partial`: its progress record against its complete chunks."""
+        lost = span_s = None
+        with contextlib.suppress(OSError, struct.error):
+            first_ns, newest_ns, written = _PROGRESS.unpack(
+                (partial / PROGRESS_FILE).read_bytes()[: _PROGRESS.size]
+            )
+            kept_ns = max((m[2] for m in messages), default=first_ns)
+            lost = max(0, written - len(messages))
+            span_s = max(0, newest_ns - kept_ns) / 1e9 if lost else 0.0
+            self.stats.crash_lost_messages += lost
+            self.stats.crash_lost_s += span_s
+        self.stats.crashes.append(CrashReport(partial.name, len(messages), lost, span_s))
 
     def _write_copy(self, path: Path, messages: list) -> None:
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
