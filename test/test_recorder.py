@@ -139,6 +139,90 @@ def test_parameters_checked(tmp_path):
         BagRecorder(tmp_path, max_splits=0)
     with pytest.raises(ParameterError, match="prefix"):
         BagRecorder(tmp_path, prefix="a/b")
+    with pytest.raises(ParameterError, match="chunk_s"):
+        BagRecorder(tmp_path, chunk_s=0.0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_crash_anywhere_loses_at_most_chunk_s_and_the_restart_says_what(
+    tmp_path, serializers, seed
+):
+    """Cut a stream at a random message without close(): the next start salvages all but the
+    pending chunk (under chunk_s of data, far under the 1 MiB = 4 s of a size bound alone) and
+    reports exactly the messages and the data span the crash lost."""
+    chunk_s = 0.5
+    messages, _ = _stream(serializers, n_rows=int(6 * FS_HZ), seed=seed)
+    cut = int(np.random.default_rng(seed).integers(len(messages) // 4, len(messages)))
+    recorder = BagRecorder(tmp_path, split_duration_s=None, chunk_s=chunk_s, fsync=False)
+    for topic, stamp, data, _ in messages[:cut]:
+        recorder.write(topic, IMU, stamp, data)
+    _crash(recorder)
+    del recorder
+
+    again = BagRecorder(tmp_path)
+    (crash,) = again.stats.crashes
+    kept = _read_all(tmp_path)
+    assert kept == [m[:3] for m in messages[: len(kept)]]  # a prefix of what was written
+    lost_span_s = (messages[cut - 1][1] - kept[-1][1]) / 1e9
+    assert 0 < lost_span_s < chunk_s
+    assert crash.salvaged_messages == len(kept) == again.stats.salvaged_messages
+    assert crash.lost_messages == cut - len(kept) == again.stats.crash_lost_messages
+    assert crash.lost_span_s == pytest.approx(lost_span_s, abs=1e-9)
+
+
+def test_a_split_without_a_complete_chunk_is_reported_not_dropped_silently(
+    tmp_path, serializers
+):
+    messages, _ = _stream(serializers, n_rows=50)  # 0.2 s of data: no chunk reached the disk
+    recorder = BagRecorder(tmp_path, split_duration_s=None, fsync=False)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp, data)
+    _crash(recorder)
+    del recorder
+    again = BagRecorder(tmp_path)
+    (crash,) = again.stats.crashes
+    assert (crash.salvaged_messages, crash.lost_messages) == (0, len(messages))
+    assert crash.lost_span_s == pytest.approx(49 / FS_HZ, abs=1e-6)
+    assert not _closed(tmp_path)
+
+
+def test_a_stream_that_stops_still_reaches_the_disk_within_chunk_s(
+    tmp_path, serializers, monkeypatch
+):
+    """The wall-clock half of the bound: the node's timer calls flush_due() while no message
+    comes (a silent sensor); the pending chunk is written once chunk_s has passed."""
+    import busdoor_ros.core.recorder as core_recorder
+
+    clock = [1000.0]
+    monkeypatch.setattr(core_recorder.time, "monotonic", lambda: clock[0])
+    messages, _ = _stream(serializers, n_rows=20)
+    recorder = BagRecorder(tmp_path, split_duration_s=None, chunk_s=1.0, fsync=False)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp, data)
+    (mcap,) = (tmp_path / PARTIAL_DIR).glob("*/*.mcap")
+    clock[0] += 0.9
+    recorder.flush_due()
+    assert mcap.stat().st_size < 100  # at most the header: no chunk yet
+    clock[0] += 0.1
+    recorder.flush_due()
+    assert len(read_mcap_prefix(mcap)) == len(messages)
+    recorder.release()
+
+
+@pytest.mark.parametrize("t0_ns", [0, T0_NS])
+def test_split_names_carry_the_wall_clock_and_the_stamps_the_data(tmp_path, serializers, t0_ns):
+    import time
+
+    messages, _ = _stream(serializers, n_rows=10)
+    before = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    recorder = BagRecorder(tmp_path)
+    for topic, stamp, data, _ in messages:
+        recorder.write(topic, IMU, stamp - T0_NS + t0_ns, data)
+    recorder.release()
+    after = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    (split,) = _closed(tmp_path)
+    assert before <= split.name.rsplit("_", 1)[1] <= after  # not 19700101T000000Z
+    assert _read_all(tmp_path)[0][1] == t0_ns
 
 
 # ------------------------------------------------------------ graph: replay -> recorder -> replay

@@ -42,6 +42,8 @@ PARAMETERS = {  # name: (default, description, read_only, range); set up once: a
                "namespace's)", True, None),
     "split_duration_s": (60.0, "data seconds per split, 0 = no limit", True, (0.0, 86400.0)),
     "split_size_mb": (0.0, "message MB per split, 0 = no limit", True, (0.0, 1e5)),
+    "chunk_s": (1.0, "a chunk is written and synced once its oldest message is this old (data "
+                "or wall time): what a crash can lose", True, (0.05, 60.0)),
     "max_splits": (0, "closed splits kept (oldest deleted), 0 = all", True, (0, 10**6)),
     "max_total_mb": (0.0, "disk MB kept (oldest deleted), 0 = no limit", True, (0.0, 1e7)),
     "reliable": (False, "reliable subscription (for a reliable replay); best effort takes live "
@@ -62,16 +64,14 @@ class RecorderNode(Node):
                 prefix=p["prefix"],
                 split_duration_s=p["split_duration_s"] or None,
                 split_size_mb=p["split_size_mb"] or None,
+                chunk_s=p["chunk_s"],
                 max_splits=p["max_splits"] or None,
                 max_total_mb=p["max_total_mb"] or None,
             )
         except (BusdoorError, OSError) as exc:
             raise ValueError(f"{self.get_name()}: {exc}") from None
-        if self.recorder.stats.salvaged_messages:
-            self.get_logger().warning(
-                f"salvaged {self.recorder.stats.salvaged_messages} messages from a split "
-                "a crash left open"
-            )
+        for crash in self.recorder.stats.crashes:
+            self.get_logger().warning(_crash_line(crash))
         qos = ANALYSIS_QOS
         if p["reliable"]:
             qos = QoSProfile(depth=ANALYSIS_QOS.depth, reliability=ReliabilityPolicy.RELIABLE)
@@ -85,6 +85,8 @@ class RecorderNode(Node):
             self.create_subscription(
                 Imu, resolved, self._writer_for(resolved), qos, raw=True, callback_group=group
             )
+        # the chunk bound when the stream stops (a silent sensor): its wall-clock half
+        self.create_timer(p["chunk_s"] / 4, self._flush_due, callback_group=group)
         # '<ns>/<node name>: bags' every diagnostics_period_s
         self.diagnostics = Diagnostics(self, p["diagnostics_period_s"], self._update_diagnostics)
 
@@ -104,6 +106,14 @@ class RecorderNode(Node):
                 self.get_logger().error(f"recording {topic}: {exc!r}", throttle_duration_sec=5.0)
 
         return write
+
+    def _flush_due(self) -> None:
+        try:
+            with self.lock:
+                self.recorder.flush_due()
+        except Exception as exc:  # as a write's: reported, never taken down
+            self.errors += 1
+            self.last_error = repr(exc)
 
     def _update_diagnostics(self) -> None:
         stats = self.recorder.stats
@@ -127,6 +137,9 @@ class RecorderNode(Node):
             "lost_messages": stats.lost_messages,
             "disk_full_events": stats.disk_full_events,
             "unsalvaged_splits": stats.unsalvaged_splits,
+            "crashed_splits": len(stats.crashes),  # found open at this start
+            "crash_lost_messages": stats.crash_lost_messages,
+            "crash_lost_s": round(stats.crash_lost_s, 3),
             "errors": self.errors,
             "disk_free_mb": round(free_mb, 1),
         }
@@ -142,6 +155,16 @@ class RecorderNode(Node):
         with self.lock:
             self.recorder.release()  # closes the open split, frees the directory lock
         super().destroy_node()
+
+
+def _crash_line(crash) -> str:
+    """One log line per split a crash left open: what it kept and what it cost."""
+    if crash.lost_messages is None:
+        cost = "lost: unknown (no progress record)"
+    else:
+        cost = f"lost {crash.lost_messages} messages, {crash.lost_span_s:.3f} s of data"
+    return (f"split {crash.split} was left open by a crash: salvaged "
+            f"{crash.salvaged_messages} messages, {cost}")
 
 
 def main(args=None) -> None:
