@@ -14,6 +14,7 @@ import os
 import time
 
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 from test_driver_graph import Listener, PtyLogger
 from test_recorder import _Quota, _read_all
@@ -107,3 +108,137 @@ def test_live_path_under_faults_loses_only_what_it_counts(ros_graph, tmp_path, m
     deleted = stats_a.deleted_messages + stats_b.deleted_messages
     assert len(on_disk) + lost + deleted + crash_lost == published
     assert BagRecorder(bags).stats.salvaged_messages == 0  # nothing left behind in .partial/
+
+
+# ------------------------------------------------------------ SIGKILL of the recorder process
+
+KILLS = 10
+CHUNK_S = 0.5  # the recorder's chunk_s here: the bound each kill is held to
+SPEED = 2.0  # x real time: 3 x 512 msg/s, so the ten lives are short
+
+
+def _crash_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if "was left open by a crash" in line]
+
+
+def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
+    ros_graph, tmp_path
+):
+    """The recorder process killed with SIGKILL at 10 random moments of a live stream (a power
+    cut as the process sees it), started again each time on the same folder. Each crash loses
+    less than chunk_s of what the recorder had taken, and each restart says so: its log and its
+    /diagnostics report the messages salvaged and lost, which match the stream exactly."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rosbags.typesys import Stores, get_typestore
+
+    from busdoor_ros.core.bags import _imu_serializer, frame_id
+    from busdoor_ros.core.recording import SENSORS
+    from busdoor_ros.nodes.common import SENSOR_QOS
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    serialize = {s: _imu_serializer(store, frame_id(s)) for s in SENSORS}
+    topics = {s: f"/busdoor/{s}/imu" for s in SENSORS}
+    node = ros_graph.add(Node("fault_source", context=ros_graph.context))
+    pubs = {s: node.create_publisher(
+        __import__("sensor_msgs.msg", fromlist=["Imu"]).Imu, topics[s], SENSOR_QOS)
+        for s in SENSORS}  # fmt: skip
+    diagnostics = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)
+    published = []  # row stamps (ns), in order: every row is 3 messages
+    stop = threading.Event()
+
+    def source() -> None:  # a sensor at SPEED x real time, stamps its own (data) time
+        t0, k = time.monotonic(), 0
+        while not stop.is_set():
+            due = t0 + k / (RATE_HZ * SPEED)
+            if due > time.monotonic():
+                time.sleep(min(0.004, due - time.monotonic()))
+                continue
+            stamp = 1_700_000_000 * 10**9 + round(k * 1e9 / RATE_HZ)
+            for s in SENSORS:
+                pubs[s].publish(serialize[s](stamp, np.array([0.0, 0.001 * k, 1.0])))
+            published.append(stamp)
+            k += 1
+
+    bags = tmp_path / "bags"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    command = [sys.executable, "-c", "from busdoor_ros.nodes.recorder_node import main; main()",
+               "--ros-args",
+               "-p", f"directory:={bags}", "-p", f"chunk_s:={CHUNK_S}",
+               "-p", "split_duration_s:=3600.0", "-p", "diagnostics_period_s:=0.1"]  # fmt: skip
+    rng = np.random.default_rng(25)
+    feeder = threading.Thread(target=source, daemon=True)
+    feeder.start()
+    killed_at, logs, reported, seen = [], [], [], {""}
+    try:
+        for life in range(KILLS + 1):
+            proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, text=True)  # fmt: skip
+            n_diag = len(diagnostics)
+
+            def status(n_diag=n_diag):  # this life's newest recorder status, once recording
+                for array in reversed(diagnostics[n_diag:]):
+                    for st in array.status:
+                        values = {kv.key: kv.value for kv in st.values}
+                        if st.name.endswith("recorder_node: bags") and (
+                            values["current_split"] not in seen
+                        ):
+                            return values
+                return None
+
+            assert ros_graph.spin_until(lambda: status() is not None, 20.0), life
+            reported.append(status())
+            seen.add(reported[-1]["current_split"])
+            if life == KILLS:
+                break
+            moment = time.monotonic() + rng.uniform(0.2, 0.8)  # the random moment
+            ros_graph.spin_until(lambda moment=moment: time.monotonic() >= moment, 5.0)
+            proc.send_signal(signal.SIGKILL)
+            killed_at.append(published[-1])  # the newest row published when the kill came
+            proc.wait(timeout=10)
+            logs.append(proc.stdout.read())
+        proc.send_signal(signal.SIGTERM)  # the last life stops cleanly
+        out, _ = proc.communicate(timeout=20)
+        logs.append(out)
+        assert proc.returncode == 0, out[-2000:]
+    finally:
+        stop.set()
+        proc.kill()
+        feeder.join(5)
+
+    splits = sorted(p for p in bags.iterdir() if p.name.startswith("busdoor_"))
+    assert len(splits) == KILLS + 1  # one split per crash, plus the clean last one
+    row = {stamp: k for k, stamp in enumerate(published)}
+    from rosbags.rosbag2 import Reader
+
+    for life, split in enumerate(splits):
+        with Reader(split) as reader:
+            stamps = [t for _, t, _ in reader.messages()]
+        rows = sorted({row[t] for t in stamps})  # every message on disk was published
+        assert rows == list(range(rows[0], rows[-1] + 1))  # no gap inside a life
+        if life == KILLS:
+            continue
+        # the restart's log line and /diagnostics (life + 1) against the stream
+        (line,) = _crash_lines(logs[life + 1])
+        assert split.name in line
+        salvaged, lost = (int(v) for v in re.search(
+            r"salvaged (\d+) messages, lost (\d+) messages", line).groups())  # fmt: skip
+        span_s = float(re.search(r"([\d.]+) s of data", line)[1])
+        assert salvaged == len(stamps)
+        assert reported[life + 1]["crashed_splits"] == "1"
+        assert reported[life + 1]["crash_lost_messages"] == str(lost)
+        assert 0 <= span_s < CHUNK_S  # what the recorder had taken and lost
+        # published from the kill back to the last row on disk: the crash's whole cost,
+        # what was still in flight to the recorder included
+        lost_s = (killed_at[life] - published[rows[-1]]) / 1e9
+        print(f"kill {life + 1}: {salvaged} salvaged, {lost} lost ({span_s:.3f} s taken, "
+              f"{lost_s:.3f} s published since the last row on disk)")
+        assert span_s <= lost_s + 1e-3 < CHUNK_S + 0.5  # + up to 0.5 s in flight
+        assert lost == pytest.approx(span_s * RATE_HZ * 3, abs=3)  # one row per topic

@@ -547,6 +547,10 @@ busdoor_graph:
                 out, _ = proc.communicate(timeout=60)
                 codes.append(proc.returncode)
                 assert proc.returncode == 0, out[-3000:]
+                crashes = [line for line in out.splitlines() if "left open by a crash" in line]
+                assert len(crashes) == (start == 1), out[-3000:]  # the restart says what it cost
+                for line in crashes:  # the default chunk_s (1 s) bounds it
+                    assert float(line.split(" messages, ")[-1].split(" s of data")[0]) < 1.0
         finally:
             proc.kill()
     assert codes == [0, 0]
