@@ -61,5 +61,6 @@ busdoor_graph:            # what runs (read by the graph runner only)
     topics: [portal/imu, left/imu, right/imu]  # relative; the bags name them absolutely
     split_duration_s: 600.0     # 10 min of data per split
     split_size_mb: 0.0          # 0 = no size limit
+    chunk_s: 1.0                # a crash or power cut loses at most about this much data
     max_splits: 0
     max_total_mb: 20000.0       # keep ~20 GB, oldest splits deleted first

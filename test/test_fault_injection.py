@@ -137,6 +137,7 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import Imu
 
     from busdoor_ros.core.bags import _imu_serializer, frame_id
     from busdoor_ros.core.recording import SENSORS
@@ -146,9 +147,7 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
     serialize = {s: _imu_serializer(store, frame_id(s)) for s in SENSORS}
     topics = {s: f"/busdoor/{s}/imu" for s in SENSORS}
     node = ros_graph.add(Node("fault_source", context=ros_graph.context))
-    pubs = {s: node.create_publisher(
-        __import__("sensor_msgs.msg", fromlist=["Imu"]).Imu, topics[s], SENSOR_QOS)
-        for s in SENSORS}  # fmt: skip
+    pubs = {s: node.create_publisher(Imu, topics[s], SENSOR_QOS) for s in SENSORS}  # a driver
     diagnostics = []
     node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)
     published = []  # row stamps (ns), in order: every row is 3 messages

@@ -5,7 +5,8 @@ samples of every sensor, put on one time grid (core.align: each sensor may have 
 rate and stamps), and every update_period_s runs
 the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker process (its
 RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
-thread, so the subscriptions never stall. Publishes
+thread, so the subscriptions never stall. The worker runs at niceness `nice` (10): it takes a
+core while it diagnoses and must never delay the driver, analyzer or recorder. Publishes
 
   /busdoor/gap/diagnosis  busdoor_interfaces/GapDiagnosis  stamped: verdict, effect, every
                           candidate's gap, gaps before / after, floor, unexplained share, band
@@ -50,6 +51,7 @@ from std_msgs.msg import Float64, String
 from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
+from busdoor_ros.core.priority import lower_priority
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
 from busdoor_ros.nodes.diagnostics import Diagnostics
@@ -67,6 +69,8 @@ PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's
     "update_period_s": (10.0, "wall time between diagnoses in s", False, (0.1, 3600.0)),
     "n_blocks": (6, "interleaved train / held-out blocks per window (even number)", False,
                  (2, 40, 2)),
+    "nice": (10, "niceness of the diagnosis worker process (0 = the node's own priority, 19 = "
+             "the lowest): the driver, analyzer and recorder come first", True, (0, 19)),
     "margin_rel": (Settings.margin_rel, "relative held-out improvement an effect must reach to "
                    "be named", False, (0.0, 0.99)),
 }
@@ -196,7 +200,9 @@ class GapNode(Node):
     def _run(self, rec: Recording, settings: Settings) -> None:
         try:
             if self._pool is None:  # spawn, not fork: this process runs DDS threads
-                self._pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"))
+                self._pool = ProcessPoolExecutor(
+                    1, multiprocessing.get_context("spawn"), initializer=lower_priority,
+                    initargs=(int(self.get_parameter("nice").value),))  # fmt: skip
             result = (self._pool.submit(diagnose, rec, settings=settings).result(), None)
         except BusdoorError as exc:
             result = (None, str(exc))
