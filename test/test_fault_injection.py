@@ -5,7 +5,9 @@ disk (retention makes room), a crash of the recorder (no close, its lock gone as
 and a restart on the same folder that salvages. Afterwards every split reads back and the
 counts add up: published = on disk + counted losses (disk full, deleted by retention) + what
 the crash lost (the open split's unflushed messages, at most one chunk).
-The real kill -9 of the `graph` process and two restarts: test_recorder.py.
+The real kill -9 of the `graph` process and two restarts: test_recorder.py. The recorder process
+killed with SIGKILL at 10 random moments of a live stream, each restart reporting what the crash
+cost: below.
 """
 
 from __future__ import annotations
