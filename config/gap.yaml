@@ -7,4 +7,4 @@
     update_period_s: 10.0  # wall time between diagnoses, s
     n_blocks: 6            # interleaved train / held-out blocks per window (even)
     margin_rel: 0.05       # held-out improvement an effect needs to be named (relative)
-    nice: 10               # niceness of the diagnosis worker (0-19): the live nodes come first
+    nice: 10               # the diagnosis worker runs this much nicer: the live nodes come first

@@ -55,5 +55,6 @@ busdoor_graph:
     topics: [/busdoor/portal/imu, /busdoor/left/imu, /busdoor/right/imu]
     split_duration_s: 600.0
     split_size_mb: 0.0
+    chunk_s: 1.0               # a crash or power cut loses at most about this much data
     max_splits: 0
     max_total_mb: 20000.0      # retention: also what frees space when the disk fills

@@ -76,9 +76,10 @@ def test_back_to_back_diagnoses_at_low_priority_delay_nothing_live(ros_graph, tm
 
     # the diagnoses ran back to back in a worker at the parameter's niceness
     assert gap.runs - runs_before >= 1 and gap.error is None
+    own = os.getpriority(os.PRIO_PROCESS, 0)
     (worker,) = multiprocessing.active_children()
-    assert _nice_of_threads(worker.pid) == {10}
-    assert _nice_of_threads(os.getpid()) == {0}  # the live nodes keep theirs
+    assert _nice_of_threads(worker.pid) == {min(19, own + 10)} == {gap.worker_nice}
+    assert _nice_of_threads(os.getpid()) == {own}  # the live nodes keep theirs
     # nothing lost: once the replay stops, every node has taken every message published
     ros_graph.executor.remove_node(replay)
     published = sum(replay.counts.values())

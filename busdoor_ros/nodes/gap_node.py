@@ -5,8 +5,8 @@ samples of every sensor, put on one time grid (core.align: each sensor may have 
 rate and stamps), and every update_period_s runs
 the same diagnosis as `busdoor gap diagnose` (busdoor_ros.core.gap) in a worker process (its
 RK4 loops are pure Python and would hold the GIL from the executor's callbacks), waited on by a
-thread, so the subscriptions never stall. The worker runs at niceness `nice` (10): it takes a
-core while it diagnoses and must never delay the driver, analyzer or recorder. Publishes
+thread, so the subscriptions never stall. The worker runs `nice` (10) nicer than the node: it
+takes a core while it diagnoses and must never delay the driver, analyzer or recorder. Publishes
 
   /busdoor/gap/diagnosis  busdoor_interfaces/GapDiagnosis  stamped: verdict, effect, every
                           candidate's gap, gaps before / after, floor, unexplained share, band
@@ -51,7 +51,7 @@ from std_msgs.msg import Float64, String
 from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
-from busdoor_ros.core.priority import lower_priority
+from busdoor_ros.core.priority import MAX_NICE, lower_priority, niceness
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
 from busdoor_ros.nodes.diagnostics import Diagnostics
@@ -69,8 +69,9 @@ PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's
     "update_period_s": (10.0, "wall time between diagnoses in s", False, (0.1, 3600.0)),
     "n_blocks": (6, "interleaved train / held-out blocks per window (even number)", False,
                  (2, 40, 2)),
-    "nice": (10, "niceness of the diagnosis worker process (0 = the node's own priority, 19 = "
-             "the lowest): the driver, analyzer and recorder come first", True, (0, 19)),
+    "nice": (10, "the diagnosis worker process runs this much nicer than the node (0 = the "
+             "same priority; niceness at most 19): the driver, analyzer and recorder come "
+             "first", True, (0, 19)),
     "margin_rel": (Settings.margin_rel, "relative held-out improvement an effect must reach to "
                    "be named", False, (0.0, 0.99)),
 }
@@ -98,6 +99,7 @@ class GapNode(Node):
         self.last = None
         self.runs = 0
         self.error: str | None = None
+        self.worker_nice: int | None = None  # the worker's niceness, once it runs
         for s in self.sensors:
             self.create_subscription(Imu, common.imu_topic(s),
                                      lambda msg, s=s: self._on_imu(s, msg), common.ANALYSIS_QOS)
@@ -200,9 +202,7 @@ class GapNode(Node):
     def _run(self, rec: Recording, settings: Settings) -> None:
         try:
             if self._pool is None:  # spawn, not fork: this process runs DDS threads
-                self._pool = ProcessPoolExecutor(
-                    1, multiprocessing.get_context("spawn"), initializer=lower_priority,
-                    initargs=(int(self.get_parameter("nice").value),))  # fmt: skip
+                self._start_worker()
             result = (self._pool.submit(diagnose, rec, settings=settings).result(), None)
         except BusdoorError as exc:
             result = (None, str(exc))
@@ -210,6 +210,18 @@ class GapNode(Node):
             result = (None, f"{type(exc).__name__}: {exc}")
         with self._lock:
             self._pending = result
+
+    def _start_worker(self) -> None:
+        increment = int(self.get_parameter("nice").value)
+        self._pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"),
+                                         initializer=lower_priority, initargs=(increment,))
+        self.worker_nice = self._pool.submit(niceness).result()
+        wanted = min(MAX_NICE, niceness() + increment)
+        if self.worker_nice < wanted:  # said once, loudly: the live nodes may be delayed
+            self.get_logger().warning(
+                f"nice: the diagnosis worker runs at niceness {self.worker_nice}, not {wanted}: "
+                "setpriority was refused (a seccomp filter such as systemd's "
+                "SystemCallFilter=~@resources?)")
 
     def destroy_node(self) -> None:
         if self._pool is not None:
@@ -283,6 +295,7 @@ class GapNode(Node):
             for w in diag.where:
                 values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
             values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]
+            values.append(("worker_nice", str(self.worker_nice)))
             self.diagnostics.set(TASK, level, message, HARDWARE_ID, dict(values))
 
 
