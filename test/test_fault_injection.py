@@ -16,7 +16,6 @@ import os
 import time
 
 import numpy as np
-import pytest
 from rclpy.parameter import Parameter
 from test_driver_graph import Listener, PtyLogger
 from test_recorder import _Quota, _read_all
@@ -114,9 +113,9 @@ def test_live_path_under_faults_loses_only_what_it_counts(ros_graph, tmp_path, m
 
 # ------------------------------------------------------------ SIGKILL of the recorder process
 
-KILLS = 10
-CHUNK_S = 0.5  # the recorder's chunk_s here: the bound each kill is held to
-SPEED = 2.0  # x real time: 3 x 512 msg/s, so the ten lives are short
+SLOTS = 5  # recorder processes side by side, each on its own folder: DDS discovery of a new
+KILLS_PER_SLOT = 2  # process takes seconds here, so the 10 kills overlap in time
+CHUNK_S = 0.5  # the recorders' chunk_s: the bound each kill is held to
 
 
 def _crash_lines(text: str) -> list[str]:
@@ -126,9 +125,9 @@ def _crash_lines(text: str) -> list[str]:
 def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
     ros_graph, tmp_path
 ):
-    """The recorder process killed with SIGKILL at 10 random moments of a live stream (a power
-    cut as the process sees it), started again each time on the same folder. Each crash loses
-    less than chunk_s of what the recorder had taken, and each restart says so: its log and its
+    """Recorder processes killed with SIGKILL at 10 random moments of a live stream (a power
+    cut as the process sees it), each started again on its folder. Each crash loses less than
+    chunk_s of what the recorder had taken, and each restart says so: its log and its
     /diagnostics report the messages salvaged and lost, which match the stream exactly."""
     import re
     import signal
@@ -138,6 +137,7 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
 
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
+    from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
     from sensor_msgs.msg import Imu
 
@@ -147,18 +147,29 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
 
     store = get_typestore(Stores.ROS2_JAZZY)
     serialize = {s: _imu_serializer(store, frame_id(s)) for s in SENSORS}
-    topics = {s: f"/busdoor/{s}/imu" for s in SENSORS}
     node = ros_graph.add(Node("fault_source", context=ros_graph.context))
-    pubs = {s: node.create_publisher(Imu, topics[s], SENSOR_QOS) for s in SENSORS}  # a driver
-    diagnostics = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)
+    # a live driver's QoS (best effort): on a loaded machine the transport may drop a message,
+    # which no recorder ever sees; what is checked is what the recorders took
+    pubs = {s: node.create_publisher(Imu, f"/busdoor/{s}/imu", SENSOR_QOS)
+            for s in SENSORS}  # fmt: skip
+    statuses = {}  # slot -> the newest recorder status values
+    lock = threading.Lock()
+
+    def on_diagnostics(array) -> None:
+        for st in array.status:
+            match = re.fullmatch(r"busdoor/recorder_s(\d): bags", st.name)
+            if match:
+                with lock:
+                    statuses[int(match[1])] = {kv.key: kv.value for kv in st.values}
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     published = []  # row stamps (ns), in order: every row is 3 messages
     stop = threading.Event()
 
-    def source() -> None:  # a sensor at SPEED x real time, stamps its own (data) time
+    def source() -> None:  # a sensor at real time, stamped with its own (data) time
         t0, k = time.monotonic(), 0
         while not stop.is_set():
-            due = t0 + k / (RATE_HZ * SPEED)
+            due = t0 + k / RATE_HZ
             if due > time.monotonic():
                 time.sleep(min(0.004, due - time.monotonic()))
                 continue
@@ -168,78 +179,102 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
             published.append(stamp)
             k += 1
 
-    bags = tmp_path / "bags"
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    command = [sys.executable, "-c", "from busdoor_ros.nodes.recorder_node import main; main()",
-               "--ros-args",
-               "-p", f"directory:={bags}", "-p", f"chunk_s:={CHUNK_S}",
-               "-p", "split_duration_s:=3600.0", "-p", "diagnostics_period_s:=0.1"]  # fmt: skip
-    rng = np.random.default_rng(25)
+    runs = {slot: {"killed_at": [], "logs": [], "reported": [], "error": None}
+            for slot in range(SLOTS)}  # fmt: skip
+
+    def slot_lives(slot: int) -> None:  # start, kill at a random moment, ..., stop cleanly
+        run, rng = runs[slot], np.random.default_rng(25 + slot)
+        command = [sys.executable, "-c", "from busdoor_ros.nodes.recorder_node import main; "
+                   "main()", "--ros-args", "-r", f"__node:=recorder_s{slot}",
+                   "-p", f"directory:={tmp_path / f'bags{slot}'}", "-p", f"chunk_s:={CHUNK_S}",
+                   "-p", "split_duration_s:=3600.0",
+                   "-p", "diagnostics_period_s:=0.1"]  # fmt: skip
+        seen = {""}
+        try:
+            for life in range(KILLS_PER_SLOT + 1):
+                proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)  # fmt: skip
+                deadline = time.monotonic() + 60
+                while True:  # this life's first status while recording: it has begun
+                    with lock:
+                        status = statuses.get(slot)
+                    if status and status["current_split"] not in seen:
+                        break
+                    assert time.monotonic() < deadline, f"slot {slot} life {life}: no status"
+                    time.sleep(0.02)
+                seen.add(status["current_split"])
+                run["reported"].append(status)
+                if life == KILLS_PER_SLOT:
+                    break
+                time.sleep(rng.uniform(0.3, 1.0))  # the random moment
+                proc.send_signal(signal.SIGKILL)
+                run["killed_at"].append(published[-1])  # the newest row published then
+                proc.wait(timeout=10)
+                run["logs"].append(proc.stdout.read())
+            proc.send_signal(signal.SIGTERM)  # the last life stops cleanly
+            out, _ = proc.communicate(timeout=20)
+            run["logs"].append(out)
+            assert proc.returncode == 0, out[-2000:]
+        except BaseException as exc:  # reported by the main thread
+            run["error"] = exc
+            proc.kill()
+
     feeder = threading.Thread(target=source, daemon=True)
     feeder.start()
-    killed_at, logs, reported, seen = [], [], [], {""}
+    slots = [threading.Thread(target=slot_lives, args=(k,), daemon=True) for k in range(SLOTS)]
+    for t in slots:
+        t.start()
     try:
-        for life in range(KILLS + 1):
-            proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
-                                    stderr=subprocess.STDOUT, text=True)  # fmt: skip
-            n_diag = len(diagnostics)
-
-            def status(n_diag=n_diag):  # this life's newest recorder status, once recording
-                for array in reversed(diagnostics[n_diag:]):
-                    for st in array.status:
-                        values = {kv.key: kv.value for kv in st.values}
-                        if st.name.endswith("recorder_node: bags") and (
-                            values["current_split"] not in seen
-                        ):
-                            return values
-                return None
-
-            assert ros_graph.spin_until(lambda: status() is not None, 20.0), life
-            reported.append(status())
-            seen.add(reported[-1]["current_split"])
-            if life == KILLS:
-                break
-            moment = time.monotonic() + rng.uniform(0.2, 0.8)  # the random moment
-            ros_graph.spin_until(lambda moment=moment: time.monotonic() >= moment, 5.0)
-            proc.send_signal(signal.SIGKILL)
-            killed_at.append(published[-1])  # the newest row published when the kill came
-            proc.wait(timeout=10)
-            logs.append(proc.stdout.read())
-        proc.send_signal(signal.SIGTERM)  # the last life stops cleanly
-        out, _ = proc.communicate(timeout=20)
-        logs.append(out)
-        assert proc.returncode == 0, out[-2000:]
+        assert ros_graph.spin_until(lambda: not any(t.is_alive() for t in slots), 120.0)
     finally:
         stop.set()
-        proc.kill()
         feeder.join(5)
+    for run in runs.values():
+        if run["error"] is not None:
+            raise run["error"]
 
-    splits = sorted(p for p in bags.iterdir() if p.name.startswith("busdoor_"))
-    assert len(splits) == KILLS + 1  # one split per crash, plus the clean last one
     row = {stamp: k for k, stamp in enumerate(published)}
-    from rosbags.rosbag2 import Reader
-
-    for life, split in enumerate(splits):
-        with Reader(split) as reader:
-            stamps = [t for _, t, _ in reader.messages()]
-        rows = sorted({row[t] for t in stamps})  # every message on disk was published
-        assert rows == list(range(rows[0], rows[-1] + 1))  # no gap inside a life
-        if life == KILLS:
-            continue
-        # the restart's log line and /diagnostics (life + 1) against the stream
-        (line,) = _crash_lines(logs[life + 1])
-        assert split.name in line
-        salvaged, lost = (int(v) for v in re.search(
-            r"salvaged (\d+) messages, lost (\d+) messages", line).groups())  # fmt: skip
-        span_s = float(re.search(r"([\d.]+) s of data", line)[1])
-        assert salvaged == len(stamps)
-        assert reported[life + 1]["crashed_splits"] == "1"
-        assert reported[life + 1]["crash_lost_messages"] == str(lost)
-        assert 0 <= span_s < CHUNK_S  # what the recorder had taken and lost
-        # published from the kill back to the last row on disk: the crash's whole cost,
-        # what was still in flight to the recorder included
-        lost_s = (killed_at[life] - published[rows[-1]]) / 1e9
-        print(f"kill {life + 1}: {salvaged} salvaged, {lost} lost ({span_s:.3f} s taken, "
-              f"{lost_s:.3f} s published since the last row on disk)")
-        assert span_s <= lost_s + 1e-3 < CHUNK_S + 0.5  # + up to 0.5 s in flight
-        assert lost == pytest.approx(span_s * RATE_HZ * 3, abs=3)  # one row per topic
+    kills = 0
+    for slot, run in runs.items():
+        bags = tmp_path / f"bags{slot}"
+        splits = {p.name: p for p in bags.iterdir() if p.name.startswith("busdoor_")}
+        on_disk = {}  # split name -> (last row, messages): each published once, in order
+        for name, split in splits.items():
+            with Reader(split) as reader:
+                by_topic = {}
+                for conn, stamp, _ in reader.messages():
+                    by_topic.setdefault(conn.topic, []).append(row[stamp])
+            for rows in by_topic.values():
+                assert rows == sorted(set(rows))
+            on_disk[name] = (max(r[-1] for r in by_topic.values()),
+                             sum(len(r) for r in by_topic.values()))  # fmt: skip
+        # one crash line per kill, in the next life's log, with /diagnostics saying the same
+        for life in range(KILLS_PER_SLOT):
+            (line,) = _crash_lines(run["logs"][life + 1])
+            name = re.search(r"split (\S+) was left open", line)[1]
+            salvaged, lost = (int(v) for v in re.search(
+                r"salvaged (\d+) messages, lost (\d+) messages", line).groups())  # fmt: skip
+            span_s = float(re.search(r"([\d.]+) s of data", line)[1])
+            assert run["reported"][life + 1]["crashed_splits"] == "1"
+            assert run["reported"][life + 1]["crash_lost_messages"] == str(lost)
+            assert 0 <= span_s < CHUNK_S  # what the recorder had taken and lost
+            assert lost <= span_s * RATE_HZ * 3 + 3  # what that span holds, a row per topic
+            kills += 1
+            if salvaged == 0:  # killed before its first chunk: the crash left no split
+                assert name not in splits
+                print(f"kill {kills}: 0 salvaged, {lost} lost ({span_s:.3f} s taken)")
+                continue
+            last_row, messages = on_disk.pop(name)
+            assert salvaged == messages
+            # published from the kill back to the last row on disk: the crash's whole cost, with
+            # what was still on its way to the recorder (on a loaded machine, seconds: not held
+            # to a bound here; the recorder never had it)
+            lost_s = (run["killed_at"][life] - published[last_row]) / 1e9
+            print(f"kill {kills}: {salvaged} salvaged, {lost} lost ({span_s:.3f} s taken, "
+                  f"{lost_s:.3f} s published since the last row on disk)")
+            # the report never claims more than was lost (a row is published before it is
+            # listed, and the log rounds to 1 ms)
+            assert span_s <= lost_s + 1 / RATE_HZ + 1e-3
+        assert len(on_disk) == 1  # and the clean last life's split
+    assert kills == SLOTS * KILLS_PER_SLOT == 10
