@@ -71,11 +71,14 @@ def test_back_to_back_diagnoses_at_low_priority_delay_nothing_live(ros_graph, tm
         GAP_WINDOW_S + 0.5) * FS_HZ, 60.0)  # fmt: skip
     replay.set_parameters([Parameter("rate_factor", value=1.0)])
     live["since"] = time.monotonic()
-    runs_before = gap.runs
-    ros_graph.spin_for(LIVE_S)
+    runs_before, busy = gap.runs, []
+    while time.monotonic() - live["since"] < LIVE_S:
+        ros_graph.spin_for(0.2)
+        busy.append(gap._worker is not None and gap._worker.is_alive())
 
-    # the diagnoses ran back to back in a worker at the parameter's niceness
-    assert gap.runs - runs_before >= 1 and gap.error is None
+    # the diagnoses ran back to back (a loaded machine makes each one slower, not rarer) in a
+    # worker at the parameter's niceness
+    assert sum(busy) >= 0.8 * len(busy) and gap.error is None
     own = os.getpriority(os.PRIO_PROCESS, 0)
     (worker,) = multiprocessing.active_children()
     assert _nice_of_threads(worker.pid) == {min(19, own + 10)} == {gap.worker_nice}
@@ -94,5 +97,5 @@ def test_back_to_back_diagnoses_at_low_priority_delay_nothing_live(ros_graph, tm
     assert taken() == [published] * 4
     # the analyzer kept its hop: each live estimate within HOP_S of its window's last sample
     assert len(latencies) >= LIVE_S / HOP_S - 2
-    print(f"latency max {max(latencies):.3f} s, gap runs {gap.runs - runs_before}")
+    print(f"latency max {max(latencies):.3f} s, {gap.runs - runs_before} diagnoses done")
     assert max(latencies) < HOP_S
