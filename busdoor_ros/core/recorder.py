@@ -301,7 +301,7 @@ class BagRecorder:
         self.stats.current = name
 
     def _write_progress(self) -> None:
-        """One pwrite per message (page cache: survives a process crash, ~1 us)."""
+        """One pwrite per message: in the page cache at once, so a process crash keeps it."""
         record = _PROGRESS.pack(self._first_stamp_ns, self._newest_stamp_ns, self._split_messages)
         os.pwrite(self._progress_fd, record, 0)
 
