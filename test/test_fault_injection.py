@@ -259,7 +259,9 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
             assert run["reported"][life + 1]["crashed_splits"] == "1"
             assert run["reported"][life + 1]["crash_lost_messages"] == str(lost)
             assert 0 <= span_s < CHUNK_S  # what the recorder had taken and lost
-            assert lost <= span_s * RATE_HZ * 3 + 3  # what that span holds, a row per topic
+            # what that span holds: the three topics arrive apart by a few rows (more on a
+            # loaded machine), so a chunk may end on different rows of each
+            assert lost <= (span_s + 0.1) * RATE_HZ * 3
             kills += 1
             if salvaged == 0:  # killed before its first chunk: the crash left no split
                 assert name not in splits
