@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -178,6 +179,7 @@ def main() -> int:
     finally:
         graph.terminate()
         graph.wait(timeout=30)
+        shutil.rmtree(tmp, ignore_errors=True)  # the splits recorded meanwhile
     out, _ = bare.communicate(timeout=total_s + 60)
     cpu = {pid: 100 * (after[pid][0] - before[pid][0]) / wall for pid in pids}
     print(f"{'process':28} {'nice':>4} {'CPU % core':>10} {'RSS MB mean':>11} {'RSS MB max':>10}")
