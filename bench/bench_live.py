@@ -97,19 +97,18 @@ def run_bare(seconds: float, domain: int, fanout: int) -> int:
     start = time.monotonic_ns()
     row = [0]
 
-    def tick() -> None:  # the replay's pacing: one row when due, late ticks catch up
-        if (time.monotonic_ns() - start) < row[0] * step_ns:
-            return
-        i = row[0] % rec.n_samples
-        sec, nanosec = divmod(row[0] * step_ns, 10**9)
-        for s, pub in pubs.items():
-            msg = msgs[s]
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (
-                float(v) for v in rows[s][i])
-            pub.publish(msg)
-            counts["published"] += 1
-        row[0] += 1
+    def tick() -> None:  # paced by a timer as the replay is; every row due goes out
+        while (time.monotonic_ns() - start) >= row[0] * step_ns:
+            i = row[0] % rec.n_samples
+            sec, nanosec = divmod(row[0] * step_ns, 10**9)
+            for s, pub in pubs.items():
+                msg = msgs[s]
+                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+                accel = msg.linear_acceleration
+                accel.x, accel.y, accel.z = (float(v) for v in rows[s][i])
+                pub.publish(msg)
+                counts["published"] += 1
+            row[0] += 1
 
     node.create_timer(step_ns / 1e9, tick)
     executor = make_executor(context=context)
@@ -117,11 +116,48 @@ def run_bare(seconds: float, domain: int, fanout: int) -> int:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
-    print(f"bare: published {counts['published']} received {counts['received']}", flush=True)
+    print(f"bare: published {counts['published']} received {counts['received']} "
+          f"({counts['published'] / seconds:.0f} msg/s)", flush=True)
     executor.shutdown()
     node.destroy_node()
     context.try_shutdown()
     return 0
+
+
+class RecorderWatch:
+    """The graph's recorder `messages` counter from /diagnostics: the rate the graph ran at."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.node import Node
+
+        from busdoor_ros.nodes.common import make_executor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("bench_live_watch", context=self.context)
+        self.latest: tuple[int, float] | None = None
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 10)
+        self.executor = make_executor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on(self, array) -> None:
+        for st in array.status:
+            if st.name.endswith("recorder_node: bags"):
+                values = {kv.key: kv.value for kv in st.values}
+                self.latest = int(values["messages"]), time.monotonic()
+
+    def wait(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=min(0.1, max(deadline - time.monotonic(), 0)))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
 
 
 def main() -> int:
@@ -153,8 +189,10 @@ def main() -> int:
           f"and a bare rclpy loop ({args.fanout} subscribers per topic), "
           f"{args.warmup_s:g} s warm-up + {args.seconds:g} s measured; "
           f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", flush=True)
+    watch = RecorderWatch(args.domain)
+    recorded = []  # (messages, monotonic s) at the span's start and end
     try:
-        time.sleep(args.warmup_s)
+        watch.wait(args.warmup_s)
         pids, labels, before, rss, nice = [], {}, {}, {}, {}
 
         def track(new_ok: bool) -> None:  # a child started in the span counts from zero
@@ -167,19 +205,22 @@ def main() -> int:
 
         track(new_ok=False)
         t0 = time.monotonic()
+        recorded.append(watch.latest)
         while time.monotonic() - t0 < args.seconds:
-            time.sleep(min(5.0, args.seconds - (time.monotonic() - t0)))
+            watch.wait(min(5.0, args.seconds - (time.monotonic() - t0)))
             track(new_ok=True)
             for pid in pids:
                 rss[pid].append(_stat(pid)[1])
         after = {pid: _stat(pid) for pid in pids}
         wall = time.monotonic() - t0
+        recorded.append(watch.latest)
         if graph.poll() is not None:
             raise SystemExit(f"graph exited with {graph.returncode} during the run")
     finally:
         graph.terminate()
         graph.wait(timeout=30)
-        shutil.rmtree(tmp, ignore_errors=True)  # the splits recorded meanwhile
+        watch.close()
+    shutil.rmtree(tmp, ignore_errors=True)  # the splits recorded meanwhile
     out, _ = bare.communicate(timeout=total_s + 60)
     cpu = {pid: 100 * (after[pid][0] - before[pid][0]) / wall for pid in pids}
     print(f"{'process':28} {'nice':>4} {'CPU % core':>10} {'RSS MB mean':>11} {'RSS MB max':>10}")
@@ -188,10 +229,16 @@ def main() -> int:
               f"{sum(rss[pid]) / len(rss[pid]):11.0f} {max(rss[pid]):10.0f}")
     graph_pids = [p for p in pids if p != bare.pid]
     live_cpu, all_cpu = cpu[graph.pid], sum(cpu[p] for p in graph_pids)
-    print(f"# {out.strip()}")
+    (m0, t_a), (m1, t_b) = recorded[0], recorded[-1]
+    graph_rate = (m1 - m0) / (t_b - t_a)
+    bare_rate = int(out.rsplit("(", 1)[1].split()[0])
+    print(f"# {out.strip()}; graph: its recorder took {graph_rate:.0f} msg/s in the span (its "
+          f"/diagnostics)")
     print(f"# ratios over {wall:.0f} s: graph's live nodes / bare loop CPU "
           f"{live_cpu / cpu[bare.pid]:.2f}, graph with its children / bare CPU "
-          f"{all_cpu / cpu[bare.pid]:.2f}; graph / bare RSS "
+          f"{all_cpu / cpu[bare.pid]:.2f}; per message (at the rates above) "
+          f"{live_cpu / graph_rate / (cpu[bare.pid] / bare_rate):.2f} and "
+          f"{all_cpu / graph_rate / (cpu[bare.pid] / bare_rate):.2f}; graph / bare RSS "
           f"{max(rss[graph.pid]) / max(rss[bare.pid]):.2f}")
     return 0
 
