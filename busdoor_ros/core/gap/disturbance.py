@@ -77,9 +77,9 @@ def unpredictable(data: GapData, measured: dict, simulated: dict, b_z: dict, b_z
         sensor = _sensor_features(simulated[d][2], axes[d], fs)
         force = {k: _force_features(d, doors, states, n)
                  for k, states in (("measured", measured), ("simulated", simulated))}
-        best = min((_equation_error_model(data, d, force, sensor, b_z[d], b_zd[d], start),
-                    _output_error_model(r, force["simulated"] + sensor, b_z[d], b_zd[d], fs,
-                                        start)),
+        best = min((*_equation_error_models(data, d, force, sensor, b_z[d], b_zd[d], start),
+                    _output_error_model(r, [*force["simulated"][0], *force["simulated"][1],
+                                            *sensor], b_z[d], b_zd[d], fs, start)),
                    key=lambda m: float(np.sum(m[0] ** 2)))
         e, e_all, lines = best
         energy = float(np.sum(r ** 2)) or 1e-300
@@ -90,17 +90,31 @@ def unpredictable(data: GapData, measured: dict, simulated: dict, b_z: dict, b_z
     return out
 
 
-def _equation_error_model(data, door, force, sensor, b_z, b_zd, start):
-    """The door's equation error fitted by instrumental variables (module doc), what is left
-    as the door's y shows it: (without lines, with them, the lines' frequencies)."""
+def _equation_error_models(data, door, force, sensor, b_z, b_zd, start):
+    """The door's equation error fitted two ways, each what it leaves as the door's y shows it
+    (without lines, with them, the lines' frequencies): by instrumental variables (module
+    doc), and by least squares on the measured states' nonlinear terms made orthogonal to
+    their linear ones: under a linear door every signal is Gaussian, and a function of a
+    Gaussian state orthogonal to its linear span is uncorrelated with anything linear in it,
+    the unmeasured force's equation noise too (Wiener's orthogonal series), while a strong
+    nonlinearity (stops the door hits hard) moves the measured states far from the linear
+    model's, where instruments made of the latter are weak."""
     fs, n = data.fs_hz, data.n_samples
     eps = data.a_f[door] + b_zd * data.zd_f[door] + b_z * data.z_f[door]
     eps_lines, lines = remove_lines(eps, fs, start)
-    x, z = (_equation_error_columns(data, force[k], sensor, b_z, b_zd)
+    x, z = (_equation_error_columns(data, [*force[k][0], *force[k][1]], sensor, b_z, b_zd)
             for k in ("measured", "simulated"))
-    fit = np.zeros(n)
-    fit[start:] = _cross_validated(x[start:], z[start:], eps_lines[start:], fs)
-    return (*(_output(u, b_z, b_zd, fs, start) for u in (eps_lines - fit, eps - fit)), lines)
+    lin = _equation_error_columns(data, force["measured"][0], [], b_z, b_zd)[start:]
+    nonlinear = _equation_error_columns(data, force["measured"][1], [], b_z, b_zd)[start:]
+    nonlinear -= lin @ np.linalg.lstsq(lin, nonlinear, rcond=None)[0]
+    out = []
+    for fit in (_cross_validated(x[start:], z[start:], eps_lines[start:], fs),
+                _cross_validated(nonlinear, nonlinear, eps_lines[start:], fs)):
+        full = np.zeros(n)
+        full[start:] = fit
+        out.append((*(_output(u, b_z, b_zd, fs, start) for u in (eps_lines - full, eps - full)),
+                    lines))
+    return out
 
 
 def _output_error_model(r, features, b_z, b_zd, fs_hz, start):
@@ -143,19 +157,20 @@ def _output(u: np.ndarray, b_z: float, b_zd: float, fs_hz: float, start: int) ->
     return e
 
 
-def _force_features(door, doors, states, n) -> list[np.ndarray]:
-    """Functions of the states that the door's law could hold."""
+def _force_features(door, doors, states, n) -> tuple[list, list]:
+    """Functions of the states that the door's law could hold: (linear in the states, the
+    rest)."""
     z, v = (_unit(s) for s in states[door][:2])
     t_rel = np.arange(n) / n
-    force = [z, v, z * z, z ** 3, z * np.abs(z), v * np.abs(v), v ** 3, z * v * v, z * z * v,
-             np.tanh(v / 0.3), np.tanh(v / 0.05), t_rel * z, t_rel * v]
-    force += [(t_rel >= at) * z for at in STEP_AT]
-    for q in np.quantile(np.abs(z), HINGE_QUANTILES):
-        force.append(np.maximum(np.abs(z) - q, 0.0) * np.sign(z))
+    linear = [z, v, t_rel * z, t_rel * v, *((t_rel >= at) * z for at in STEP_AT)]
     for other in doors:
         if other != door:
-            force += [_unit(s) for s in states[other][:2]]
-    return force
+            linear += [_unit(s) for s in states[other][:2]]
+    nonlinear = [z * z, z ** 3, z * np.abs(z), v * np.abs(v), v ** 3, z * v * v, z * z * v,
+                 np.tanh(v / 0.3), np.tanh(v / 0.05)]
+    for q in np.quantile(np.abs(z), HINGE_QUANTILES):
+        nonlinear.append(np.maximum(np.abs(z) - q, 0.0) * np.sign(z))
+    return linear, nonlinear
 
 
 def _sensor_features(predicted: np.ndarray, axes: dict, fs_hz: float) -> list[np.ndarray]:
