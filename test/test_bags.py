@@ -178,7 +178,7 @@ def test_unaligned_and_duplicated_messages_are_dropped_and_counted(tmp_path):
     }
     assert rec.alignment["right"]["gaps"] == 1 and rec.alignment["right"]["missing"] == 1
     _write_raw(tmp_path / "foreign", msgs)
-    with pytest.raises(BagError, match="overlap in 1 grid time"):
+    with pytest.raises(BagError, match=r"topic /imu/data: sensor imu_data: 1 sample\(s\), need 2"):
         read_bag(tmp_path / "foreign")
 
 

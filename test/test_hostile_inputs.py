@@ -71,17 +71,23 @@ def test_bag2csv_takes_the_lenient_option_the_gap_error_suggests(sample, tmp_pat
     assert back.n_samples == int(np.count_nonzero(sample.time_s >= 30.0))
 
 
-@pytest.mark.parametrize("value", [float("nan"), 1e308, -float("inf")])
-def test_a_non_physical_value_in_a_bag_is_named_by_topic_message_and_axis(
-    sample, tmp_path, capsys, value
+@pytest.mark.parametrize(("value", "reason"), [(float("nan"), "NaN or inf"),
+                                               (1e308, "absurd value"),
+                                               (-float("inf"), "NaN or inf")])
+def test_a_non_physical_value_in_a_bag_is_bridged_like_a_dropped_sample(
+    sample, tmp_path, value, reason
 ):
     right = sample.accel["right"].copy()
     right[777, 1] = value / G_MS2 if np.isfinite(value) else value
     write_bag(_copy(sample, right=right), tmp_path / "bad")
-    _one_line_error(capsys, ["gap", "diagnose", str(tmp_path / "bad"), "--json",
-                             str(tmp_path / "g.json")],
-                    "/busdoor/right/imu", "message 778", "linear_acceleration.y")  # fmt: skip
-    assert not (tmp_path / "g.json").exists()
+    with np.errstate(all="raise"):  # no numpy warning on the way
+        rec = read_recording(tmp_path / "bad")
+    assert rec.glitches == {"right": {reason: 1}}
+    assert rec.n_samples == sample.n_samples and "right" in rec.sensors
+    # the cubic over the hole: the door's 10 Hz at 256 Hz is smooth on that scale
+    true_ms2 = sample.accel["right"][777, 1] * G_MS2
+    step_ms2 = np.max(np.abs(np.diff(sample.accel["right"][:, 1]))) * G_MS2
+    assert abs(rec.accel["right"][777, 1] - true_ms2) < 0.1 * step_ms2
 
 
 def test_a_bag_with_microseconds_written_as_nanoseconds_is_refused(sample, tmp_path):

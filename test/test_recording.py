@@ -143,8 +143,8 @@ def set_cell(rows, row, col, value):
         (lambda rows: rows[:5] + [rows[5] + ",0.1"] + rows[6:],
          r"row 6: extra columns: 11 cells, expected 10"),
         (lambda rows: set_cell(rows, 7, 8, "1.2.3"), r"row 8, column 9 \(right_y\): not a number"),
-        (lambda rows: set_cell(rows, 3, 4, "nan"), r"row 4, column 5 \(left_x\): nan is not"),
-        (lambda rows: set_cell(rows, 3, 2, "inf"), r"row 4, column 3 \(portal_y\): inf is not"),
+        (lambda rows: set_cell(rows, 3, 0, "nan"), r"row 4, column 1 \(time\): nan is not"),
+        (lambda rows: set_cell(rows, 3, 0, "inf"), r"row 4, column 1 \(time\): inf is not"),
     ],
 )
 def test_bad_rows_name_file_row_and_column(thesis_csv, edit, pattern):
@@ -177,14 +177,28 @@ def test_time_must_increase_strictly(thesis_csv):
         read_csv(path)
 
 
-def test_jitter_beyond_tolerance_reports_rate_and_jitter(thesis_csv):
+def test_a_late_stamp_is_kept_and_its_jitter_reported_not_refused(thesis_csv):
+    # arrival stamps jitter; a bag with them is accepted, so the same stamps in a CSV are too
     path, time_s, accel = thesis_csv
     jittered = time_s.copy()
     jittered[20] += 0.3 / FS_HZ  # a 30 % late sample
     write_rows(path, jittered, accel)
-    with pytest.raises(RecordingError, match=r"jitter 30 % exceeds 1 % \(measured rate 256 Hz"):
-        read_csv(path)
-    assert read_csv(path, jitter_tol=0.5).n_samples == len(time_s)
+    rec = read_csv(path)
+    assert rec.n_samples == len(time_s)
+    assert rec.fs_hz == pytest.approx(FS_HZ, rel=1e-3)  # the line through the stamps
+    assert rec.alignment["portal"]["jitter_rel"] == pytest.approx(0.3, abs=0.02)
+
+
+def test_a_nan_or_inf_sample_is_bridged_and_counted_per_sensor(thesis_csv):
+    path, time_s, accel = thesis_csv
+    rows = path.read_text().splitlines()
+    rows = set_cell(rows, 3, 4, "nan")  # left_x
+    rows = set_cell(rows, 7, 2, "inf")  # portal_y
+    path.write_text("\n".join(rows) + "\n")
+    rec = read_csv(path)
+    assert rec.n_samples == len(time_s)  # nothing dropped: the cubic bridged both
+    assert rec.glitches == {"left": {"NaN or inf": 1}, "portal": {"NaN or inf": 1}}
+    assert np.isfinite(rec.accel["left"]).all() and np.isfinite(rec.accel["portal"]).all()
 
 
 def test_gravity_in_the_wrong_unit_is_caught(thesis_csv):
@@ -207,11 +221,11 @@ def test_lenient_mode_counts_every_skipped_row(thesis_csv):
     assert rec.skipped_rows == {
         "non-numeric": 1,
         "extra columns": 1,
-        "NaN or inf": 1,
         "duplicated stamp": 1,
-        "irregular time steps (kept)": 3,  # the gaps the three bad rows left
+        "samples missing in 2 short gap(s) (kept)": 2,  # the gaps the two bad rows left
     }
-    assert rec.n_samples == len(time_s) - 3
+    assert rec.glitches == {"portal": {"NaN or inf": 1}}  # a sample's glitch, bridged
+    assert rec.n_samples == len(time_s) - 2
 
 
 def test_recording_rejects_misshapen_channels():

@@ -128,7 +128,7 @@ def test_lenient_keeps_the_longer_run_when_the_clock_jumps_back(tmp_path):
     stepped[900:] -= 1.0  # the last 100 stamps go back by a second (256 rows' worth)
     path = tmp_path / "back.csv"
     path.write_text("\n".join([HEADER] + lines_of(stepped, accel)) + "\n")
-    rec = read_csv(path, lenient=True, jitter_tol=0.01)
+    rec = read_csv(path, lenient=True)
     assert rec.n_samples == 900  # the 100 late rows go, not the 900 before them
     assert rec.skipped_rows["time going backward"] == 100
 

@@ -75,6 +75,76 @@ def median_step_ns(stamps_ns: np.ndarray) -> float:
     return float(np.median(steps)) if steps.size else 0.0
 
 
+CLOCKS_NS = (1_000_000, 100_000, 10_000, 1_000, 100, 10)  # 1 ms ... 10 ns stamp clocks
+DEQUANTISE_REL = 1e-3  # a clock coarser than this share of the step: stamps re-derived
+
+
+@dataclass
+class ClockFit:
+    """A stream's sample clock from its stamps: t_k = origin + k step, k counting dropped ones.
+
+    The step comes from a least-squares line through every stamp (not the median step, which a
+    1 ms logger clock at 256 Hz, steps of 3 and 4 ms, turns into 250 Hz). resolution_ns is the
+    coarsest clock (1 ms ... 10 ns) every stamp is a multiple of; jitter_rel the worst distance
+    of a stamp from the line beyond that resolution, in steps."""
+
+    step_ns: float
+    origin_ns: float
+    index: np.ndarray  # (n,) int64 sample number of each stamp (gaps skip numbers)
+    resolution_ns: int
+    jitter_rel: float
+    max_residual_ns: float
+
+    @property
+    def rate_hz(self) -> float:
+        return 1e9 / self.step_ns if self.step_ns > 0 else 0.0
+
+    @property
+    def quantised(self) -> bool:
+        """Stamps of a regular clock read by a coarse one: the line explains them all."""
+        return (self.resolution_ns >= DEQUANTISE_REL * self.step_ns
+                and self.max_residual_ns <= self.resolution_ns)  # fmt: skip
+
+    def uniform_ns(self) -> np.ndarray:
+        """The stamps the line gives (integer ns)."""
+        return np.rint(self.origin_ns + self.step_ns * self.index).astype(np.int64)
+
+
+def fit_clock(stamps_ns) -> ClockFit:
+    """ClockFit of increasing stamps (see ClockFit). A step longer than GAP_STEPS steps skips
+    the samples it lacks; jitter (arrival stamps) does not, since the index is the nearest
+    sample number, kept strictly increasing."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    n = stamps.size
+    if n < 2:
+        return ClockFit(0.0, float(stamps[0]) if n else 0.0, np.arange(n), 1, 0.0, 0.0)
+    t = (stamps - stamps[0]).astype(np.float64)
+    steps = np.diff(t)
+    median = float(np.median(steps))
+    regular = steps[steps <= GAP_STEPS * median]
+    step = float(regular.mean()) if regular.size else median  # mean: a coarse clock's steps
+    seq = np.arange(n)
+    slope, origin = step, 0.0
+    for _ in range(3):  # index from the line, the line from the index
+        k = np.rint((t - origin) / slope).astype(np.int64)
+        k = np.maximum.accumulate(k - seq) + seq  # strictly increasing sample numbers
+        k -= k[0]
+        slope, origin = np.polyfit(k.astype(np.float64), t, 1)
+    residual = t - (origin + slope * k)
+    worst = float(np.max(np.abs(residual)))
+    rel = stamps - stamps[0]
+    resolution = 1
+    for clock in CLOCKS_NS:
+        if clock > slope / 2:
+            continue
+        rem = rel % clock
+        if np.all(np.minimum(rem, clock - rem) <= clock * 1e-3 + 1):
+            resolution = clock
+            break
+    jitter = max(0.0, worst - resolution) / slope
+    return ClockFit(float(slope), float(stamps[0]) + float(origin), k, resolution, jitter, worst)
+
+
 def interpolate(src_ns, src_values, target_ns, max_step_ns: float) -> tuple[np.ndarray, np.ndarray]:
     """Values of a stream (stamps src_ns (m,) increasing, values (m,) or (m, k)) at target_ns:
     (values (n,) or (n, k), ok (n,) bool). 4-point Lagrange on the stream's own stamps, linear

@@ -12,21 +12,15 @@ from __future__ import annotations
 import os
 import re
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from busdoor_ros.core.align import align_streams
 from busdoor_ros.core.errors import BagError, RecordingError
 from busdoor_ros.core.imu_cdr import stamp_accel
 from busdoor_ros.core.recording import (
-    SENSORS,
     Recording,
-    parse_units,
-    read_csv,
     stamps_ns,
-    time_s_from_ns,
 )
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
@@ -94,33 +88,11 @@ def find_recordings(folder: str | Path) -> list[Path]:
     return found
 
 
-def read_recording(
-    path: str | Path,
-    units: str | None = None,
-    lenient: bool = False,
-    topics: dict[str, str] | None = None,
-    axes: dict[str, str] | None = None,
-) -> Recording:
-    """Read a CSV or a bag, whichever `path` is; every command that takes a recording uses this.
+def read_recording(*args, **kwargs) -> Recording:
+    """core.sources.read_recording (kept here for the callers that import it from bags)."""
+    from busdoor_ros.core.sources import read_recording as read
 
-    units and lenient are the CSV reader's (units of the file's values). A bag's Imu values are
-    m/s^2 by definition, so asking for other units there is an error rather than a silent
-    reinterpretation; a bag's topics are put on one time grid (core.align), what cannot be
-    aligned is dropped and counted. topics: sensor -> Imu topic of a bag from another driver.
-    axes: sensor -> its axis along the door normal, with sign ('-x'), made the y axis.
-    """
-    if not is_bag_path(path):
-        if topics:
-            raise RecordingError(f"{path}: a topic map only applies to bags, not to a CSV")
-        rec = read_csv(path, units, lenient=lenient)
-    else:
-        if units is not None and parse_units(units, "units option") != "m/s^2":
-            raise RecordingError(
-                f"{path}: a bag's sensor_msgs/Imu accelerations are m/s^2 by definition; "
-                f"units {units!r} only applies to CSV input"
-            )
-        rec = read_bag(path, topics, lenient)
-    return rec.with_axes(axes) if axes else rec
+    return read(*args, **kwargs)
 
 
 # ---------------------------------------------------------------- writing
@@ -249,8 +221,9 @@ def read_bag(
     the topics of `topics` (sensor -> topic) under those sensor names; on one time grid;
     time = stamp - time_origin_ns (in integer ns, so csv2bag's origin comes off exactly).
 
-    Checked (check_bag_samples): values finite and physical, a plausible rate, no gap; lenient
-    keeps the longest gap-free stretch and counts the rest instead of refusing."""
+    Checked like every source (core.sources.assemble): glitches bridged and counted, the
+    clock fitted, a plausible rate, no gap; lenient keeps the longest gap-free stretch and
+    counts the rest instead of refusing."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -270,63 +243,13 @@ def read_bag(
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    return check_bag_samples(_align(path, streams, topics, time_origin_ns), lenient)
+    from busdoor_ros.core.sources import SensorSamples, assemble
 
-
-MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
-RATE_RANGE_HZ = (0.5, 50_000.0)  # accelerometer rates; outside: stamps in the wrong unit
-GAP_STEPS = 2.0  # a step longer than this many median steps is a gap
-SHORT_GAP_S = 0.1  # gaps up to this long stay (counted): a window marks their slots missing
-
-
-def check_bag_samples(rec: Recording, lenient: bool = False) -> Recording:
-    """Refuse what would be silently wrong downstream, naming sensor, axis, sample and time."""
-    where = rec.source
-    for sensor, values in rec.accel.items():
-        bad = ~np.isfinite(values) | (np.abs(values) > MAX_ACCEL_MS2)
-        if bad.any():
-            i, j = (int(v[0]) for v in np.nonzero(bad))
-            t_s, value = float(rec.time_s[i]), float(values[i, j])
-            raise BagError(
-                f"{where}: topic {imu_topic(sensor)}, message {i + 1} (t = {t_s!r} s), "
-                f"linear_acceleration.{'xyz'[j]} = {value!r}: not a finite acceleration "
-                f"within +-{MAX_ACCEL_MS2:g} m/s^2 ({int(bad.any(axis=1).sum())} such message(s))"
-            )
-    steps = np.diff(rec.time_s)
-    median = float(np.median(steps))
-    rate_hz = 1.0 / median
-    if not RATE_RANGE_HZ[0] <= rate_hz <= RATE_RANGE_HZ[1]:
-        raise BagError(
-            f"{where}: header stamps {median * 1e9:.6g} ns apart (rate {rate_hz:.6g} Hz), outside "
-            f"{RATE_RANGE_HZ[0]:g}-{RATE_RANGE_HZ[1]:g} Hz: stamps in the wrong unit "
-            "(microseconds written as nanoseconds?)"
-        )
-    gaps = np.flatnonzero(np.rint(steps / median) > GAP_STEPS)  # in steps: epoch-time floats
-    short = steps[gaps] <= SHORT_GAP_S
-    if short.any():  # a few dropped messages in a row: kept, counted, missing in every window
-        missing = int(np.sum(np.rint(steps[gaps][short] / median) - 1))
-        rec.skipped_rows[f"messages missing in {int(short.sum())} short gap(s) (kept)"] = missing
-        gaps = gaps[~short]
-    if gaps.size == 0:
-        return rec
-    if not lenient:
-        i = int(gaps[0])
-        t_s = float(rec.time_s[i])
-        raise BagError(
-            f"{where}: {gaps.size} gap(s) in the data; the first, {steps[i]:.6g} s, after "
-            f"message {i + 1} at t = {t_s!r} s (rate {rate_hz:.6g} Hz); split the bag "
-            "there, or --lenient keeps the longest stretch without a gap"
-        )
-    edges = np.concatenate(([0], gaps + 1, [rec.n_samples]))
-    k = int(np.argmax(np.diff(edges)))
-    lo, hi = int(edges[k]), int(edges[k + 1])
-    out = Recording(rec.time_s[lo:hi], {s: v[lo:hi] for s, v in rec.accel.items()}, rec.units,
-                    rec.source, dict(rec.skipped_rows))  # fmt: skip
-    out.skipped_rows[f"outside the longest stretch without a gap ({gaps.size} gap(s))"] = (
-        rec.n_samples - (hi - lo)
-    )
-    out.alignment = rec.alignment
-    return out
+    samples = {
+        sensor: SensorSamples(*streams[topic], "m/s^2", f"{path}: topic {topic}")
+        for sensor, topic in _sensor_topics(path, streams, topics).items()
+    }
+    return assemble(samples, str(path), lenient, time_origin_ns=time_origin_ns, error=BagError)
 
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -371,30 +294,6 @@ def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarra
 
 
 _imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
-
-
-_imu_fields_cdr_le = stamp_accel  # the one Imu CDR reader (core.imu_cdr)
-
-
-def _align(path: Path, streams, topics=None, time_origin_ns: int = 0) -> Recording:
-    """One sensor per topic (the topic map's, else /busdoor/<sensor>/imu), put on one time
-    grid by core.align (exact when the topics share stamps); what is dropped is counted."""
-    by_sensor = {}
-    for sensor, topic in _sensor_topics(path, streams, topics).items():
-        by_sensor[sensor] = streams[topic]
-    aligned = align_streams(by_sensor, reference="portal")
-    if aligned.time_ns.size < 2:
-        raise BagError(
-            f"{path}: topics {sorted(streams)} overlap in {aligned.time_ns.size} grid time(s) "
-            "once aligned; need at least 2"
-        )
-    known = [s for s in SENSORS if s in aligned.values]
-    order = known + sorted(set(aligned.values) - set(known))
-    accel = {s: aligned.values[s] for s in order}
-    time_s = time_s_from_ns(aligned.time_ns - int(time_origin_ns))
-    rec = Recording(time_s, accel, "m/s^2", str(path), aligned.skipped)
-    rec.alignment = {s: asdict(aligned.reports[s]) for s in order}
-    return rec
 
 
 def _sensor_topics(path: Path, streams, topics: dict[str, str] | None) -> dict[str, str]:

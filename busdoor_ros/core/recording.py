@@ -44,6 +44,9 @@ class Recording:
     skipped_rows: dict[str, int] = field(default_factory=dict)
     # sensor -> how its stream met the common time grid (core.align.StreamReport as a dict)
     alignment: dict[str, dict] = field(default_factory=dict)
+    # sensor -> reason -> isolated bad samples bridged like dropped ones (core.sources)
+    glitches: dict[str, dict[str, int]] = field(default_factory=dict)
+    excluded: dict[str, str] = field(default_factory=dict)  # sensor -> why it was left out
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -72,10 +75,28 @@ class Recording:
 
     @property
     def fs_hz(self) -> float:
-        """Sample rate from the median step (robust to a few irregular stamps)."""
+        """Sample rate from a line through the stamps (core.align.fit_clock): robust to
+        jitter, gaps and a coarse stamp clock, which the median step is not."""
         if self.n_samples < 2:
             raise RecordingError(f"{self.source or 'recording'}: fewer than 2 samples, no rate")
-        return float(1.0 / np.median(np.diff(self.time_s)))
+        key = (self.n_samples, float(self.time_s[0]), float(self.time_s[-1]))
+        cached = self.__dict__.get("_fs_cache")
+        if cached is None or cached[0] != key:
+            from busdoor_ros.core.align import fit_clock
+
+            cached = (key, fit_clock(stamps_ns(self.time_s)).rate_hz)
+            self.__dict__["_fs_cache"] = cached
+        return cached[1]
+
+    def _like(self, time_s, accel, units=None) -> Recording:
+        """A Recording with this one's source and reading report (skips, grid, glitches)."""
+        rec = Recording(time_s, accel, units or self.units, self.source, dict(self.skipped_rows))
+        rec.alignment, rec.glitches, rec.excluded = self.alignment, self.glitches, self.excluded
+        return rec
+
+    def take(self, index) -> Recording:
+        """The samples at `index` (a slice or mask), with this one's reading report."""
+        return self._like(self.time_s[index], {n: v[index] for n, v in self.accel.items()})
 
     def accel_ms2(self, sensor: str) -> np.ndarray:
         """(n, 3) accelerations of `sensor` in m/s^2."""
@@ -93,7 +114,7 @@ class Recording:
             return self
         convert = g_to_ms2 if units == "m/s^2" else ms2_to_g
         accel = {name: convert(values) for name, values in self.accel.items()}
-        return Recording(self.time_s, accel, units, self.source, dict(self.skipped_rows))
+        return self._like(self.time_s, accel, units)
 
     def select(self, t0_s: float | None = None, t1_s: float | None = None) -> Recording:
         """Samples with t0_s <= t < t1_s (None = open end)."""
@@ -102,8 +123,7 @@ class Recording:
             keep &= self.time_s >= t0_s
         if t1_s is not None:
             keep &= self.time_s < t1_s
-        accel = {name: values[keep] for name, values in self.accel.items()}
-        return Recording(self.time_s[keep], accel, self.units, self.source, dict(self.skipped_rows))
+        return self.take(keep)
 
     def with_axes(self, axes: dict[str, str]) -> Recording:
         """The door normal of each sensor in `axes` ('-x', 'z', ...) made its y axis, the old
@@ -120,9 +140,7 @@ class Recording:
             if i != 1:
                 out[:, i] = values[:, 1]
             accel[sensor] = out
-        rec = Recording(self.time_s, accel, self.units, self.source, dict(self.skipped_rows))
-        rec.alignment = self.alignment
-        return rec
+        return self._like(self.time_s, accel)
 
     def _sensor(self, sensor: str) -> np.ndarray:
         try:
@@ -196,25 +214,29 @@ def read_csv(
     units: str | None = None,
     *,
     lenient: bool = False,
-    jitter_tol: float = 0.01,
     check_units: bool = True,
 ) -> Recording:
     """Read a recording in the thesis' CSV layout or with a header naming its columns.
 
     Without a header the file must have the thesis' 10 columns (time, portal/left/right x,y,z).
     A header names `time` and `<sensor>_<axis>` columns in any order, optionally with a unit
-    (`left_y [g]`, `time [ms]`). `units` must agree with the header's; where neither says, 'g'
-    (the thesis' unit) is assumed only for the headerless thesis layout, otherwise it is an error.
-    Time is in s unless the header says s, ms, us or ns. A UTF-8 BOM, double-quoted cells and one
-    trailing delimiter per line are accepted.
-    lenient=True skips unparseable, non-finite, ragged, duplicated or out-of-order rows (the
-    fewest rows that leave time strictly increasing) and counts them in `skipped_rows`;
-    otherwise the first such row raises a RecordingError naming it.
-    jitter_tol bounds max |dt - median dt| / median dt.
+    (`left_y [g]`, `time [ms]`), or `<sensor>_time` columns when every sensor stamps its own
+    time. `units` must agree with the header's; where neither says, 'g' (the thesis' unit) is
+    assumed only for the headerless thesis layout, otherwise it is an error. Time is in s
+    unless the header says s, ms, us or ns. A UTF-8 BOM, double-quoted cells and one trailing
+    delimiter per line are accepted.
+
+    The file's syntax is strict: a ragged or non-numeric row, a time that is not finite or not
+    strictly increasing raises a RecordingError naming it; lenient=True skips such rows (the
+    fewest that leave time strictly increasing) and counts them in `skipped_rows`. A value
+    that is NaN or inf is a glitch of the sample, not of the file: bridged and counted by
+    core.sources.assemble, which every source goes through (clock fit, gaps, alignment).
 
     The numbers go through numpy's C parser; when it refuses the file, the row-by-row parser
     runs instead, to name the first bad row (or, lenient, to skip and count every bad row).
     """
+    from busdoor_ros.core.sources import SensorSamples, assemble
+
     path = Path(path)
     lines = _read_lines(path)
     delimiter = _sniff_delimiter(lines)
@@ -226,25 +248,33 @@ def read_csv(
     layout = _header_layout(path, cells) if has_header else _thesis_layout(path, len(cells))
     units = _resolve_units(path, units, layout.units, has_header)
     data_start = first + 1 if has_header else first
-    table = _fast_table(lines, data_start, delimiter, len(layout.names))
+    time_cols = [layout.time_col] if layout.time_col is not None else []
+    time_cols += [col for col, _ in layout.clocks.values()]
+    table = _fast_table(lines, data_start, delimiter, len(layout.names), time_cols)
     skipped: dict[str, int] = {}
     if table is None:
-        table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient)
+        table, skipped = _parse_rows(path, lines, data_start, delimiter, layout, lenient,
+                                     time_cols)  # fmt: skip
     if table.shape[0] == 0:
         raise RecordingError(f"{path}: no data rows after the header")
     if layout.clocks:
-        rec = _on_one_grid(path, table, layout, units, skipped)
-        if check_units:
-            _check_unit_plausibility(path, rec, layout)
-        return rec
-    time_s = table[:, layout.time_col] * layout.time_scale_s
-    _check_time_scale(path, time_s, layout)
-    time_s, table, dropped = _check_time(path, time_s, table, data_start, lenient)
-    for reason, count in dropped.items():
-        skipped[reason] = skipped.get(reason, 0) + count
-    accel = {s: table[:, cols] for s, cols in layout.columns.items()}
-    rec = Recording(time_s, accel, units, str(path), skipped)
-    _check_rate(path, rec, jitter_tol, lenient)
+        samples = {
+            s: SensorSamples(stamps_ns(table[:, layout.clocks[s][0]] * layout.clocks[s][1]),
+                             table[:, cols], units, str(path))
+            for s, cols in layout.columns.items()
+        }  # fmt: skip
+    else:
+        time_s = table[:, layout.time_col] * layout.time_scale_s
+        _check_time_scale(path, time_s, layout)
+        time_s, table, dropped = _check_time(path, time_s, table, data_start, lenient)
+        for reason, count in dropped.items():
+            skipped[reason] = skipped.get(reason, 0) + count
+        if time_s.size < 2:
+            raise RecordingError(f"{path}: only {time_s.size} data row, need at least 2")
+        stamps = stamps_ns(time_s)
+        samples = {s: SensorSamples(stamps, table[:, cols], units, str(path), time_s)
+                   for s, cols in layout.columns.items()}  # fmt: skip
+    rec = assemble(samples, str(path), lenient, skipped)
     if check_units:
         _check_unit_plausibility(path, rec, layout)
     return rec
@@ -268,9 +298,10 @@ def _read_lines(path: Path) -> list[str]:
     return text.splitlines()
 
 
-def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int):
+def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int, time_cols):
     """The data rows as an (n, n_cols) float array through numpy's C parser, or None when the
-    file needs the row-by-row parser (a ragged, non-numeric or non-finite row, or blank lines)."""
+    file needs the row-by-row parser (a ragged or non-numeric row, a non-finite time, blank
+    lines)."""
     body = lines[start:]
     if delimiter is not None and body and body[0].endswith(delimiter):  # trailing delimiters
         body = [line[:-1] if line.endswith(delimiter) else line for line in body]
@@ -281,7 +312,7 @@ def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int
         )
     except ValueError:
         return None
-    if table.shape[1] != n_cols or not np.isfinite(table).all():
+    if table.shape[1] != n_cols or not np.isfinite(table[:, time_cols]).all():
         return None
     return table
 
@@ -423,29 +454,6 @@ def _time_scale(where: str, unit: str | None) -> float:
     return scale
 
 
-def _on_one_grid(path: Path, table, layout: _Layout, units: str, skipped: dict) -> Recording:
-    """Rows of sensors that each stamp their own time ('<sensor>_time' columns): every sensor
-    its stream, put on one grid by core.align (as a bag of several clocks is)."""
-    from dataclasses import asdict
-
-    from busdoor_ros.core.align import align_streams
-
-    streams = {
-        s: (stamps_ns(table[:, layout.clocks[s][0]] * layout.clocks[s][1]), table[:, cols])
-        for s, cols in layout.columns.items()
-    }
-    aligned = align_streams(streams, reference="portal")
-    if aligned.time_ns.size < 2:
-        raise RecordingError(
-            f"{path}: the sensors' clocks overlap in {aligned.time_ns.size} grid time(s); "
-            "need at least 2"
-        )
-    skipped.update(aligned.skipped)
-    rec = Recording(time_s_from_ns(aligned.time_ns), aligned.values, units, str(path), skipped)
-    rec.alignment = {s: asdict(r) for s, r in aligned.reports.items()}
-    return rec
-
-
 def _resolve_units(path: Path, option: str | None, header: str | None, has_header: bool) -> str:
     option = parse_units(option, "units option") if option else None
     if option and header and option != header:
@@ -461,7 +469,7 @@ def _resolve_units(path: Path, option: str | None, header: str | None, has_heade
     return chosen
 
 
-def _parse_rows(path, lines, start, delimiter, layout, lenient):
+def _parse_rows(path, lines, start, delimiter, layout, lenient, time_cols):
     n_cols = len(layout.names)
     rows, skipped = [], {}
 
@@ -490,11 +498,11 @@ def _parse_rows(path, lines, start, delimiter, layout, lenient):
                 f"{where}, column {col + 1} ({layout.names[col]}): not a number: {cells[col]!r}",
             )
             continue
-        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+        bad = [i for i in time_cols if not math.isfinite(values[i])]  # a sample's: a glitch
         if bad:
             col = bad[0]
             skip(
-                "NaN or inf",
+                "time NaN or inf",
                 f"{where}, column {col + 1} ({layout.names[col]}): {cells[col]} is not finite",
             )
             continue
@@ -559,37 +567,14 @@ def _longest_increasing(values: np.ndarray) -> np.ndarray:
     return keep
 
 
-def sampling_jitter(time_s: np.ndarray) -> tuple[float, float]:
-    """(rate in Hz from the median step, max |dt - median| / median)."""
-    steps = np.diff(time_s)
-    median = float(np.median(steps))
-    return 1.0 / median, float(np.max(np.abs(steps - median)) / median)
-
-
-def _check_rate(path: Path, rec: Recording, jitter_tol: float, lenient: bool) -> None:
-    if rec.n_samples < 2:
-        raise RecordingError(f"{path}: only {rec.n_samples} data row, need at least 2")
-    rate_hz, jitter = sampling_jitter(rec.time_s)
-    if jitter > jitter_tol:
-        steps = np.diff(rec.time_s)
-        if lenient:  # skipped rows leave gaps: keep the data, count the irregular steps
-            irregular = np.abs(steps - np.median(steps)) > jitter_tol * np.median(steps)
-            rec.skipped_rows["irregular time steps (kept)"] = int(irregular.sum())
-            return
-        i = int(np.argmax(np.abs(steps - np.median(steps))))
-        raise RecordingError(
-            f"{path}: sampling jitter {100 * jitter:.3g} % exceeds {100 * jitter_tol:.3g} % "
-            f"(measured rate {rate_hz:.6g} Hz; worst step {steps[i]:.6g} s at t = "
-            f"{float(rec.time_s[i + 1])!r} s, column time)"
-        )
-
-
 def _check_unit_plausibility(path: Path, rec: Recording, layout: _Layout) -> None:
     """Gravity on an axis gives the unit away: |mean| near 9.8 in 'g', or near 1 in 'm/s^2'."""
     suspicious = (8.8, 10.8) if rec.units == "g" else (0.9, 1.1)
     other = "m/s^2" if rec.units == "g" else "g"
     for sensor in rec.sensors:
         means = np.abs(rec.accel[sensor].mean(axis=0))
+        if sensor not in layout.columns:
+            continue
         for i, axis in enumerate(AXES):
             if suspicious[0] <= means[i] <= suspicious[1] and (rec.units == "g" or means.max() < 2):
                 col = layout.columns[sensor][i]
