@@ -14,7 +14,7 @@
     bandpass_hz: [0.0, 0.0]           # optional band-pass [low, high] Hz; 0, 0 = off
     bandpass_order: 4
     decimate: 1                       # >1: anti-alias low-pass, keep every n-th sample
-    search_band_hz: [5.0, 20.0]       # where the eigenfrequency may be [Hz]
+    search_band_hz: [0.0, 0.0]        # where the eigenfrequency may be [Hz]; [0, 0]: 1 Hz - 0.4 fs
     excitation_band_hz: [0.5, 5.0]    # where the road / body excitation peak is [Hz]
     input_model: continuous           # portal between samples: continuous | foh
     clip_level_ms2: 0.0               # sensor full scale in m/s^2 (0 = unknown: flat tops only)

@@ -7,8 +7,8 @@ import os
 import sys
 from pathlib import Path
 
-from busdoor_ros.cli.options import add_source_maps, count, positive, source_maps
-from busdoor_ros.core.bags import find_recordings, read_recording
+from busdoor_ros.cli.options import add_source_maps, count, positive, sensor_files, source_maps
+from busdoor_ros.core.bags import find_recordings
 from busdoor_ros.core.errors import BusdoorError, ParameterError, RecordingError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
@@ -17,7 +17,9 @@ from busdoor_ros.core.modal import (
     analyze_whole,
     summary_table,
 )
+from busdoor_ros.core.modal.window import AUTO_BAND, search_band
 from busdoor_ros.core.report import json_ready, write_json
+from busdoor_ros.core.sources import glitch_notes, read_recording
 
 LONG_S = 300.0  # recordings longer than this get a progress bar on stderr
 
@@ -31,7 +33,8 @@ def register(subparsers) -> None:
         "rolling estimates every --hop seconds as well. Given a folder of recordings (a fleet), "
         "analyses each in a pool of --jobs processes and prints one summary table.",
     )
-    p.add_argument("recording", metavar="RECORDING", help="CSV, bag, or a folder of them")
+    p.add_argument("recording", metavar="RECORDING", nargs="?",
+                   help="CSV, bag, or a folder of them (or --sensor NAME=FILE per sensor)")
     p.add_argument(
         "--jobs", type=count, default=0, metavar="N",
         help="processes for a folder of recordings (0 = one per CPU)",
@@ -53,19 +56,20 @@ def register(subparsers) -> None:
         "--search-band",
         type=positive,
         nargs=2,
-        default=(5.0, 20.0),
+        default=None,
         metavar=("LO", "HI"),
-        help="eigenfrequency search band [Hz] (5 20)",
+        help="eigenfrequency search band [Hz] (default: the dominant resonance in 1 Hz - "
+        "0.4 fs; the thesis' doors: 5 20)",
     )
     p.set_defaults(run=run, inputs=("recording",), outputs=("json",), positional=("recording",))
 
 
 def run(args) -> int:
-    path = Path(args.recording)
-    if path.is_dir() and not (path / "metadata.yaml").exists():
+    path = Path(args.recording) if args.recording else None
+    if path and path.is_dir() and not (path / "metadata.yaml").exists():
         return run_fleet(args, find_recordings(path))
     progress = _bar if args.window else None
-    out, table, notes = analyze_file(str(path), _options(args), progress)
+    out, table, notes = analyze_file(str(path) if path else None, _options(args), progress)
     for note in notes:
         print(f"busdoor analyze: {note}", file=sys.stderr)
     print(table)
@@ -107,16 +111,22 @@ def run_fleet(args, recordings: list[Path]) -> int:
 def _options(args) -> dict:
     return {
         "units": args.units, "lenient": args.lenient, "axis": args.axis,
-        "maps": source_maps(args),
+        "maps": source_maps(args), "sensor_files": sensor_files(args),
         "reference": args.reference, "window_s": args.window, "hop_s": args.hop,
-        "search_band_hz": tuple(args.search_band),
+        "search_band_hz": tuple(args.search_band) if args.search_band else AUTO_BAND,
     }
 
 
 def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, list[str]]:
     """(JSON-ready result, printed table, notes) of one recording; one process's work."""
-    rec = read_recording(path, options["units"], options["lenient"], *options["maps"])
+    files = options.get("sensor_files")
+    if path is None and not files:
+        raise ParameterError("no recording: give a CSV or bag, or --sensor NAME=FILE per sensor")
+    rec = read_recording(path, options["units"], options["lenient"], *options["maps"],
+                         sensor_files=files)  # fmt: skip
+    path = path or rec.source
     notes = [f"skipped {count} row(s): {reason}" for reason, count in rec.skipped_rows.items()]
+    notes += glitch_notes(rec)
     reference = options["reference"]
     if reference is None:  # the default: the portal when the recording has one
         reference = "portal" if "portal" in rec.sensors else ""
@@ -154,12 +164,18 @@ def analyze_file(path: str, options: dict, progress=None) -> tuple[dict, str, li
         "fs_hz": rec.fs_hz,
         "duration_s": rec.duration_s,
         "skipped_rows": dict(rec.skipped_rows),
+        # sensor -> reason -> isolated bad samples bridged; sensors left out, and why
+        "glitches": json_ready(rec.glitches),
+        "excluded": dict(rec.excluded),
         # per sensor of a bag: how its stream met the common grid (rate, drift, offset, faults)
         "alignment": json_ready(rec.alignment),
         "config": json_ready(dataclasses.asdict(cfg)),
         "sensors": {d: json_ready(e.as_dict()) for d, e in whole.estimates.items()},
         "counters": {s: dataclasses.asdict(c) for s, c in whole.counters.items()},
     }
+    band_note = search_band(cfg, rec.fs_hz)[1]
+    if band_note:
+        notes.append(band_note)
     table = summary_table(whole)
     if window_s:
         long_file = progress if rec.duration_s > LONG_S else None

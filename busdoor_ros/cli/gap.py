@@ -6,13 +6,13 @@ import json
 import sys
 from pathlib import Path
 
-from busdoor_ros.cli.options import add_source_maps, count, non_negative, source_maps
-from busdoor_ros.core.bags import read_recording
+from busdoor_ros.cli.options import add_source_maps, count, non_negative, read_input
 from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap.diagnose import BASELINES
 from busdoor_ros.core.report import write_json
+from busdoor_ros.core.sources import glitch_notes
 
 
 def register(subparsers) -> None:
@@ -30,7 +30,9 @@ def register(subparsers) -> None:
         "gives a verdict (adequate / explained / partly_explained / unexplained). Effects: "
         + "; ".join(f"{n} ({REGISTRY[n].kind}: {REGISTRY[n].term})" for n in NAMED),
     )
-    d.add_argument("recording", help="CSV (thesis layout: time, portal, left, right; g) or bag")
+    d.add_argument("recording", nargs="?",
+                   help="CSV (thesis layout: time, portal, left, right; g) or bag "
+                   "(or --sensor NAME=FILE per sensor)")
     d.add_argument("--json", required=True, metavar="OUT.json", help="write the diagnosis here")
     d.add_argument("--report", metavar="DIR", help="also write DIR/report.md with PNG plots")
     d.add_argument("--baseline", choices=BASELINES, default="base",
@@ -72,7 +74,10 @@ def argparse_suppress():
 
 
 def run_diagnose(args) -> int:
-    rec = read_recording(args.recording, args.units, False, *source_maps(args))
+    rec = read_input(args, args.recording, args.units)
+    for note in glitch_notes(rec) + [f"skipped {n} row(s): {why}"
+                                     for why, n in rec.skipped_rows.items()]:
+        print(f"busdoor gap diagnose: {note}", file=sys.stderr)
     without = {w.strip() for w in args.without.split(",") if w.strip()}
     bad = sorted(without - set(NAMED))
     if bad:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from busdoor_ros.cli.options import positive
+from busdoor_ros.cli.options import add_source_maps, positive
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.models import build, modal_properties, simulate
 from busdoor_ros.core.models.builders import MODEL_KINDS, model_param_names
@@ -39,8 +39,11 @@ def register(subparsers) -> None:
     sim.add_argument(
         "--base",
         metavar="RECORDING",
-        help="CSV or bag whose portal y acceleration excites the base (--forcing base)",
+        help="CSV or bag whose portal y acceleration excites the base (--forcing base; "
+        "or --sensor NAME=FILE per sensor)",
     )
+    add_source_maps(sim)
+    sim.add_argument("--units", help="units of the --base CSV values, 'g' or 'm/s^2'")
     sim.add_argument(
         "--force-on", metavar="COORD", help="coordinate the force acts on (default u, 1, y, 1y)"
     )
@@ -114,10 +117,11 @@ def _initial(kind: str, ics: dict, coords) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def _base_input(path: str, duration_s: float | None):
-    from busdoor_ros.core.bags import read_recording
+def _base_input(args, path: str | None, duration_s: float | None):
+    from busdoor_ros.cli.options import read_input
 
-    rec = read_recording(path)
+    rec = read_input(args, path, getattr(args, "units", None))
+    path = path or rec.source
     if "portal" not in rec.sensors:
         raise RecordingError(
             f"{path}: no portal sensor to excite the base; has {list(rec.sensors)}"
@@ -142,16 +146,16 @@ def run_simulate(args) -> int:
     u0, v0 = _initial(kind, ics, coords)
     force = base = None
     if args.forcing == "base":
-        if not args.base:
-            raise ParameterError("--forcing base needs --base RECORDING")
+        if not args.base and not args.sensor:
+            raise ParameterError("--forcing base needs --base RECORDING (or --sensor NAME=FILE)")
         if forcing_params:
             raise ParameterError("--forcing base takes no F or omega")
-        time_s, base = _base_input(args.base, args.duration)
+        time_s, base = _base_input(args, args.base, args.duration)
         fs_rec = 1.0 / float(np.median(np.diff(time_s)))
         if args.fs is not None and abs(args.fs - fs_rec) > 1e-6 * fs_rec:
             raise ParameterError(f"--fs {args.fs} Hz differs from {args.base}'s {fs_rec:g} Hz")
     else:
-        if args.base:
+        if args.base or args.sensor:
             raise ParameterError(f"--base only goes with --forcing base, not {args.forcing}")
         duration_s = 10.0 if args.duration is None else args.duration
         fs_hz = 256.0 if args.fs is None else args.fs

@@ -66,7 +66,14 @@ def check_io(args: argparse.Namespace) -> None:
 
 
 def add_source_maps(parser) -> None:
-    """--topics and --axes: read bags of other drivers and sensors mounted another way."""
+    """--sensor, --topics and --axes: one file per sensor, bags of other drivers and sensors
+    mounted another way; every command that reads a recording takes them."""
+    parser.add_argument(
+        "--sensor", metavar="NAME=FILE", action="append", default=[],
+        help="one file per sensor, each with its own clock (repeat: --sensor portal=table.csv "
+        "--sensor left=top.csv); a vendor export (Xsens DOT) or a CSV of that sensor; "
+        "instead of a recording",
+    )  # fmt: skip
     parser.add_argument(
         "--topics", metavar="MAP", default="",
         help="bag topics per sensor, e.g. portal=/imu_front/data,left=/door_l/imu,right=/door_r/imu"
@@ -82,3 +89,21 @@ def source_maps(args) -> tuple[dict | None, dict | None]:
     """(topics, axes) of add_source_maps' options, None where not given."""
     topics = parse_sensor_map(args.topics, "--topics") or None
     return topics, parse_sensor_map(args.axes, "--axes") or None
+
+
+def sensor_files(args) -> dict[str, str] | None:
+    """--sensor NAME=FILE options as {sensor: file}, None when not given."""
+    return parse_sensor_map(",".join(getattr(args, "sensor", []) or []), "--sensor") or None
+
+
+def read_input(args, path, units=None, lenient=False):
+    """The recording a command reads: `path` (CSV or bag) or the --sensor files, with
+    --topics and --axes applied; one call for every command."""
+    from busdoor_ros.core.sources import read_recording
+
+    files = sensor_files(args)
+    if path is None and not files:
+        from busdoor_ros.core.errors import ParameterError
+
+        raise ParameterError("no recording: give a CSV or bag, or --sensor NAME=FILE per sensor")
+    return read_recording(path, units, lenient, *source_maps(args), sensor_files=files)

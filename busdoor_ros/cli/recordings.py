@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from busdoor_ros.cli.options import add_source_maps, source_maps
+from busdoor_ros.cli.options import add_source_maps, read_input, sensor_files, source_maps
 from busdoor_ros.core.bag_meta import csv_time_origin_ns
-from busdoor_ros.core.bags import STORAGES, read_bag, write_bag
+from busdoor_ros.core.bags import STORAGES, is_bag_path, read_bag, write_bag
 from busdoor_ros.core.errors import RecordingError
-from busdoor_ros.core.recording import Recording, read_csv, stamps_ns, write_csv
+from busdoor_ros.core.recording import Recording, stamps_ns, write_csv
+from busdoor_ros.core.sources import glitch_notes
 
 
 def register(subparsers) -> None:
@@ -23,7 +24,7 @@ def register(subparsers) -> None:
         description="Write /busdoor/<sensor>/imu for every sensor of the CSV; stamps are the "
         "CSV's time from --start-time on. OUT must not exist.",
     )
-    p.add_argument("csv", metavar="IN.csv")
+    p.add_argument("csv", metavar="IN.csv", nargs="?", help="CSV (or --sensor NAME=FILE ...)")
     p.add_argument("bag", metavar="OUT", help="rosbag2 directory to create")
     p.add_argument("--storage", choices=STORAGES, default="mcap")
     p.add_argument(
@@ -38,6 +39,7 @@ def register(subparsers) -> None:
         "'keep' (the CSV's own time) or 'now'; default: the CSV's modification time (bags "
         "do not start in 1970). A CSV whose time is already epoch time keeps it.",
     )
+    add_source_maps(p)
     p.set_defaults(run=csv2bag, inputs=("csv",), outputs=("bag",), positional=("csv", "bag"))
 
     p = subparsers.add_parser(
@@ -46,7 +48,7 @@ def register(subparsers) -> None:
         description="Imu topics put on one time grid (each topic may have its own clock); grid "
         "times a topic cannot give (edges, gaps) are dropped and counted.",
     )
-    p.add_argument("bag", metavar="IN")
+    p.add_argument("bag", metavar="IN", nargs="?", help="bag (or --sensor NAME=FILE ...)")
     p.add_argument("csv", metavar="OUT.csv")
     p.add_argument(
         "--units", default="g", help="units of the CSV written: 'g' (default, the thesis') or m/s^2"
@@ -60,9 +62,12 @@ def register(subparsers) -> None:
 
 
 def csv2bag(args) -> int:
-    rec = read_csv(args.csv, args.units, lenient=args.lenient)
+    if args.csv and is_bag_path(args.csv):
+        raise RecordingError(f"{args.csv}: a bag already; csv2bag reads CSV files")
+    rec = read_input(args, args.csv, args.units, args.lenient)
     report_skipped(rec)
-    origin_ns = start_time_ns(args.start_time, Path(args.csv), float(rec.time_s[0]))
+    first_file = Path(args.csv) if args.csv else Path(next(iter(sensor_files(args).values())))
+    origin_ns = start_time_ns(args.start_time, first_file, float(rec.time_s[0]))
     write_bag(rec, args.bag, storage=args.storage, time_origin_ns=origin_ns)
     start = datetime.fromtimestamp((origin_ns + stamps_ns(rec.time_s[:1])[0]) / 1e9, timezone.utc)
     print(f"{args.bag}: {rec.n_samples} samples x {len(rec.sensors)} Imu topics ({args.storage}),"
@@ -99,9 +104,12 @@ def start_time_ns(option: str | None, csv: Path, first_s: float) -> int:
 
 def bag2csv(args) -> int:
     topics, axes = source_maps(args)
-    rec = read_bag(args.bag, topics, lenient=args.lenient,
-                   time_origin_ns=csv_time_origin_ns(Path(args.bag)))
-    rec = rec.with_axes(axes) if axes else rec
+    if args.bag:
+        rec = read_bag(args.bag, topics, lenient=args.lenient,
+                       time_origin_ns=csv_time_origin_ns(Path(args.bag)))
+        rec = rec.with_axes(axes) if axes else rec
+    else:  # --sensor files: written as one CSV on one grid
+        rec = read_input(args, None, None, args.lenient)
     report_skipped(rec)
     write_csv(rec, args.csv, units=args.units)
     print(f"{args.csv}: {rec.n_samples} samples of {', '.join(rec.sensors)} in {args.units}")
@@ -109,6 +117,8 @@ def bag2csv(args) -> int:
 
 
 def report_skipped(rec: Recording) -> None:
-    """One line per reason on stderr, so dropped input is never silent."""
+    """One line per reason (and per sensor with glitches) on stderr: never silent."""
     for reason, count in sorted(rec.skipped_rows.items()):
         print(f"{rec.source}: skipped {count} row(s): {reason}", file=sys.stderr)
+    for note in glitch_notes(rec):
+        print(f"{rec.source}: {note}", file=sys.stderr)

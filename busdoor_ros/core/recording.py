@@ -583,3 +583,67 @@ def _check_unit_plausibility(path: Path, rec: Recording, layout: _Layout) -> Non
                     f"units {rec.units!r} looks like gravity in {other!r}; give the right units "
                     "(or disable the check)"
                 )
+
+
+# ---------------------------------------------------------------- one file per sensor
+
+VENDOR_SCAN_LINES = 30  # a vendor export's preamble is shorter than this
+_XSENS_TIME, _XSENS_ACC = "SampleTimeFine", ("Acc_X", "Acc_Y", "Acc_Z")
+_XSENS_WRAP_US = 2**32  # SampleTimeFine is a 32-bit microsecond counter
+
+
+def read_sensor_csv(path: str | Path, sensor: str, units: str | None = None,
+                    lenient: bool = False):
+    """One sensor's file -> (core.sources.SensorSamples, skipped rows by reason).
+
+    A vendor export with a preamble (Xsens DOT / Movella: `SampleTimeFine` in us, `Acc_*` in
+    m/s^2, other columns ignored), or a CSV this module reads that holds that sensor (or just
+    one sensor, under any name)."""
+    from busdoor_ros.core.sources import SensorSamples
+
+    path = Path(path)
+    lines = _read_lines(path)
+    header = next((i for i, line in enumerate(lines[:VENDOR_SCAN_LINES])
+                   if _XSENS_TIME in line.split(",")), None)  # fmt: skip
+    if header is None:
+        rec = read_csv(path, units, lenient=lenient)
+        if sensor in rec.accel:
+            name = sensor
+        elif len(rec.sensors) == 1:
+            name = rec.sensors[0]
+        else:
+            raise RecordingError(
+                f"{path}: --sensor {sensor}: the file holds sensors {list(rec.sensors)}; name "
+                f"one of them, or give the whole file as the recording"
+            )
+        return SensorSamples(stamps_ns(rec.time_s), rec.accel[name], rec.units, str(path),
+                             rec.time_s), dict(rec.skipped_rows)  # fmt: skip
+    if units is not None and parse_units(units, "units option") != "m/s^2":
+        raise RecordingError(f"{path}: an Xsens export's Acc_* are m/s^2, not {units!r}")
+    names = [c.strip() for c in lines[header].split(",")]
+    missing = [c for c in (_XSENS_TIME, *_XSENS_ACC) if c not in names]
+    if missing:
+        raise RecordingError(f"{path}: row {header + 1}: no column(s) {', '.join(missing)}")
+    cols = [names.index(c) for c in (_XSENS_TIME, *_XSENS_ACC)]
+    layout = _Layout(0, {sensor: [1, 2, 3]}, "m/s^2", [names[c] for c in cols])
+    body = [",".join(_pick(line, cols)) for line in lines[header + 1:]]
+    table = _fast_table(body, 0, ",", 4, [0])
+    skipped: dict[str, int] = {}
+    if table is None:
+        table, skipped = _parse_rows(path, [""] * (header + 1) + body, header + 1, ",", layout,
+                                     lenient, [0])  # fmt: skip
+    if table.shape[0] < 2:
+        raise RecordingError(f"{path}: {table.shape[0]} data row(s), need at least 2")
+    us = table[:, 0].astype(np.int64)
+    us += _XSENS_WRAP_US * np.cumsum(np.diff(us, prepend=us[0]) < -_XSENS_WRAP_US // 2)
+    time_s = (us - us[0]) * 1e-6
+    time_s, table, dropped = _check_time(path, time_s, table, header + 1, lenient)
+    for reason, count in dropped.items():
+        skipped[reason] = skipped.get(reason, 0) + count
+    stamps = (us[0] + np.round(time_s * 1e6).astype(np.int64)) * 1000
+    return SensorSamples(stamps, table[:, 1:4], "m/s^2", str(path)), skipped
+
+
+def _pick(line: str, cols: list[int]) -> list[str]:
+    cells = line.split(",")
+    return [cells[c] if c < len(cells) else "" for c in cols] if line.strip() else []

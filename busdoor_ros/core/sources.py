@@ -173,8 +173,9 @@ def bridge_glitches(s: SensorSamples, units: str):
     values, bridged = interpolate(stamps[good], accel[good], stamps[bad], FILL_STEPS * step)
     idx = np.flatnonzero(bad)
     accel[idx[bridged]] = values[bridged]
-    if not bridged.all():  # a run of bad samples: a gap, not an invention
-        counts["bad run too long to bridge (dropped)"] = int(np.count_nonzero(~bridged))
+    if not bridged.all():  # at an edge or in a run: a gap, not an invention
+        counts["of them dropped, not bridged (at an edge or in a run)"] = int(
+            np.count_nonzero(~bridged))
         keep = np.ones(n, dtype=bool)
         keep[idx[~bridged]] = False
         return stamps[keep], accel[keep], counts, ""
@@ -187,9 +188,9 @@ def _describe(counts: dict[str, int]) -> str:
 
 def glitch_notes(rec: Recording) -> list[str]:
     """One line per sensor with glitches or excluded, for the CLI's stderr."""
-    notes = [f"{sensor}: bridged {_describe(c)} sample(s)"
-             for sensor, c in getattr(rec, "glitches", {}).items()]  # fmt: skip
-    notes += [f"{sensor}: excluded: {why}" for sensor, why in getattr(rec, "excluded", {}).items()]
+    notes = [f"{sensor}: bad samples bridged like dropped ones: {_describe(c)}"
+             for sensor, c in rec.glitches.items()]  # fmt: skip
+    notes += [f"{sensor}: excluded: {why}" for sensor, why in rec.excluded.items()]
     return notes
 
 

@@ -66,7 +66,8 @@ PARAMETERS = {
     "bandpass_hz": ([0.0, 0.0], "optional band-pass (low, high) [Hz]; 0,0 = off", True, None),
     "bandpass_order": (4, "band-pass Butterworth order (per corner)", True, (1, 12)),
     "decimate": (1, "decimation factor after an anti-alias low-pass; 1 = none", True, (1, 64)),
-    "search_band_hz": ([5.0, 20.0], "band searched for the eigenfrequency [Hz]", True, None),
+    "search_band_hz": ([0.0, 0.0], "band searched for the eigenfrequency [Hz] ([0, 0]: the "
+                       "dominant resonance in 1 Hz - 0.4 fs)", True, None),
     "excitation_band_hz": ([0.5, 5.0], "band of the excitation peak [Hz]", True, None),
     "input_model": ("continuous", "portal between samples: continuous | foh", True, None),
     "clip_level_ms2": (

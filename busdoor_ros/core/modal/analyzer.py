@@ -364,7 +364,30 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     ns = stamps_ns(rec.time_s)
     for sensor in whole.sensors:
         analyzer.push(sensor, ns, rec.accel_ms2(sensor))
-    return analyzer.flush()
+    result = analyzer.flush()
+    if result is not None:
+        for door, est in result.estimates.items():
+            if "no excitation" in est.reason:
+                est.reason += moving_axis_hint(rec, door, cfg.axis)
+    return result
+
+
+AXIS_HINT_RATIO = 3.0  # another axis this much livelier (rms) than the configured one: say so
+
+
+def moving_axis_hint(rec: Recording, sensor: str, axis: str) -> str:
+    """'; axis x moves 40 x more ...' when another axis of `sensor` carries far more motion
+    (sample-to-sample change, which gravity and drift do not reach) than `axis`."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        motion = {a: float(np.std(np.diff(rec.axis_ms2(sensor, a)))) for a in AXES}
+    mine = max(motion[axis], 1e-12)
+    other = max((a for a in AXES if a != axis), key=motion.get)
+    ratio = motion[other] / mine
+    if not ratio > AXIS_HINT_RATIO:
+        return ""
+    return (f"; axis {other} moves {ratio:.0f} x more than {axis}: if it is the door "
+            f"normal, say so with --axes {sensor}={other} (each sensor, e.g. "
+            f"portal={other},{sensor}={other}) or --axis {other}")
 
 
 def _fmt(value, ci, digits) -> str:

@@ -37,7 +37,10 @@ class AnalyzerConfig:
     bandpass_hz: tuple[float, float] | None = None  # optional extra band-pass (low, high)
     bandpass_order: int = 4
     decimate: int = 1  # >1: anti-alias low-pass, then keep every n-th sample
-    search_band_hz: tuple[float, float] = (5.0, 20.0)  # where the door's eigenfrequency may be
+    # Where the eigenfrequency may be; AUTO_BAND: [AUTO_LO_HZ, AUTO_TOP_REL fs], the dominant
+    # resonance of the transmissibility at any rate (the thesis' doors: 5-20 Hz, a prior
+    # given with --search-band, not a wall).
+    search_band_hz: tuple[float, float] = (0.0, 0.0)
     fit_band_rel: float = 0.35  # fit over f0_init * (1 -/+ this), widened for high damping
     excitation_band_hz: tuple[float, float] = (0.5, 5.0)
     noise_band_rel: tuple[float, float] = (0.6, 0.9)  # of Nyquist (or the band-pass' top):
@@ -91,7 +94,8 @@ class AnalyzerConfig:
         check(self.fs_hz >= 0, "fs_hz", "must be >= 0 (0 = from the stamps)")
         check(self.highpass_hz >= 0, "highpass_hz", "must be >= 0 (0 = off)")
         lo, hi = self.search_band_hz
-        check(0 < lo < hi, "search_band_hz", "needs 0 < low < high")
+        check((lo, hi) == AUTO_BAND or 0 < lo < hi, "search_band_hz",
+              "needs 0 < low < high, or [0, 0] for the automatic band")  # fmt: skip
         elo, ehi = self.excitation_band_hz
         check(0 < elo < ehi, "excitation_band_hz", "needs 0 < low < high")
         check(0 < self.fit_band_rel < 1, "fit_band_rel", "must be in (0, 1)")
@@ -109,6 +113,75 @@ class AnalyzerConfig:
     @property
     def doors(self) -> tuple[str, ...]:
         return tuple(s for s in self.sensors if s != self.reference)
+
+
+AUTO_BAND = (0.0, 0.0)
+AUTO_LO_HZ = 1.0  # below: the high-pass and the window length leave no resonance to fit
+AUTO_TOP_REL = 0.4  # of fs: above, the anti-alias filter and the noise band
+
+
+def search_band(cfg: AnalyzerConfig, fs_hz: float) -> tuple[tuple[float, float], str]:
+    """(band in Hz, note): the configured band, or the automatic one; a band past Nyquist is
+    clipped to AUTO_TOP_REL fs and the note says so."""
+    top = AUTO_TOP_REL * fs_hz
+    lo, hi = cfg.search_band_hz
+    if (lo, hi) == AUTO_BAND:
+        return (AUTO_LO_HZ, top), ""
+    if hi <= fs_hz / 2.0:
+        return (lo, hi), ""
+    if lo >= top:
+        return (AUTO_LO_HZ, top), (
+            f"search band {lo:g}-{hi:g} Hz lies above Nyquist ({fs_hz / 2:g} Hz at "
+            f"{fs_hz:g} Hz): searched {AUTO_LO_HZ:g}-{top:.3g} Hz instead")
+    return (lo, top), (f"search band {lo:g}-{hi:g} Hz crosses Nyquist ({fs_hz / 2:g} Hz at "
+                       f"{fs_hz:g} Hz): clipped to {lo:g}-{top:.3g} Hz")
+
+
+@dataclass
+class Mode:
+    """A resonance of the smoothed transmissibility (door PSD when output-only)."""
+
+    f0_hz: float
+    zeta: float  # from the half-power width of the smoothed peak (a descriptor)
+    share: float  # its peak height over the sum of the listed peaks' heights
+
+
+MAX_MODES = 4
+MODE_PROMINENCE = 4.0  # a peak this many times above the valleys beside it (6 dB) is a mode
+MODE_MIN_HEIGHT_REL = 0.1  # ... and at least this share of the highest peak's height
+
+
+def find_modes(freq_hz, shape, band, min_coherence=None, coherence=None) -> list[Mode]:
+    """The resonances in band, highest first (at most MAX_MODES): local maxima of `shape`
+    standing MODE_PROMINENCE above the lower of the deepest valleys to the next higher peak on
+    either side; bins with coherence below min_coherence are not peaks (noise over noise)."""
+    sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
+    if sel.size < 3:
+        return []
+    v = shape[sel]
+    ok = np.ones(v.size, dtype=bool)
+    if coherence is not None and min_coherence is not None:
+        ok = coherence[sel] >= min_coherence
+    peaks = [i for i in range(1, v.size - 1) if ok[i] and v[i] > v[i - 1] and v[i] >= v[i + 1]]
+    found = []
+    for i in peaks:
+        left = v[:i][::-1]
+        higher = np.flatnonzero(left > v[i])
+        lmin = left[: higher[0]].min() if higher.size else left.min()
+        right = v[i + 1:]
+        higher = np.flatnonzero(right > v[i])
+        rmin = right[: higher[0]].min() if higher.size else right.min()
+        if v[i] >= MODE_PROMINENCE * max(lmin, rmin, 1e-300):
+            found.append(int(sel[i]))
+    found = sorted(found, key=lambda i: -shape[i])[:MAX_MODES]
+    found = [i for i in found if shape[i] >= MODE_MIN_HEIGHT_REL * shape[found[0]]]
+    total = float(sum(shape[i] for i in found)) or 1.0
+    modes = []
+    for i in found:
+        f0 = parabolic_peak(freq_hz, shape, i)
+        h_lo, h_hi = half_power_band(freq_hz, shape, i)
+        modes.append(Mode(f0, float((h_hi - h_lo) / (2.0 * f0)), float(shape[i] / total)))
+    return modes
 
 
 @dataclass
@@ -149,6 +222,8 @@ class DoorEstimate:
     rms_ms2: float | None = None
     peak_ms2: float | None = None
     snr: float | None = None
+    modes: list[Mode] = field(default_factory=list)  # resonances seen, the reported one first
+    search_band_hz: tuple[float, float] | None = None  # the band searched (automatic, clipped)
     fs_hz: float = 0.0
     n_samples: int = 0
     spectrum: Spectrum | None = field(default=None, repr=False)
@@ -159,6 +234,7 @@ class DoorEstimate:
 
     def as_dict(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "spectrum"}
+        out["modes"] = [dict(m.__dict__) for m in self.modes]
         for key in ("f0_hz_ci95", "zeta_ci95", "excitation_hz_ci95", "delay_s_ci95"):
             if out[key] is not None:
                 out[key] = [float(out[key][0]), float(out[key][1])]
@@ -278,7 +354,9 @@ def estimate_door(
     base.update(rms_ms2=rms, peak_ms2=peak, spectrum=published, mode=mode)
 
     freq_hz, per_y, noise_y = door.freq_hz, door.periodogram, door.noise
-    band = cfg.search_band_hz
+    band, band_note = search_band(cfg, fs_hz)
+    note += f"{band_note}; " if band_note else ""
+    base["search_band_hz"] = band
     in_band = (freq_hz >= band[0]) & (freq_hz <= band[1])
     snr = float(np.mean(per_y[in_band]) / noise_y) if noise_y > 0 else float("inf")
     base["snr"] = snr
@@ -286,8 +364,8 @@ def estimate_door(
         return DoorEstimate(
             method="",
             quality=NO_SIGNAL,
-            reason=f"{note}no excitation: search-band power only {snr:.1f} x the noise floor "
-            "(bus standing?)",
+            reason=f"{note}no excitation on {cfg.axis}: search-band power only {snr:.1f} x the "
+            "noise floor (bus standing?)",
             **base,
         )
     # Excitation: the portal's dominant low-frequency peak (the door's own when output-only);
@@ -299,7 +377,15 @@ def estimate_door(
 
     # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
     shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
-    f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
+    coherence = spec.coherence if use_ref else None
+    modes = find_modes(spec.freq_hz, shape, band, MIN_MODE_COHERENCE, coherence)
+    base["modes"] = modes
+    if modes:  # the dominant resonance; the others are listed beside it
+        f_init = modes[0].f0_hz
+        i = int(np.argmin(np.abs(spec.freq_hz - f_init)))
+        h_lo, h_hi = half_power_band(spec.freq_hz, shape, i)
+    else:
+        f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
     zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
     rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
     fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
@@ -331,11 +417,14 @@ def estimate_door(
         return DoorEstimate(
             method=fit.method,
             quality=NO_SIGNAL,
-            reason=f"{note}no resonance in {band[0]:g}-{band[1]:g} Hz "
+            reason=f"{note}no resonance in {band[0]:.3g}-{band[1]:.3g} Hz "
             f"(fitted zeta {fit.zeta:.2f} > {cfg.max_zeta:g}; door held?)",
             **base,
         )
-    quality, why = _fit_quality(fit, cfg)
+    quality, why = _fit_quality(fit, cfg, band)
+    if len(modes) > 1:
+        why += ("; " if why else "") + "further resonance(s) at " + ", ".join(
+            f"{m.f0_hz:.3g} Hz" for m in modes[1:]) + " (listed in modes)"
     return DoorEstimate(
         method=fit.method,
         quality=quality,
@@ -371,7 +460,11 @@ def _delay_init_s(spec: Spectrum, f0_hz, zeta, band, max_delay_s) -> float:
     return float(np.clip(tau, -max_delay_s, max_delay_s))
 
 
-def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
+MIN_MODE_COHERENCE = 0.5  # a transmissibility peak where the door hardly follows the portal
+#                          is noise over noise, not a resonance
+
+
+def _fit_quality(fit: FitResult, cfg: AnalyzerConfig, band) -> tuple[str, str]:
     problems = []
     if not fit.converged:
         problems.append("fit did not converge")
@@ -380,8 +473,15 @@ def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
     if not np.isfinite(fit.zeta_se) or fit.zeta_se > cfg.max_rel_se_zeta * fit.zeta:
         problems.append("wide zeta interval")
     edge = 0.02 * (fit.band_hz[1] - fit.band_hz[0])
-    if min(fit.f0_hz - fit.band_hz[0], fit.band_hz[1] - fit.f0_hz) < edge:
-        problems.append("f0 at the edge of the fit band")
+    for side, end, dist in (("lower", band[0], fit.f0_hz - fit.band_hz[0]),
+                            ("upper", band[1], fit.band_hz[1] - fit.f0_hz)):  # fmt: skip
+        if dist >= edge:
+            continue
+        if abs(fit.band_hz[0 if side == "lower" else 1] - end) <= edge:
+            problems.append(f"f0 at the search band's {side} edge ({end:.3g} Hz): move it "
+                            "with --search-band LO HI (search_band_hz)")
+        else:
+            problems.append("f0 at the edge of the fit band")
     misfit = []
     if np.isfinite(fit.gof_p) and fit.gof_p < cfg.gof_alpha and fit.gof_stat > cfg.gof_min_stat:
         misfit.append(
