@@ -126,6 +126,8 @@ def search_band(cfg: AnalyzerConfig, fs_hz: float) -> tuple[tuple[float, float],
     top = AUTO_TOP_REL * fs_hz
     lo, hi = cfg.search_band_hz
     if (lo, hi) == AUTO_BAND:
+        if cfg.bandpass_hz is not None:  # nothing to find where the band-pass removed it
+            return (max(AUTO_LO_HZ, cfg.bandpass_hz[0]), min(top, cfg.bandpass_hz[1])), ""
         return (AUTO_LO_HZ, top), ""
     if hi <= fs_hz / 2.0:
         return (lo, hi), ""
@@ -314,6 +316,29 @@ def prepare_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> Pr
     return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise)
 
 
+NOISE_SLIDE_REL = 0.1  # width of the bands searched for the floor, of Nyquist
+
+
+def noise_level(ch: PreparedChannel, fit_band, fs_hz: float, cfg: AnalyzerConfig) -> float:
+    """White noise level E|noise_k|^2 of a channel: the noise band's mean (0.6-0.9 Nyquist),
+    unless the resonance's fit band reaches into it (low rates: at 30 Hz a 10 Hz door sits
+    there); then the quietest band of NOISE_SLIDE_REL Nyquist outside the fit band, which
+    over-states the floor where no band is noise only (a conservative SNR)."""
+    freq_hz, per = ch.freq_hz, ch.periodogram
+    top = fs_hz / 2.0 if cfg.bandpass_hz is None else min(fs_hz / 2.0, cfg.bandpass_hz[1])
+    lo, hi = cfg.noise_band_rel[0] * top, cfg.noise_band_rel[1] * top
+    if fit_band[1] < lo or fit_band[0] > hi:
+        return ch.noise
+    width = NOISE_SLIDE_REL * top
+    outside = (freq_hz < fit_band[0]) | (freq_hz > fit_band[1])
+    best = ch.noise
+    for start in np.arange(0.05 * top, top - width, width / 2):
+        sel = outside & (freq_hz >= start) & (freq_hz < start + width)
+        if np.count_nonzero(sel) >= 8:
+            best = min(best, float(np.mean(per[sel])))
+    return best
+
+
 def _peak_and_half_power(freq_hz, values, band):
     """(sub-bin peak frequency, (low, high) half-power frequencies) of `values` in band."""
     sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
@@ -353,10 +378,27 @@ def estimate_door(
     )
     base.update(rms_ms2=rms, peak_ms2=peak, spectrum=published, mode=mode)
 
-    freq_hz, per_y, noise_y = door.freq_hz, door.periodogram, door.noise
+    freq_hz, per_y = door.freq_hz, door.periodogram
     band, band_note = search_band(cfg, fs_hz)
     note += f"{band_note}; " if band_note else ""
     base["search_band_hz"] = band
+    # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
+    shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
+    coherence = spec.coherence if use_ref else None
+    modes = find_modes(spec.freq_hz, shape, band, MIN_MODE_COHERENCE, coherence)
+    base["modes"] = modes
+    if modes:  # the dominant resonance; the others are listed beside it
+        f_init = modes[0].f0_hz
+        i = int(np.argmin(np.abs(spec.freq_hz - f_init)))
+        h_lo, h_hi = half_power_band(spec.freq_hz, shape, i)
+    else:
+        f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
+    zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
+    rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
+    fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
+    noise_y = noise_level(door, fit_band, fs_hz, cfg)
+    noise_x = noise_level(ref, fit_band, fs_hz, cfg) if use_ref else 0.0
+
     in_band = (freq_hz >= band[0]) & (freq_hz <= band[1])
     snr = float(np.mean(per_y[in_band]) / noise_y) if noise_y > 0 else float("inf")
     base["snr"] = snr
@@ -375,20 +417,6 @@ def estimate_door(
         exc_hz, exc_ci = _peak_and_half_power(spec.freq_hz, exc_psd, cfg.excitation_band_hz)
         base.update(excitation_hz=exc_hz, excitation_hz_ci95=exc_ci)
 
-    # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
-    shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
-    coherence = spec.coherence if use_ref else None
-    modes = find_modes(spec.freq_hz, shape, band, MIN_MODE_COHERENCE, coherence)
-    base["modes"] = modes
-    if modes:  # the dominant resonance; the others are listed beside it
-        f_init = modes[0].f0_hz
-        i = int(np.argmin(np.abs(spec.freq_hz - f_init)))
-        h_lo, h_hi = half_power_band(spec.freq_hz, shape, i)
-    else:
-        f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
-    zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
-    rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
-    fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
     try:
         if use_ref:
             gain = np.sinc(freq_hz / fs_hz) ** 2 if cfg.input_model == "foh" else None
@@ -401,7 +429,7 @@ def estimate_door(
                 door.dft,
                 f_init,
                 zeta_init,
-                ref.noise,
+                noise_x,
                 noise_y,
                 fit_band,
                 gain,
