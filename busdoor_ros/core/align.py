@@ -119,17 +119,19 @@ def fit_clock(stamps_ns) -> ClockFit:
     if n < 2:
         return ClockFit(0.0, float(stamps[0]) if n else 0.0, np.arange(n), 1, 0.0, 0.0)
     t = (stamps - stamps[0]).astype(np.float64)
-    steps = np.diff(t)
-    median = float(np.median(steps))
-    regular = steps[steps <= GAP_STEPS * median]
-    step = float(regular.mean()) if regular.size else median  # mean: a coarse clock's steps
-    seq = np.arange(n)
-    slope, origin = step, 0.0
-    for _ in range(3):  # index from the line, the line from the index
-        k = np.rint((t - origin) / slope).astype(np.int64)
+    m = min(n - 1, 64)  # steps over m samples: jitter and a coarse clock shrink by 1/m
+    slope, origin = float(np.median((t[m:] - t[:-m]) / m)), 0.0
+    size = min(n, 32)
+    while True:  # index from the line, the line from the index, over a growing prefix
+        seq = np.arange(size)
+        k = np.rint((t[:size] - origin) / slope).astype(np.int64)
         k = np.maximum.accumulate(k - seq) + seq  # strictly increasing sample numbers
         k -= k[0]
-        slope, origin = np.polyfit(k.astype(np.float64), t, 1)
+        if k[-1] > 0:
+            slope, origin = np.polyfit(k.astype(np.float64), t[:size], 1)
+        if size == n:
+            break
+        size = min(n, 2 * size)
     residual = t - (origin + slope * k)
     worst = float(np.max(np.abs(residual)))
     rel = stamps - stamps[0]

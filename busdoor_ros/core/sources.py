@@ -167,7 +167,7 @@ def bridge_glitches(s: SensorSamples, units: str):
             f"{100 * MAX_BAD_SHARE:g} %"
         )
     stamps = np.asarray(s.stamps_ns, dtype=np.int64)
-    good = np.flatnonzero(ok)
+    good = np.flatnonzero(~bad)  # the spikes too are knots no more
     steps = np.diff(stamps[good])
     step = float(np.median(steps)) if steps.size else 0.0
     values, bridged = interpolate(stamps[good], accel[good], stamps[bad], FILL_STEPS * step)

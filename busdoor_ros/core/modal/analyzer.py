@@ -367,8 +367,9 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     result = analyzer.flush()
     if result is not None:
         for door, est in result.estimates.items():
-            if "no excitation" in est.reason:
-                est.reason += moving_axis_hint(rec, door, cfg.axis)
+            hint = moving_axis_hint(rec, door, cfg.axis)
+            if hint:
+                est.reason = (est.reason + hint) if est.reason else hint[2:]
     return result
 
 
@@ -399,17 +400,34 @@ def _fmt(value, ci, digits) -> str:
 def summary_table(result: WindowResult) -> str:
     """One row per door sensor (mode, f0 and zeta with 95 % intervals, excitation, RMS,
     quality), the reasons below; what `busdoor analyze` prints and the demo reports."""
+    delays = any(_delay_significant(e) for e in result.estimates.values())
     rows = [
         ("sensor", "mode", "f0 Hz [95 %]", "zeta [95 %]", "excitation Hz", "rms m/s^2", "quality")
+        + (("delay ms [95 %]",) if delays else ())
     ]
     notes = []
     for door, e in result.estimates.items():
-        rows.append(_row(door, e))
+        row = _row(door, e)
+        if delays:
+            row += (_fmt(None if e.delay_s is None else 1e3 * e.delay_s,
+                         e.delay_s_ci95 and tuple(1e3 * v for v in e.delay_s_ci95), 1),)
+        rows.append(row)
         if e.reason:
             notes.append(f"  {door}: {e.reason}")
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     return "\n".join(lines + notes)
+
+
+DELAY_SHOWN_S = 0.002  # a door-minus-portal sensor delay beyond this (and its interval
+#                        clear of 0) gets a column: separately clocked sensors lag by samples
+
+
+def _delay_significant(e: DoorEstimate) -> bool:
+    if e.delay_s is None or e.delay_s_ci95 is None:
+        return False
+    lo, hi = e.delay_s_ci95
+    return abs(e.delay_s) > DELAY_SHOWN_S and (lo > 0 or hi < 0)
 
 
 def _row(door: str, e: DoorEstimate) -> tuple[str, ...]:
