@@ -5,7 +5,8 @@ AssertionError (a finding) for anything else.
 Contracts, for the CSV reader (public read_csv), the serial line parser (LineParser,
 LineSplitter), the stamper and the bag reader: no exception but the project's own
 (BusdoorError) and that one names the file (or is a Fault naming the field); no sample that was
-not in the input; stamps strictly increasing, never ahead of their arrival.
+not in the input but the glitches the reader bridged and counted; stamps strictly increasing,
+never ahead of their arrival.
 """
 
 from __future__ import annotations
@@ -45,8 +46,10 @@ def check_csv(path: Path, raw: bytes) -> None:
         text = raw.decode("utf-8", errors="replace")
         seen = numbers_in(text)
         for sensor, values in rec.accel.items():
-            for v in np.unique(values):
-                assert float(v) in seen, f"{sensor} value {v!r} not in the input"
+            # a bridged glitch (core.sources) is the one made-up sample, and it is counted
+            bridged = sum(rec.glitches.get(sensor, {}).values())
+            made_up = [v for v in values.ravel().tolist() if float(v) not in seen]
+            assert len(made_up) <= 3 * bridged, f"{sensor} value {made_up[0]!r} not in the input"
         for t in np.unique(rec.time_s):  # the reader may scale a time unit (ms, us) to s
             assert any(math.isclose(float(t), s * f, rel_tol=1e-12, abs_tol=0.0)
                        for s in seen for f in (1.0, 1e-3, 1e-6)), f"time {t!r} not in the input"

@@ -303,6 +303,8 @@ def _fast_table(lines: list[str], start: int, delimiter: str | None, n_cols: int
     file needs the row-by-row parser (a ragged or non-numeric row, a non-finite time, blank
     lines)."""
     body = lines[start:]
+    if not any(line.strip() for line in body):
+        return None  # no rows: numpy would warn; the row parser says so in the file's words
     if delimiter is not None and body and body[0].endswith(delimiter):  # trailing delimiters
         body = [line[:-1] if line.endswith(delimiter) else line for line in body]
     try:

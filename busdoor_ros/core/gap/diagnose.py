@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -101,6 +101,7 @@ class Diagnosis:
     discovered: list[dict] = field(default_factory=list)
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
     excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
+    blocks_note: str = ""  # why fewer blocks than Settings.n_blocks (a short record)
     gap_diff_base: float = math.nan  # the baseline's difference-mode gap (two leaves)
 
     @property
@@ -179,6 +180,8 @@ class Diagnosis:
                         for i0, i1 in self.split.train],
             "unmodelled_axes": self.axes,
             "decision": decision_rule(self.settings, self.split),
+            "n_blocks": self.settings.n_blocks,
+            "blocks_note": self.blocks_note,
             "source": self.source,
             "excluded_sensors": self.excluded,
             "elapsed_s": self.elapsed_s,
@@ -224,6 +227,21 @@ def _saturated(rec: Recording, sensor: str, why: str) -> bool:
     same = y[1:] == y[:-1]
     at_top = np.isclose(np.abs(y[1:]), np.max(np.abs(y)))
     return bool(np.mean(at_top[same]) > 0.9)
+
+
+def blocks_for(rec: Recording, settings: Settings) -> tuple[Settings, str]:
+    """Settings with as many blocks as the record holds (even, <= n_blocks; each longer than
+    two guards and a second after the 1 s start-up skip), and a note when fewer: a 15-25 s
+    record is diagnosed on fewer, not refused."""
+    if rec.n_samples < 2:
+        return settings, ""
+    duration_s = rec.n_samples / rec.fs_hz
+    fits = int((duration_s - 1.0) / (2 * settings.guard_s + 1.0) * 0.999) // 2 * 2
+    if fits >= settings.n_blocks or fits < 2:
+        return settings, ""
+    return replace(settings, n_blocks=fits), (
+        f"{fits} blocks instead of {settings.n_blocks}: the {duration_s:.3g} s record holds "
+        f"no more blocks longer than {2 * settings.guard_s + 1:g} s")
 
 
 def decision_rule(settings: Settings, split: BlockSplit) -> dict:
@@ -291,8 +309,10 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     if baseline not in BASELINES:
         raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
     excluded: dict[str, str] = {}
+    blocks_note = ""
     if engine is None:  # a reused engine has its sensors checked already
         rec, excluded = exclude_bad_sensors(rec)
+        settings, blocks_note = blocks_for(rec, settings)
     timing = {}
     engine = engine or Engine(rec, settings)
     floor = floor or estimate_floor(engine, settings.n_boot)
@@ -323,7 +343,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         source=rec.source, thesis_phase_rad=thesis_phase,
         signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
                  "engine": engine},
-        excluded=excluded, gap_diff_base=none.gap_diff,
+        excluded=excluded, gap_diff_base=none.gap_diff, blocks_note=blocks_note,
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()
