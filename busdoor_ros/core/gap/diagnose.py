@@ -34,6 +34,7 @@ from busdoor_ros.core.gap.search import TIE_REL, Search, search
 from busdoor_ros.core.gap.split import BlockSplit
 from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.report import json_ready
 
 THESIS_F_N = 25.0  # ch. 5.2
 THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
@@ -57,6 +58,7 @@ class Settings:
     top_k: int = 5
     n_boot: int = 8
     discovery: bool = True
+    search_band_hz: tuple[float, float] = (0.0, 0.0)  # the analyzer's (0, 0: automatic)
 
     def __post_init__(self) -> None:
         self.validate()  # a Settings that exists is a valid one (the node's checks are these)
@@ -102,6 +104,7 @@ class Diagnosis:
     signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
     excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
     blocks_note: str = ""  # why fewer blocks than Settings.n_blocks (a short record)
+    analyzer_start: dict = field(default_factory=dict)  # door -> analyzer_start()'s report
     gap_diff_base: float = math.nan  # the baseline's difference-mode gap (two leaves)
 
     @property
@@ -181,6 +184,8 @@ class Diagnosis:
             "unmodelled_axes": self.axes,
             "decision": decision_rule(self.settings, self.split),
             "n_blocks": self.settings.n_blocks,
+            # door -> the analyzer's f0 / zeta / delay on the same data and what the gap took
+            "analyzer_start": json_ready(self.analyzer_start),
             "blocks_note": self.blocks_note,
             "source": self.source,
             "excluded_sensors": self.excluded,
@@ -202,8 +207,10 @@ def exclude_bad_sensors(rec: Recording) -> tuple[Recording, dict[str, str]]:
         return rec, {}  # prepare() refuses these with its own message
     where = rec.source or "recording"
     # the y axes are modelled; a dead x or z only leaves the tilt and a noise estimate out
+    # one-sample spikes are glitches the reader bridged and counted (core.sources): what
+    # spike_mask still finds here is motion (an impact rings on, a bridged glitch does not)
     problems = {s: why for s, why in sensor_problems(rec, ("y",)).items()
-                if not _saturated(rec, s, why)}
+                if not _saturated(rec, s, why) and not why.startswith("spiking")}
     if PORTAL in problems:
         raise RecordingError(f"{where}: sensor portal is {problems[PORTAL]}; the gap needs it")
     doors = [s for s in rec.sensors if s != PORTAL]
@@ -227,6 +234,102 @@ def _saturated(rec: Recording, sensor: str, why: str) -> bool:
     same = y[1:] == y[:-1]
     at_top = np.isclose(np.abs(y[1:]), np.max(np.abs(y)))
     return bool(np.mean(at_top[same]) > 0.9)
+
+
+CLOCK_DELAY_MIN_S = 0.002  # a door-minus-portal delay beyond this between separate clocks
+
+
+def analyzer_start(rec: Recording, settings: Settings):
+    """(rec, prior, start) from the analyzer's estimate on the same data (the reference fit
+    over --search-band's band); start: door -> the analyzer's f0, zeta, delay with their
+    intervals and what the gap took from them (for the JSON).
+
+    - prior, for sensors on separate clocks only: their relative motion, which the gap's
+      equation-error fit integrates, is the difference of two nearly equal signals off
+      resonance, each on its own interpolated clock (the cubic's error at 22 Hz and 120 Hz
+      is 4 % of the amplitude): (Fit, GapData, train mask) -> Fit giving a leaf the
+      analyzer's f0 and zeta (quality good or uncertain) where the gap's fit lies more than
+      PRIOR_CI_MARGIN half-intervals from the analyzer's and the analyzer's predicts the
+      training blocks better (output error, what the gap judges by): a 120 Hz shake table's
+      22 Hz frame came out at 10-21 Hz, its held-out gap above 1. With shared stamps the gap
+      keeps its own fit, on which its candidates' fits build (a tilted sensor's tilt is read
+      against it; on the bundled sample it is 0.05-0.1 % below the analyzer's f0);
+    - sensors on separate clocks (a stream interpolated onto the grid: one file or driver per
+      sensor) lag each other by what their clocks do, not the door: a significant analyzer
+      delay (interval clear of 0, above CLOCK_DELAY_MIN_S) is taken out of the door before
+      the gap (the door advanced by it); with shared stamps a delay stays an effect to
+      diagnose."""
+    from busdoor_ros.core.effects.measurement import shift
+    from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
+
+    if PORTAL not in rec.sensors or rec.n_samples < int(15 * rec.fs_hz):
+        return rec, None, {}
+    duration_s = rec.n_samples / rec.fs_hz
+    cfg = AnalyzerConfig(sensors=rec.sensors, reference=PORTAL, min_window_s=min(20.0, duration_s),
+                         search_band_hz=settings.search_band_hz)  # fmt: skip
+    whole = analyze_whole(rec, cfg)
+    estimates = {d: e for d, e in whole.estimates.items() if e.has_estimate
+                 and e.quality in ("good", "uncertain")}  # fmt: skip
+    start, accel = {}, dict(rec.accel)
+    for door, e in estimates.items():
+        own_clock = rec.alignment.get(door, {}).get("interpolated", False)
+        lo, hi = e.delay_s_ci95 or (0.0, 0.0)
+        significant = abs(e.delay_s or 0.0) > CLOCK_DELAY_MIN_S and (lo > 0 or hi < 0)
+        start[door] = {
+            "f0_hz": e.f0_hz, "f0_hz_ci95": e.f0_hz_ci95, "zeta": e.zeta,
+            "zeta_ci95": e.zeta_ci95, "quality": e.quality, "sensor_delay_s": e.delay_s,
+            "sensor_delay_s_ci95": e.delay_s_ci95,
+            "sensor_delay_taken_out": bool(own_clock and significant),
+            "baseline_from_analyzer": False,
+        }  # fmt: skip
+        if own_clock and significant:
+            accel[door] = np.column_stack([shift(accel[door][:, j], -e.delay_s, rec.fs_hz)
+                                           for j in range(3)])  # fmt: skip
+    if any(d["sensor_delay_taken_out"] for d in start.values()):
+        rec = rec._like(rec.time_s, accel)
+    if not any(a.get("interpolated") for a in rec.alignment.values()):
+        return rec, None, start  # shared stamps: the gap's own baseline
+
+    def prior(fit, data, train):
+        """The analyzer's leaf where the two disagree and it predicts the training blocks
+        better (the output error the gap judges by)."""
+        b_z, b_zd = dict(fit.b_z), dict(fit.b_zd)
+        for door, e in estimates.items():
+            if door not in b_z:
+                continue
+            w_fit = math.sqrt(max(b_z[door], 0.0))
+            zeta_fit = b_zd[door] / (2 * w_fit) if w_fit > 0 else 0.0
+            if _within(w_fit / (2 * math.pi), e.f0_hz, e.f0_hz_ci95) and _within(
+                    zeta_fit, e.zeta, e.zeta_ci95):
+                continue
+            w0 = 2 * math.pi * e.f0_hz
+            b_z[door], b_zd[door] = w0 * w0, 2 * e.zeta * w0
+        if (b_z, b_zd) == (fit.b_z, fit.b_zd):
+            return fit
+        theirs = replace(fit, b_z=b_z, b_zd=b_zd)
+        ours_ms2 = simulate_model(fit, data).accel_ms2
+        theirs_ms2 = simulate_model(theirs, data).accel_ms2
+        for door in data.doors:
+            if b_z[door] == fit.b_z[door]:
+                continue
+            measured = data.accel_ms2[door][train]
+            err = [float(np.sum((p[door][train] - measured) ** 2)) for p in (ours_ms2, theirs_ms2)]
+            if not err[1] < err[0]:  # NaN (a diverging law) keeps the gap's own
+                b_z[door], b_zd[door] = fit.b_z[door], fit.b_zd[door]
+            else:
+                start[door]["baseline_from_analyzer"] = True
+        return replace(fit, b_z=b_z, b_zd=b_zd)
+
+    return rec, prior, start
+
+
+PRIOR_CI_MARGIN = 3.0  # the gap's own value this many half-intervals from the analyzer's
+
+
+def _within(value: float, estimate: float, ci95) -> bool:
+    """value within PRIOR_CI_MARGIN half-widths of the analyzer's 95 % interval."""
+    half = 0.5 * (ci95[1] - ci95[0])
+    return abs(value - estimate) <= PRIOR_CI_MARGIN * half
 
 
 def blocks_for(rec: Recording, settings: Settings) -> tuple[Settings, str]:
@@ -314,7 +417,10 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         rec, excluded = exclude_bad_sensors(rec)
         settings, blocks_note = blocks_for(rec, settings)
     timing = {}
-    engine = engine or Engine(rec, settings)
+    prior, start = None, {}
+    if engine is None and baseline == "base":
+        rec, prior, start = analyzer_start(rec, settings)
+    engine = engine or Engine(rec, settings, prior)
     floor = floor or estimate_floor(engine, settings.n_boot)
     timing["floor_s"] = time.perf_counter() - started
     found: Search = search(engine, floor, settings, min_wins(engine.split))
@@ -344,6 +450,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
                  "engine": engine},
         excluded=excluded, gap_diff_base=none.gap_diff, blocks_note=blocks_note,
+        analyzer_start=start,
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()

@@ -142,7 +142,7 @@ class MeasurementContext:
 
 
 class Engine:
-    def __init__(self, rec: Recording, settings):
+    def __init__(self, rec: Recording, settings, base_prior=None):
         self.settings = settings
         self.rec = rec
         self._sims: collections.OrderedDict = collections.OrderedDict()  # see _simulated
@@ -153,6 +153,8 @@ class Engine:
         self.train = self.split.mask("train")
         self.held = self.split.mask("held_out")
         self.base = fit_baseline(self.data, self.train)
+        if base_prior is not None:  # diagnose.analyzer_prior: where the fit above failed
+            self.base = base_prior(self.base, self.data, self.train)
         self.base_sim = self._simulated(self.base, self.data)
         self.states = nonlinear_states(self.data, self.base_sim.z_m, self.base_sim.v_m_per_s)
         self.base_res = metrics.residual(self.data, self.base_sim.accel_ms2, self.split)
