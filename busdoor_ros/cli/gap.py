@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from busdoor_ros.cli.options import add_source_maps, count, non_negative, read_input
+from busdoor_ros.cli.options import add_source_maps, count, non_negative, positive, read_input
 from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     d.add_argument("--margin", type=non_negative, default=Settings.margin_rel,
                    help="share of the gap above the floor an effect must remove "
                    "(default %(default)s)")
+    d.add_argument("--search-band", type=positive, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="the analyzer's eigenfrequency search band [Hz] for the baseline's start "
+                   "(default: the dominant resonance in 1 Hz - 0.4 fs)")
     d.add_argument("--no-combos", action="store_true", help="single effects only (faster)")
     d.add_argument("--no-discovery", action="store_true",
                    help="no sparse-regression term discovery for unexplained gaps")
@@ -82,7 +85,10 @@ def run_diagnose(args) -> int:
     bad = sorted(without - set(NAMED))
     if bad:
         raise ParameterError(f"--without: unknown effect(s) {bad}; choose from {NAMED}")
-    settings = Settings(margin_rel=args.margin, combos=not args.no_combos,
+    band = tuple(args.search_band) if args.search_band else (0.0, 0.0)
+    if band[0] >= band[1] > 0:
+        raise ParameterError(f"--search-band {band[0]:g} {band[1]:g}: needs LO < HI")
+    settings = Settings(margin_rel=args.margin, combos=not args.no_combos, search_band_hz=band,
                         discovery=not args.no_discovery,
                         candidates=tuple(n for n in NAMED if n not in without))
     diag = diagnose(rec, baseline=args.baseline, settings=settings)
@@ -98,6 +104,16 @@ def run_diagnose(args) -> int:
           f"{diag.gap_before:.4g} -> {diag.gap_after:.4g}, floor {diag.gap_floor:.3g}, "
           f"unexplained share {diag.unexplained_share:.2f} (baseline {diag.baseline}); "
           f"where: {top}; {diag.elapsed_s:.1f} s")
+    for door, a in diag.analyzer_start.items():
+        took = [what for what, yes in (
+            (f"its sensor delay {1e3 * (a['sensor_delay_s'] or 0):.1f} ms taken out (own clocks)",
+             a["sensor_delay_taken_out"]),
+            (f"its f0 {a['f0_hz']:.3f} Hz / zeta {a['zeta']:.4f} as the baseline",
+             a["baseline_from_analyzer"])) if yes]  # fmt: skip
+        if took:
+            print(f"  {door}: from the analyzer: " + "; ".join(took))
+    if diag.blocks_note:
+        print(f"  {diag.blocks_note}")
     if diag.alternatives:
         print("  as good within the noise: " + ", ".join(
             f"{'+'.join(c.names)} ({c.gap:.4g})" for c in diag.alternatives))
