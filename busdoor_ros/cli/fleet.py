@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from busdoor_ros.cli.options import source_maps
 from busdoor_ros.core.errors import ParameterError
 
 
@@ -31,6 +32,14 @@ def register(subparsers) -> None:
     a.add_argument("--units", help="units of CSV values, 'g' or 'm/s^2' (if the header omits)")
     a.add_argument("--lenient", action="store_true", help="skip bad CSV rows, report counts")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.add_argument(
+        "--topics", metavar="MAP", default="",
+        help="bag topics per sensor, e.g. portal=/imu_front/data,left=/door_l/imu",
+    )  # fmt: skip
+    a.add_argument(
+        "--axes", metavar="MAP", default="",
+        help="the sensor axis along the door normal, with sign, e.g. left=-x,right=z (default y)",
+    )  # fmt: skip
     a.set_defaults(run=run_analyze)
 
     t = sub.add_parser(
@@ -61,7 +70,9 @@ def run_analyze(args) -> int:
     entries, skipped = scan_fleet(root)
     for path, reason in skipped:
         print(f"busdoor fleet: skipped {path}: {reason}", file=sys.stderr)
-    options = TaskOptions(units=args.units, lenient=args.lenient, gap=args.gap)
+    topics, axes = source_maps(args)
+    options = TaskOptions(units=args.units, lenient=args.lenient, gap=args.gap, topics=topics,
+                          axes=axes)
     with FleetStore(args.db) as store:
         summary = run_fleet(entries, store, options, args.scheduler, args.workers,
                             args.retry_failed, progress=not args.quiet)

@@ -33,6 +33,8 @@ class TaskOptions:
     axis: str = "y"
     reference: str = "portal"
     gap: bool = False
+    topics: dict | None = None  # sensor -> Imu topic of another driver's bags
+    axes: dict | None = None  # sensor -> its axis along the door normal ('-x')
 
 
 def start_time(entry: FleetEntry, first_stamp_s: float) -> datetime:
@@ -63,7 +65,7 @@ def _rows(entry: FleetEntry, options: TaskOptions) -> list[dict]:
     from busdoor_ros.core.bags import read_recording
     from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 
-    rec = read_recording(entry.path, options.units, lenient=options.lenient)
+    rec = read_recording(entry.path, options.units, options.lenient, options.topics, options.axes)
     reference = options.reference if options.reference in rec.sensors else ""
     sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
     cfg = AnalyzerConfig(sensors=sensors, reference=reference, axis=options.axis)
