@@ -47,6 +47,7 @@ class Recording:
     # sensor -> reason -> isolated bad samples bridged like dropped ones (core.sources)
     glitches: dict[str, dict[str, int]] = field(default_factory=dict)
     excluded: dict[str, str] = field(default_factory=dict)  # sensor -> why it was left out
+    axes: dict[str, str] = field(default_factory=dict)  # sensor -> door normal given (with_axes)
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -92,6 +93,7 @@ class Recording:
         """A Recording with this one's source and reading report (skips, grid, glitches)."""
         rec = Recording(time_s, accel, units or self.units, self.source, dict(self.skipped_rows))
         rec.alignment, rec.glitches, rec.excluded = self.alignment, self.glitches, self.excluded
+        rec.axes = self.axes
         return rec
 
     def take(self, index) -> Recording:
@@ -140,7 +142,9 @@ class Recording:
             if i != 1:
                 out[:, i] = values[:, 1]
             accel[sensor] = out
-        return self._like(self.time_s, accel)
+        rec = self._like(self.time_s, accel)
+        rec.axes = {**self.axes, **axes}
+        return rec
 
     def _sensor(self, sensor: str) -> np.ndarray:
         try:

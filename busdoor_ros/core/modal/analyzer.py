@@ -367,6 +367,8 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     result = analyzer.flush()
     if result is not None:
         for door, est in result.estimates.items():
+            if door in rec.axes:  # the user named its door normal
+                continue
             hint = moving_axis_hint(rec, door, cfg.axis)
             if hint:
                 est.reason = (est.reason + hint) if est.reason else hint[2:]

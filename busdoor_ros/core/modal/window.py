@@ -224,7 +224,8 @@ class DoorEstimate:
     rms_ms2: float | None = None
     peak_ms2: float | None = None
     snr: float | None = None
-    modes: list[Mode] = field(default_factory=list)  # resonances seen, the reported one first
+    # resonances seen: the reported one first (with the fit's f0 and zeta), then by height
+    modes: list[Mode] = field(default_factory=list)
     search_band_hz: tuple[float, float] | None = None  # the band searched (automatic, clipped)
     fs_hz: float = 0.0
     n_samples: int = 0
@@ -450,6 +451,8 @@ def estimate_door(
             **base,
         )
     quality, why = _fit_quality(fit, cfg, band)
+    if modes:  # the reported resonance first, with the fit's numbers
+        base["modes"] = [Mode(fit.f0_hz, fit.zeta, modes[0].share)] + modes[1:]
     if len(modes) > 1:
         why += ("; " if why else "") + "further resonance(s) at " + ", ".join(
             f"{m.f0_hz:.3g} Hz" for m in modes[1:]) + " (listed in modes)"
