@@ -195,3 +195,46 @@ def test_the_door_axis_left_at_y_names_the_moving_axis(capsys):
                  "--sensor", f"left={d / 'elcentro1_top.csv'}"]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert "axis x moves" in out and "--axes left=x" in out
+
+
+def test_analyze_prints_a_glitch_once_and_counts_it_in_the_json(tmp_path, capsys,
+                                                                 bundled_sample):
+    rows = bundled_sample.csv.read_text().splitlines()
+    cells = rows[1001].split(",")
+    cells[5] = "nan"  # left_y
+    rows[1001] = ",".join(cells)
+    (tmp_path / "nan.csv").write_text("\n".join(rows) + "\n")
+    assert main(["analyze", str(tmp_path / "nan.csv"), "--json", str(tmp_path / "a.json")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("left: bad samples bridged like dropped ones: 1 NaN or inf") == 1
+    assert json.loads((tmp_path / "a.json").read_text())["glitches"] == {"left": {"NaN or inf": 1}}
+
+
+@needs_shake
+@pytest.mark.parametrize("trial", ONE_STORY)
+def test_gap_diagnose_runs_on_every_1_story_trial_from_the_analyzers_estimate(trial):
+    from busdoor_ros.core.gap import Settings, diagnose
+
+    files = _shake("stiff-1-story", portal=f"{trial}_table.csv", left=f"{trial}_top.csv")
+    rec = read_recording(sensor_files=files, axes={"portal": "x", "left": "x"})
+    est = analyze_whole(rec, AnalyzerConfig(sensors=("portal", "left"))).estimates["left"]
+    diag = diagnose(rec, settings=Settings(combos=False, discovery=False))
+    base = diag.base.baseline_json()["left"]
+    assert est.f0_hz_ci95[0] <= base["f0_hz"] <= est.f0_hz_ci95[1]
+    assert est.zeta_ci95[0] <= base["zeta"] <= est.zeta_ci95[1]
+    start = diag.analyzer_start["left"]  # separately clocked: the delay inside its interval
+    assert start["sensor_delay_taken_out"]
+    assert est.delay_s_ci95[0] <= start["sensor_delay_s"] <= est.delay_s_ci95[1]
+    assert diag.gap_before < 1.0  # better than predicting zero
+    assert diag.settings.n_blocks <= 8 and diag.to_json()["n_blocks"] == diag.settings.n_blocks
+
+
+@needs_shake
+def test_gap_diagnose_runs_on_a_15_s_record_with_fewer_blocks():
+    from busdoor_ros.core.gap import Settings, diagnose
+
+    files = _shake("stiff-1-story", portal="elcentro1_table.csv", left="elcentro1_top.csv")
+    rec = read_recording(sensor_files=files, axes={"portal": "x", "left": "x"})
+    short = rec.select(rec.time_s[0] + 2.0, rec.time_s[0] + 17.5)  # 15.5 s of the shaking
+    diag = diagnose(short, settings=Settings(combos=False, discovery=False))
+    assert diag.settings.n_blocks == 4 and "4 blocks instead of 8" in diag.blocks_note

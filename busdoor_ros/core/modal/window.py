@@ -120,15 +120,18 @@ AUTO_LO_HZ = 1.0  # below: the high-pass and the window length leave no resonanc
 AUTO_TOP_REL = 0.4  # of fs: above, the anti-alias filter and the noise band
 
 
-def search_band(cfg: AnalyzerConfig, fs_hz: float) -> tuple[tuple[float, float], str]:
+def search_band(cfg: AnalyzerConfig, fs_hz: float,
+                output_only: bool = False) -> tuple[tuple[float, float], str]:
     """(band in Hz, note): the configured band, or the automatic one; a band past Nyquist is
-    clipped to AUTO_TOP_REL fs and the note says so."""
+    clipped to AUTO_TOP_REL fs and the note says so. Output-only, the automatic band starts
+    above the excitation band: without the portal a door PSD's road peak is no resonance."""
     top = AUTO_TOP_REL * fs_hz
     lo, hi = cfg.search_band_hz
     if (lo, hi) == AUTO_BAND:
+        auto_lo = max(AUTO_LO_HZ, cfg.excitation_band_hz[1]) if output_only else AUTO_LO_HZ
         if cfg.bandpass_hz is not None:  # nothing to find where the band-pass removed it
-            return (max(AUTO_LO_HZ, cfg.bandpass_hz[0]), min(top, cfg.bandpass_hz[1])), ""
-        return (AUTO_LO_HZ, top), ""
+            return (max(auto_lo, cfg.bandpass_hz[0]), min(top, cfg.bandpass_hz[1])), ""
+        return (auto_lo, top), ""
     if hi <= fs_hz / 2.0:
         return (lo, hi), ""
     if lo >= top:
@@ -164,7 +167,11 @@ def find_modes(freq_hz, shape, band, min_coherence=None, coherence=None) -> list
     ok = np.ones(v.size, dtype=bool)
     if coherence is not None and min_coherence is not None:
         ok = coherence[sel] >= min_coherence
-    peaks = [i for i in range(1, v.size - 1) if ok[i] and v[i] > v[i - 1] and v[i] >= v[i + 1]]
+    inner = np.flatnonzero(ok[1:-1] & (v[1:-1] > v[:-2]) & (v[1:-1] >= v[2:])) + 1
+    if inner.size == 0:
+        return []
+    # only peaks tall enough to be listed need their valleys (a noisy spectrum has hundreds)
+    peaks = inner[v[inner] >= MODE_MIN_HEIGHT_REL * v[inner].max()]
     found = []
     for i in peaks:
         left = v[:i][::-1]
@@ -380,7 +387,7 @@ def estimate_door(
     base.update(rms_ms2=rms, peak_ms2=peak, spectrum=published, mode=mode)
 
     freq_hz, per_y = door.freq_hz, door.periodogram
-    band, band_note = search_band(cfg, fs_hz)
+    band, band_note = search_band(cfg, fs_hz, output_only=not use_ref)
     note += f"{band_note}; " if band_note else ""
     base["search_band_hz"] = band
     # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
