@@ -151,7 +151,7 @@ def test_the_automatic_band_finds_the_door_at_30_hz_and_1_khz(sim_truth, fs):
         f0, zeta = truth[door]
         assert est.quality == "good", est.reason
         assert est.f0_hz_ci95[0] <= f0 <= est.f0_hz_ci95[1]
-        assert est.zeta == pytest.approx(zeta, rel=0.05)
+        assert est.zeta_ci95[0] <= zeta <= est.zeta_ci95[1]
 
 
 def test_a_search_band_past_nyquist_is_clipped_and_said(sim_truth):

@@ -367,8 +367,8 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     result = analyzer.flush()
     if result is not None:
         for door, est in result.estimates.items():
-            if door in rec.axes:  # the user named its door normal
-                continue
+            if door in rec.axes or (est.has_estimate and est.quality != "suspect"):
+                continue  # the user named its door normal, or the axis gave a sound fit
             hint = moving_axis_hint(rec, door, cfg.axis)
             if hint:
                 est.reason = (est.reason + hint) if est.reason else hint[2:]

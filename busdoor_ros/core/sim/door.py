@@ -27,6 +27,10 @@ from busdoor_ros.core.sim import rk4
 
 LEAVES = ("left", "right")
 UPSAMPLE = 4  # band-limited interpolation of the portal input before integration
+# ... and at least to this rate (4 x 256 Hz): the hold between fine samples attenuates the
+# input by sinc^2(f / fs_fine); 4 x 30 Hz would take 2.1 % off a 10 Hz door's input and
+# make the sampled transmissibility read zeta 2.4 % high (measured, issue 23)
+MIN_HOLD_HZ = 1024.0
 # The vocabulary, parameters and "noticeable but realistic" ranges are the effect registry's
 # (busdoor_ros.core.effects); these views keep the simulator's historical names.
 EFFECT_NAMES = effects.EFFECT_NAMES
@@ -278,7 +282,7 @@ def respond(
     n_substeps: int | None = None,
     t0_s: float = 0.0,
     duration_s: float | None = None,
-    upsample: int = UPSAMPLE,
+    upsample: int | None = None,
     extra_force: tuple[str, str] = (),
 ) -> DoorResponse:
     """Both leaves' response to the portal y acceleration a_b sampled at fs_hz.
@@ -286,7 +290,8 @@ def respond(
     The samples are taken as a band-limited signal: upsampled `upsample` times (polyphase FIR,
     which keeps the samples themselves) and held linearly in between, so the door sees the
     portal's spectrum up to 30 Hz within 0.3 % (plain first-order hold, upsample=1, would
-    attenuate it by sinc^2(f / fs), 4.5 % at 30 Hz).
+    attenuate it by sinc^2(f / fs), 4.5 % at 30 Hz); upsample None: UPSAMPLE, or more so that
+    the hold runs at MIN_HOLD_HZ or faster (low rates).
     method: 'auto' (exact when the law is linear, else RK4), 'exact' or 'rk4'.
     n_substeps: RK4 steps per sample (default: >= 4, more for stiff stops or friction).
     t0_s: time of the first sample in the force law's clock (drift, tonal force);
@@ -304,6 +309,8 @@ def respond(
     v0 = [float((v0_m_per_s or {}).get(leaf, 0.0)) for leaf in LEAVES]
     if method == "auto":
         method = "exact" if law.linear else "rk4"
+    if upsample is None:
+        upsample = max(UPSAMPLE, math.ceil(MIN_HOLD_HZ / fs_hz))
     if int(upsample) != upsample or upsample < 1:
         raise ParameterError(f"upsample must be an integer >= 1, got {upsample}")
     up = int(upsample)
