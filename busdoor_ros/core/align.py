@@ -119,6 +119,10 @@ def fit_clock(stamps_ns) -> ClockFit:
     if n < 2:
         return ClockFit(0.0, float(stamps[0]) if n else 0.0, np.arange(n), 1, 0.0, 0.0)
     t = (stamps - stamps[0]).astype(np.float64)
+    seq = np.arange(n)
+    slope, origin = np.polyfit(seq.astype(np.float64), t, 1)  # no sample dropped?
+    if np.max(np.abs(t - (origin + slope * seq))) < 0.5 * slope:  # yes: jitter at most
+        return _clock_fit(stamps, t, seq, slope, origin)
     m = min(n - 1, 64)  # steps over m samples: jitter and a coarse clock shrink by 1/m
     slope, origin = float(np.median((t[m:] - t[:-m]) / m)), 0.0
     size = min(n, 32)
@@ -132,6 +136,11 @@ def fit_clock(stamps_ns) -> ClockFit:
         if size == n:
             break
         size = min(n, 2 * size)
+    return _clock_fit(stamps, t, k, slope, origin)
+
+
+def _clock_fit(stamps, t, k, slope, origin) -> ClockFit:
+    """ClockFit of stamps on the line origin + slope k (t: stamps from the first, float)."""
     residual = t - (origin + slope * k)
     worst = float(np.max(np.abs(residual)))
     rel = stamps - stamps[0]

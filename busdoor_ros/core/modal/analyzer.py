@@ -336,7 +336,10 @@ class Analyzer:
 
 def analyze_recording(rec: Recording, cfg: AnalyzerConfig, progress=None) -> list[WindowResult]:
     """Rolling estimates over a Recording, fed hop by hop and sensor by sensor like a live
-    stream (so the numbers equal the node's). progress(fraction) is called after each chunk."""
+    stream (so the numbers equal the node's). progress(fraction) is called after each chunk.
+    The grid's rate is the recording's (a line through every stamp), not the first stamps'
+    median step: jittered or coarse stamps would set a wrong grid (the same on clean ones)."""
+    cfg = cfg if cfg.fs_hz > 0 else replace(cfg, fs_hz=rec.fs_hz)
     analyzer = Analyzer(cfg)
     ns = stamps_ns(rec.time_s)
     accel = {s: rec.accel_ms2(s) for s in cfg.sensors}
@@ -352,10 +355,12 @@ def analyze_recording(rec: Recording, cfg: AnalyzerConfig, progress=None) -> lis
 
 
 def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
-    """One estimate over the whole recording (window = its length)."""
+    """One estimate over the whole recording (window = its length), on a grid at the
+    recording's rate (see analyze_recording)."""
     duration_s = rec.n_samples / rec.fs_hz
     whole = replace(
         cfg,
+        fs_hz=cfg.fs_hz if cfg.fs_hz > 0 else rec.fs_hz,
         window_s=duration_s + 1.0 / rec.fs_hz,
         hop_s=duration_s + 1.0 / rec.fs_hz,
         min_window_s=min(cfg.min_window_s, duration_s),
