@@ -154,6 +154,7 @@ class Mode:
 MAX_MODES = 4
 MODE_PROMINENCE = 4.0  # a peak this many times above the valleys beside it (6 dB) is a mode
 MODE_MIN_HEIGHT_REL = 0.1  # ... and at least this share of the highest peak's height
+MODE_SEPARATION = 2.0  # ... and this many half-power bandwidths from every taller one
 
 
 def find_modes(freq_hz, shape, band, min_coherence=None, coherence=None) -> list[Mode]:
@@ -182,15 +183,19 @@ def find_modes(freq_hz, shape, band, min_coherence=None, coherence=None) -> list
         rmin = right[: higher[0]].min() if higher.size else right.min()
         if v[i] >= MODE_PROMINENCE * max(lmin, rmin, 1e-300):
             found.append(int(sel[i]))
-    found = sorted(found, key=lambda i: -shape[i])[:MAX_MODES]
-    found = [i for i in found if shape[i] >= MODE_MIN_HEIGHT_REL * shape[found[0]]]
-    total = float(sum(shape[i] for i in found)) or 1.0
-    modes = []
-    for i in found:
+    modes, heights = [], []
+    for i in sorted(found, key=lambda i: -shape[i]):
         f0 = parabolic_peak(freq_hz, shape, i)
         h_lo, h_hi = half_power_band(freq_hz, shape, i)
-        modes.append(Mode(f0, float((h_hi - h_lo) / (2.0 * f0)), float(shape[i] / total)))
-    return modes
+        # a wiggle on a taller peak's flank (a noisy estimate) is no mode of its own
+        if any(abs(f0 - m.f0_hz) < MODE_SEPARATION * 2 * m.zeta * m.f0_hz for m in modes):
+            continue
+        modes.append(Mode(f0, float((h_hi - h_lo) / (2.0 * f0)), 0.0))
+        heights.append(float(shape[i]))
+        if len(modes) == MAX_MODES:
+            break
+    total = sum(heights) or 1.0
+    return [Mode(m.f0_hz, m.zeta, h / total) for m, h in zip(modes, heights, strict=True)]
 
 
 @dataclass
