@@ -278,7 +278,7 @@ def read_csv(
         stamps = stamps_ns(time_s)
         samples = {s: SensorSamples(stamps, table[:, cols], units, str(path), time_s)
                    for s, cols in layout.columns.items()}  # fmt: skip
-    rec = assemble(samples, str(path), lenient, skipped)
+    rec = assemble(samples, str(path), lenient, skipped, own_clocks=bool(layout.clocks))
     if check_units:
         _check_unit_plausibility(path, rec, layout)
     return rec

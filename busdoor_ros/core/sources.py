@@ -60,10 +60,13 @@ def assemble(
     skipped: dict[str, int] | None = None,
     time_origin_ns: int = 0,
     error: type[RecordingError] = RecordingError,
+    own_clocks: bool = False,
 ) -> Recording:
     """sensor -> SensorSamples -> a checked Recording (module doc), in the sensors' units
     (every sensor must share them). skipped: rows the source's reader dropped, kept; error:
-    the exception family of the source (BagError for bags)."""
+    the exception family of the source (BagError for bags); own_clocks: every sensor stamps
+    its own time (one file per sensor, '<sensor>_time' columns), said in the alignment report
+    even where the stamps happen to agree."""
     samples = dict(samples)
     units = {s.units for s in samples.values()}
     if len(units) > 1:
@@ -115,6 +118,7 @@ def assemble(
         rec.alignment[s].update(
             rate_hz=c.rate_hz, clock_resolution_s=c.resolution_ns / 1e9,
             jitter_rel=c.jitter_rel, stamps_from_clock_fit=c.quantised,
+            own_clock=own_clocks or rec.alignment[s]["interpolated"],
         )  # fmt: skip
     rec.glitches, rec.excluded = glitches, excluded
     return check_gaps(rec, lenient, error)
@@ -293,4 +297,4 @@ def read_sensor_files(files: dict[str, str], units: str | None, lenient: bool) -
             key = f"{reason} ({sensor})"
             skipped[key] = skipped.get(key, 0) + count
     source = ",".join(f"{s}={p}" for s, p in files.items())
-    return assemble(samples, source, lenient, skipped)
+    return assemble(samples, source, lenient, skipped, own_clocks=True)

@@ -254,11 +254,11 @@ def analyzer_start(rec: Recording, settings: Settings):
       22 Hz frame came out at 10-21 Hz, its held-out gap above 1. With shared stamps the gap
       keeps its own fit, on which its candidates' fits build (a tilted sensor's tilt is read
       against it; on the bundled sample it is 0.05-0.1 % below the analyzer's f0);
-    - sensors on separate clocks (a stream interpolated onto the grid: one file or driver per
-      sensor) lag each other by what their clocks do, not the door: a significant analyzer
-      delay (interval clear of 0, above CLOCK_DELAY_MIN_S) is taken out of the door before
-      the gap (the door advanced by it); with shared stamps a delay stays an effect to
-      diagnose."""
+    - sensors on separate clocks (one file per sensor, '<sensor>_time' columns, or a stream
+      interpolated onto the grid: alignment's own_clock) lag each other by what their clocks
+      do, not the door: a significant analyzer delay (interval clear of 0, above
+      CLOCK_DELAY_MIN_S) is taken out of the door before the gap (the door advanced by it);
+      on one clock a delay stays an effect to diagnose."""
     from busdoor_ros.core.effects.measurement import shift
     from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 
@@ -272,7 +272,7 @@ def analyzer_start(rec: Recording, settings: Settings):
                  and e.quality in ("good", "uncertain")}  # fmt: skip
     start, accel = {}, dict(rec.accel)
     for door, e in estimates.items():
-        own_clock = rec.alignment.get(door, {}).get("interpolated", False)
+        own_clock = rec.alignment.get(door, {}).get("own_clock", False)
         lo, hi = e.delay_s_ci95 or (0.0, 0.0)
         significant = abs(e.delay_s or 0.0) > CLOCK_DELAY_MIN_S and (lo > 0 or hi < 0)
         start[door] = {
@@ -287,8 +287,8 @@ def analyzer_start(rec: Recording, settings: Settings):
                                            for j in range(3)])  # fmt: skip
     if any(d["sensor_delay_taken_out"] for d in start.values()):
         rec = rec._like(rec.time_s, accel)
-    if not any(a.get("interpolated") for a in rec.alignment.values()):
-        return rec, None, start  # shared stamps: the gap's own baseline
+    if not any(a.get("own_clock") for a in rec.alignment.values()):
+        return rec, None, start  # one clock: the gap's own baseline
 
     def prior(fit, data, train):
         """The analyzer's leaf where the two disagree and it predicts the training blocks
