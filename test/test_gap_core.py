@@ -329,7 +329,9 @@ def test_the_true_model_predicts_the_held_out_blocks():
     assert engine.evaluate(("truth",), truth, (), engine.data).gap < 1e-6
 
 
-FLOOR_L20 = Path("/work/shared/data/bratislava-bus/L20_3014_Zaluhy_Drobneho.csv")
+# relative to the checkout (a clone beside shared/, or a worktree): CI has no /work
+FLOOR_L20 = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "bratislava-bus"
+             / "L20_3014_Zaluhy_Drobneho.csv")
 FLOOR_L35 = FLOOR_L20.with_name("L35_1915_Borska_Zaluhy.csv")
 
 

@@ -468,7 +468,9 @@ def test_cli_writes_a_readable_recording(tmp_path, capsys):
     assert cli_main(["simulate", "--set", "k3", "--csv", str(out)]) == 2
 
 
-BRATISLAVA = Path("/work/shared/data/bratislava-bus/L83_4940_Alexyho_Svantnerova.csv")
+# relative to the checkout (a clone beside shared/, or a worktree): CI has no /work
+BRATISLAVA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "bratislava-bus"
+              / "L83_4940_Alexyho_Svantnerova.csv")
 
 
 def test_bus_floor_data_drives_the_doors():

@@ -238,3 +238,15 @@ def test_gap_diagnose_runs_on_a_15_s_record_with_fewer_blocks():
     short = rec.select(rec.time_s[0] + 2.0, rec.time_s[0] + 17.5)  # 15.5 s of the shaking
     diag = diagnose(short, settings=Settings(combos=False, discovery=False))
     assert diag.settings.n_blocks == 4 and "4 blocks instead of 8" in diag.blocks_note
+
+
+@needs_shake
+def test_gap_diagnose_on_the_3_story_starts_the_top_floor_from_the_analyzer():
+    from busdoor_ros.core.gap import Settings, diagnose
+
+    files = _shake("flexible-3-story", portal="sine15_table.csv", right="sine15_floor3.csv")
+    rec = read_recording(sensor_files=files, axes={"portal": "x", "right": "x"})
+    diag = diagnose(rec, settings=Settings(combos=False, discovery=False))
+    start, base = diag.analyzer_start["right"], diag.base.baseline_json()["right"]
+    assert start["f0_hz_ci95"][0] <= base["f0_hz"] <= start["f0_hz_ci95"][1]
+    assert 3.5 * 0.97 <= base["f0_hz"] <= 3.75 * 1.03 and diag.gap_before < 1.0
