@@ -336,7 +336,10 @@ class Analyzer:
 
 def analyze_recording(rec: Recording, cfg: AnalyzerConfig, progress=None) -> list[WindowResult]:
     """Rolling estimates over a Recording, fed hop by hop and sensor by sensor like a live
-    stream (so the numbers equal the node's). progress(fraction) is called after each chunk."""
+    stream (so the numbers equal the node's). progress(fraction) is called after each chunk.
+    The grid's rate is the recording's (a line through every stamp), not the first stamps'
+    median step: jittered or coarse stamps would set a wrong grid (the same on clean ones)."""
+    cfg = cfg if cfg.fs_hz > 0 else replace(cfg, fs_hz=rec.fs_hz)
     analyzer = Analyzer(cfg)
     ns = stamps_ns(rec.time_s)
     accel = {s: rec.accel_ms2(s) for s in cfg.sensors}
@@ -352,10 +355,12 @@ def analyze_recording(rec: Recording, cfg: AnalyzerConfig, progress=None) -> lis
 
 
 def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
-    """One estimate over the whole recording (window = its length)."""
+    """One estimate over the whole recording (window = its length), on a grid at the
+    recording's rate (see analyze_recording)."""
     duration_s = rec.n_samples / rec.fs_hz
     whole = replace(
         cfg,
+        fs_hz=cfg.fs_hz if cfg.fs_hz > 0 else rec.fs_hz,
         window_s=duration_s + 1.0 / rec.fs_hz,
         hop_s=duration_s + 1.0 / rec.fs_hz,
         min_window_s=min(cfg.min_window_s, duration_s),
@@ -364,7 +369,33 @@ def analyze_whole(rec: Recording, cfg: AnalyzerConfig) -> WindowResult:
     ns = stamps_ns(rec.time_s)
     for sensor in whole.sensors:
         analyzer.push(sensor, ns, rec.accel_ms2(sensor))
-    return analyzer.flush()
+    result = analyzer.flush()
+    if result is not None:
+        for door, est in result.estimates.items():
+            if door in rec.axes or (est.has_estimate and est.quality != "suspect"):
+                continue  # the user named its door normal, or the axis gave a sound fit
+            hint = moving_axis_hint(rec, door, cfg.axis)
+            if hint:
+                est.reason = (est.reason + hint) if est.reason else hint[2:]
+    return result
+
+
+AXIS_HINT_RATIO = 3.0  # another axis this much livelier (rms) than the configured one: say so
+
+
+def moving_axis_hint(rec: Recording, sensor: str, axis: str) -> str:
+    """'; axis x moves 40 x more ...' when another axis of `sensor` carries far more motion
+    (sample-to-sample change, which gravity and drift do not reach) than `axis`."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        motion = {a: float(np.std(np.diff(rec.axis_ms2(sensor, a)))) for a in AXES}
+    mine = max(motion[axis], 1e-12)
+    other = max((a for a in AXES if a != axis), key=motion.get)
+    ratio = motion[other] / mine
+    if not ratio > AXIS_HINT_RATIO:
+        return ""
+    return (f"; axis {other} moves {ratio:.0f} x more than {axis}: if it is the door "
+            f"normal, say so with --axes {sensor}={other} (each sensor, e.g. "
+            f"portal={other},{sensor}={other}) or --axis {other}")
 
 
 def _fmt(value, ci, digits) -> str:
@@ -376,17 +407,34 @@ def _fmt(value, ci, digits) -> str:
 def summary_table(result: WindowResult) -> str:
     """One row per door sensor (mode, f0 and zeta with 95 % intervals, excitation, RMS,
     quality), the reasons below; what `busdoor analyze` prints and the demo reports."""
+    delays = any(_delay_significant(e) for e in result.estimates.values())
     rows = [
         ("sensor", "mode", "f0 Hz [95 %]", "zeta [95 %]", "excitation Hz", "rms m/s^2", "quality")
+        + (("delay ms [95 %]",) if delays else ())
     ]
     notes = []
     for door, e in result.estimates.items():
-        rows.append(_row(door, e))
+        row = _row(door, e)
+        if delays:
+            row += (_fmt(None if e.delay_s is None else 1e3 * e.delay_s,
+                         e.delay_s_ci95 and tuple(1e3 * v for v in e.delay_s_ci95), 1),)
+        rows.append(row)
         if e.reason:
             notes.append(f"  {door}: {e.reason}")
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     return "\n".join(lines + notes)
+
+
+DELAY_SHOWN_S = 0.002  # a door-minus-portal sensor delay beyond this (and its interval
+#                        clear of 0) gets a column: separately clocked sensors lag by samples
+
+
+def _delay_significant(e: DoorEstimate) -> bool:
+    if e.delay_s is None or e.delay_s_ci95 is None:
+        return False
+    lo, hi = e.delay_s_ci95
+    return abs(e.delay_s) > DELAY_SHOWN_S and (lo > 0 or hi < 0)
 
 
 def _row(door: str, e: DoorEstimate) -> tuple[str, ...]:

@@ -37,7 +37,10 @@ class AnalyzerConfig:
     bandpass_hz: tuple[float, float] | None = None  # optional extra band-pass (low, high)
     bandpass_order: int = 4
     decimate: int = 1  # >1: anti-alias low-pass, then keep every n-th sample
-    search_band_hz: tuple[float, float] = (5.0, 20.0)  # where the door's eigenfrequency may be
+    # Where the eigenfrequency may be; AUTO_BAND: [AUTO_LO_HZ, AUTO_TOP_REL fs], the dominant
+    # resonance of the transmissibility at any rate (the thesis' doors: 5-20 Hz, a prior
+    # given with --search-band, not a wall).
+    search_band_hz: tuple[float, float] = (0.0, 0.0)
     fit_band_rel: float = 0.35  # fit over f0_init * (1 -/+ this), widened for high damping
     excitation_band_hz: tuple[float, float] = (0.5, 5.0)
     noise_band_rel: tuple[float, float] = (0.6, 0.9)  # of Nyquist (or the band-pass' top):
@@ -91,7 +94,8 @@ class AnalyzerConfig:
         check(self.fs_hz >= 0, "fs_hz", "must be >= 0 (0 = from the stamps)")
         check(self.highpass_hz >= 0, "highpass_hz", "must be >= 0 (0 = off)")
         lo, hi = self.search_band_hz
-        check(0 < lo < hi, "search_band_hz", "needs 0 < low < high")
+        check((lo, hi) == AUTO_BAND or 0 < lo < hi, "search_band_hz",
+              "needs 0 < low < high, or [0, 0] for the automatic band")  # fmt: skip
         elo, ehi = self.excitation_band_hz
         check(0 < elo < ehi, "excitation_band_hz", "needs 0 < low < high")
         check(0 < self.fit_band_rel < 1, "fit_band_rel", "must be in (0, 1)")
@@ -109,6 +113,89 @@ class AnalyzerConfig:
     @property
     def doors(self) -> tuple[str, ...]:
         return tuple(s for s in self.sensors if s != self.reference)
+
+
+AUTO_BAND = (0.0, 0.0)
+AUTO_LO_HZ = 1.0  # below: the high-pass and the window length leave no resonance to fit
+AUTO_TOP_REL = 0.4  # of fs: above, the anti-alias filter and the noise band
+
+
+def search_band(cfg: AnalyzerConfig, fs_hz: float,
+                output_only: bool = False) -> tuple[tuple[float, float], str]:
+    """(band in Hz, note): the configured band, or the automatic one; a band past Nyquist is
+    clipped to AUTO_TOP_REL fs and the note says so. Output-only, the automatic band starts
+    above the excitation band: without the portal a door PSD's road peak is no resonance."""
+    top = AUTO_TOP_REL * fs_hz
+    lo, hi = cfg.search_band_hz
+    if (lo, hi) == AUTO_BAND:
+        auto_lo = max(AUTO_LO_HZ, cfg.excitation_band_hz[1]) if output_only else AUTO_LO_HZ
+        if cfg.bandpass_hz is not None:  # nothing to find where the band-pass removed it
+            return (max(auto_lo, cfg.bandpass_hz[0]), min(top, cfg.bandpass_hz[1])), ""
+        return (auto_lo, top), ""
+    if hi <= fs_hz / 2.0:
+        return (lo, hi), ""
+    if lo >= top:
+        return (AUTO_LO_HZ, top), (
+            f"search band {lo:g}-{hi:g} Hz lies above Nyquist ({fs_hz / 2:g} Hz at "
+            f"{fs_hz:g} Hz): searched {AUTO_LO_HZ:g}-{top:.3g} Hz instead")
+    return (lo, top), (f"search band {lo:g}-{hi:g} Hz crosses Nyquist ({fs_hz / 2:g} Hz at "
+                       f"{fs_hz:g} Hz): clipped to {lo:g}-{top:.3g} Hz")
+
+
+@dataclass
+class Mode:
+    """A resonance of the smoothed transmissibility (door PSD when output-only)."""
+
+    f0_hz: float
+    zeta: float  # from the half-power width of the smoothed peak (a descriptor)
+    share: float  # its peak height over the sum of the listed peaks' heights
+
+
+MAX_MODES = 4
+MODE_PROMINENCE = 4.0  # a peak this many times above the valleys beside it (6 dB) is a mode
+MODE_MIN_HEIGHT_REL = 0.1  # ... and at least this share of the highest peak's height
+MODE_SEPARATION = 2.0  # ... and this many half-power bandwidths from every taller one
+
+
+def find_modes(freq_hz, shape, band, min_coherence=None, coherence=None) -> list[Mode]:
+    """The resonances in band, highest first (at most MAX_MODES): local maxima of `shape`
+    standing MODE_PROMINENCE above the lower of the deepest valleys to the next higher peak on
+    either side; bins with coherence below min_coherence are not peaks (noise over noise)."""
+    sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
+    if sel.size < 3:
+        return []
+    v = shape[sel]
+    ok = np.ones(v.size, dtype=bool)
+    if coherence is not None and min_coherence is not None:
+        ok = coherence[sel] >= min_coherence
+    inner = np.flatnonzero(ok[1:-1] & (v[1:-1] > v[:-2]) & (v[1:-1] >= v[2:])) + 1
+    if inner.size == 0:
+        return []
+    # only peaks tall enough to be listed need their valleys (a noisy spectrum has hundreds)
+    peaks = inner[v[inner] >= MODE_MIN_HEIGHT_REL * v[inner].max()]
+    found = []
+    for i in peaks:
+        left = v[:i][::-1]
+        higher = np.flatnonzero(left > v[i])
+        lmin = left[: higher[0]].min() if higher.size else left.min()
+        right = v[i + 1:]
+        higher = np.flatnonzero(right > v[i])
+        rmin = right[: higher[0]].min() if higher.size else right.min()
+        if v[i] >= MODE_PROMINENCE * max(lmin, rmin, 1e-300):
+            found.append(int(sel[i]))
+    modes, heights = [], []
+    for i in sorted(found, key=lambda i: -shape[i]):
+        f0 = parabolic_peak(freq_hz, shape, i)
+        h_lo, h_hi = half_power_band(freq_hz, shape, i)
+        # a wiggle on a taller peak's flank (a noisy estimate) is no mode of its own
+        if any(abs(f0 - m.f0_hz) < MODE_SEPARATION * 2 * m.zeta * m.f0_hz for m in modes):
+            continue
+        modes.append(Mode(f0, float((h_hi - h_lo) / (2.0 * f0)), 0.0))
+        heights.append(float(shape[i]))
+        if len(modes) == MAX_MODES:
+            break
+    total = sum(heights) or 1.0
+    return [Mode(m.f0_hz, m.zeta, h / total) for m, h in zip(modes, heights, strict=True)]
 
 
 @dataclass
@@ -149,6 +236,9 @@ class DoorEstimate:
     rms_ms2: float | None = None
     peak_ms2: float | None = None
     snr: float | None = None
+    # resonances seen: the reported one first (with the fit's f0 and zeta), then by height
+    modes: list[Mode] = field(default_factory=list)
+    search_band_hz: tuple[float, float] | None = None  # the band searched (automatic, clipped)
     fs_hz: float = 0.0
     n_samples: int = 0
     spectrum: Spectrum | None = field(default=None, repr=False)
@@ -159,6 +249,7 @@ class DoorEstimate:
 
     def as_dict(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "spectrum"}
+        out["modes"] = [dict(m.__dict__) for m in self.modes]
         for key in ("f0_hz_ci95", "zeta_ci95", "excitation_hz_ci95", "delay_s_ci95"):
             if out[key] is not None:
                 out[key] = [float(out[key][0]), float(out[key][1])]
@@ -238,6 +329,29 @@ def prepare_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> Pr
     return PreparedChannel(win, quality, reason, freq_hz, dft, per, noise)
 
 
+NOISE_SLIDE_REL = 0.1  # width of the bands searched for the floor, of Nyquist
+
+
+def noise_level(ch: PreparedChannel, fit_band, fs_hz: float, cfg: AnalyzerConfig) -> float:
+    """White noise level E|noise_k|^2 of a channel: the noise band's mean (0.6-0.9 Nyquist),
+    unless the resonance's fit band reaches into it (low rates: at 30 Hz a 10 Hz door sits
+    there); then the quietest band of NOISE_SLIDE_REL Nyquist outside the fit band, which
+    over-states the floor where no band is noise only (a conservative SNR)."""
+    freq_hz, per = ch.freq_hz, ch.periodogram
+    top = fs_hz / 2.0 if cfg.bandpass_hz is None else min(fs_hz / 2.0, cfg.bandpass_hz[1])
+    lo, hi = cfg.noise_band_rel[0] * top, cfg.noise_band_rel[1] * top
+    if fit_band[1] < lo or fit_band[0] > hi:
+        return ch.noise
+    width = NOISE_SLIDE_REL * top
+    outside = (freq_hz < fit_band[0]) | (freq_hz > fit_band[1])
+    best = ch.noise
+    for start in np.arange(0.05 * top, top - width, width / 2):
+        sel = outside & (freq_hz >= start) & (freq_hz < start + width)
+        if np.count_nonzero(sel) >= 8:
+            best = min(best, float(np.mean(per[sel])))
+    return best
+
+
 def _peak_and_half_power(freq_hz, values, band):
     """(sub-bin peak frequency, (low, high) half-power frequencies) of `values` in band."""
     sel = np.flatnonzero((freq_hz >= band[0]) & (freq_hz <= band[1]))
@@ -277,8 +391,27 @@ def estimate_door(
     )
     base.update(rms_ms2=rms, peak_ms2=peak, spectrum=published, mode=mode)
 
-    freq_hz, per_y, noise_y = door.freq_hz, door.periodogram, door.noise
-    band = cfg.search_band_hz
+    freq_hz, per_y = door.freq_hz, door.periodogram
+    band, band_note = search_band(cfg, fs_hz, output_only=not use_ref)
+    note += f"{band_note}; " if band_note else ""
+    base["search_band_hz"] = band
+    # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
+    shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
+    coherence = spec.coherence if use_ref else None
+    modes = find_modes(spec.freq_hz, shape, band, MIN_MODE_COHERENCE, coherence)
+    base["modes"] = modes
+    if modes:  # the dominant resonance; the others are listed beside it
+        f_init = modes[0].f0_hz
+        i = int(np.argmin(np.abs(spec.freq_hz - f_init)))
+        h_lo, h_hi = half_power_band(spec.freq_hz, shape, i)
+    else:
+        f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
+    zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
+    rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
+    fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
+    noise_y = noise_level(door, fit_band, fs_hz, cfg)
+    noise_x = noise_level(ref, fit_band, fs_hz, cfg) if use_ref else 0.0
+
     in_band = (freq_hz >= band[0]) & (freq_hz <= band[1])
     snr = float(np.mean(per_y[in_band]) / noise_y) if noise_y > 0 else float("inf")
     base["snr"] = snr
@@ -286,8 +419,8 @@ def estimate_door(
         return DoorEstimate(
             method="",
             quality=NO_SIGNAL,
-            reason=f"{note}no excitation: search-band power only {snr:.1f} x the noise floor "
-            "(bus standing?)",
+            reason=f"{note}no excitation on {cfg.axis}: search-band power only {snr:.1f} x the "
+            "noise floor (bus standing?)",
             **base,
         )
     # Excitation: the portal's dominant low-frequency peak (the door's own when output-only);
@@ -297,12 +430,6 @@ def estimate_door(
         exc_hz, exc_ci = _peak_and_half_power(spec.freq_hz, exc_psd, cfg.excitation_band_hz)
         base.update(excitation_hz=exc_hz, excitation_hz_ci95=exc_ci)
 
-    # Initial guess from the Welch transmissibility (or door PSD), then the ML fit.
-    shape = np.abs(spec.transmissibility) ** 2 if use_ref else spec.psd
-    f_init, (h_lo, h_hi) = _peak_and_half_power(spec.freq_hz, shape, band)
-    zeta_init = float(np.clip((h_hi - h_lo) / (2.0 * f_init), 0.01, 0.3))
-    rel = max(cfg.fit_band_rel, 6.0 * zeta_init)
-    fit_band = (max(band[0], f_init * (1 - rel)), min(band[1], f_init * (1 + rel)))
     try:
         if use_ref:
             gain = np.sinc(freq_hz / fs_hz) ** 2 if cfg.input_model == "foh" else None
@@ -315,7 +442,7 @@ def estimate_door(
                 door.dft,
                 f_init,
                 zeta_init,
-                ref.noise,
+                noise_x,
                 noise_y,
                 fit_band,
                 gain,
@@ -331,11 +458,16 @@ def estimate_door(
         return DoorEstimate(
             method=fit.method,
             quality=NO_SIGNAL,
-            reason=f"{note}no resonance in {band[0]:g}-{band[1]:g} Hz "
+            reason=f"{note}no resonance in {band[0]:.3g}-{band[1]:.3g} Hz "
             f"(fitted zeta {fit.zeta:.2f} > {cfg.max_zeta:g}; door held?)",
             **base,
         )
-    quality, why = _fit_quality(fit, cfg)
+    quality, why = _fit_quality(fit, cfg, band)
+    if modes:  # the reported resonance first, with the fit's numbers
+        base["modes"] = [Mode(fit.f0_hz, fit.zeta, modes[0].share)] + modes[1:]
+    if len(modes) > 1:
+        why += ("; " if why else "") + "further resonance(s) at " + ", ".join(
+            f"{m.f0_hz:.3g} Hz" for m in modes[1:]) + " (listed in modes)"
     return DoorEstimate(
         method=fit.method,
         quality=quality,
@@ -371,7 +503,11 @@ def _delay_init_s(spec: Spectrum, f0_hz, zeta, band, max_delay_s) -> float:
     return float(np.clip(tau, -max_delay_s, max_delay_s))
 
 
-def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
+MIN_MODE_COHERENCE = 0.5  # a transmissibility peak where the door hardly follows the portal
+#                          is noise over noise, not a resonance
+
+
+def _fit_quality(fit: FitResult, cfg: AnalyzerConfig, band) -> tuple[str, str]:
     problems = []
     if not fit.converged:
         problems.append("fit did not converge")
@@ -380,8 +516,15 @@ def _fit_quality(fit: FitResult, cfg: AnalyzerConfig) -> tuple[str, str]:
     if not np.isfinite(fit.zeta_se) or fit.zeta_se > cfg.max_rel_se_zeta * fit.zeta:
         problems.append("wide zeta interval")
     edge = 0.02 * (fit.band_hz[1] - fit.band_hz[0])
-    if min(fit.f0_hz - fit.band_hz[0], fit.band_hz[1] - fit.f0_hz) < edge:
-        problems.append("f0 at the edge of the fit band")
+    for side, end, dist in (("lower", band[0], fit.f0_hz - fit.band_hz[0]),
+                            ("upper", band[1], fit.band_hz[1] - fit.f0_hz)):  # fmt: skip
+        if dist >= edge:
+            continue
+        if abs(fit.band_hz[0 if side == "lower" else 1] - end) <= edge:
+            problems.append(f"f0 at the search band's {side} edge ({end:.3g} Hz): move it "
+                            "with --search-band LO HI (search_band_hz)")
+        else:
+            problems.append("f0 at the edge of the fit band")
     misfit = []
     if np.isfinite(fit.gof_p) and fit.gof_p < cfg.gof_alpha and fit.gof_stat > cfg.gof_min_stat:
         misfit.append(
