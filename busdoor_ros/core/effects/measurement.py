@@ -27,9 +27,9 @@ CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at i
 SOFT_TOP = 0.75  # soft_rails: the top share of |y| searched for a pile-up (a heavy clip pins 65 %)
 SOFT_BIN_REL = 0.01  # of max |y|: the histogram's bin (at least one quantum)
 SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edge above it
-SOFT_EDGE = 0.05  # of the level: the span above it where the density must have fallen
-SOFT_SYMMETRY = 0.15  # the two signs' levels within this share of each other
-SOFT_PILE_OTHER = 1.3  # the other sign's pile-up
+SOFT_EDGE = 0.08  # of the level above it: where the density has fallen
+SOFT_EDGE_FALL = 2.0  # the density above the pile-up at most half of it
+SOFT_RING = 0.3  # a sensor's low-pass rings past its rail by up to ~25 % on clipped tops
 TILT_MAX_RAD = 0.5
 TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
@@ -130,12 +130,13 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     """Rails seen through the sensor's own filter: a sensor that saturates before its digital
     low-pass has no flat tops (the clipped tops ring), but its amplitude distribution still
     piles up at the rail with a sharp edge above it. Per sign, the densest histogram bin of
-    the top SOFT_TOP share of |y|: a pile-up when it is >= SOFT_PILE x as dense as the span
-    below it (no smooth signal's density rises towards its extreme) and the density falls by
-    as much within SOFT_EDGE of the level above it. A rail: one sign's pile-up holding
-    >= CLIP_MIN_SHARE of the samples, and the other sign at the same level (within
-    SOFT_SYMMETRY) piling up too (SOFT_PILE_OTHER: a door moves less far one way) or never
-    reaching it. Returns the rail level, or nothing."""
+    the top SOFT_TOP share of |y| (_pile_up): a pile-up when it is >= SOFT_PILE x as dense as
+    the span below it (no smooth signal's density rises towards its extreme) and the density
+    has fallen to 1 / SOFT_EDGE_FALL of it SOFT_EDGE above the level. A rail: one sign's
+    pile-up holding >= CLIP_MIN_SHARE of the samples, and neither sign passing that level by
+    more than a filter's ringing (SOFT_RING): a saturating element stops both ways at the
+    same level (a door moves less far one way, so the other sign's pile-up may be weak).
+    Returns the rail level, or nothing."""
     y = np.asarray(y_ms2, dtype=np.float64)
     y = y[np.isfinite(y)]
     if y.size < 100:
@@ -147,35 +148,32 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     if not strong:
         return []
     level = max(strong, key=lambda sd: sd[1])[0]
-    for x in (y, -y):  # a sign that reaches the rail piles up there too
-        reaches = np.max(x) >= (1 - SOFT_SYMMETRY) * level
-        if reaches and _pile_up(x, lo, width, near=level)[1] < SOFT_PILE_OTHER:
-            return []
+    if max(np.max(y), -np.min(y)) > (1 + SOFT_RING) * level:
+        return []  # a sign passes the level by more than a filter's ringing: no rail
     return [level]
 
 
-def _pile_up(x: np.ndarray, lo: float, width: float,
-             near: float | None = None) -> tuple[float, float, int]:
-    """(level, how many times denser than the span below and the edge above, count) of the
-    densest bin of x above lo (near: within SOFT_SYMMETRY of that level)."""
+def _pile_up(x: np.ndarray, lo: float, width: float) -> tuple[float, float, int]:
+    """(level, how many times denser than the span below, count) of the densest bin of x above
+    lo, the density of it and its neighbours
+    against the span below it (from 10 to 3 bins down) and, for a sharp edge, against the
+    density SOFT_EDGE of the level above it (3 bins at least): 0 where it falls by less than
+    SOFT_EDGE_FALL."""
     edges = np.arange(lo - 0.5 * width, float(np.max(x)) + 1.5 * width, width)
-    if edges.size < 12:
+    if edges.size < 14:
         return math.nan, 0.0, 0
     counts = np.histogram(x, edges)[0]
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    if near is not None:
-        counts = np.where(np.abs(centres - near) <= SOFT_SYMMETRY * near, counts, 0)
     k = int(np.argmax(counts))
-    counts = np.histogram(x, edges)[0]
-    level = 0.5 * (edges[k] + edges[k + 1])
-    below = counts[max(0, k - 8):max(0, k - 2)]
-    above = counts[k + 2:k + 2 + max(1, int(round(SOFT_EDGE * level / width)))]
+    level = float(0.5 * (edges[k] + edges[k + 1]))
+    pile = float(np.mean(counts[max(0, k - 1):k + 2]))
+    below = counts[max(0, k - 10):max(0, k - 3)]
+    j0 = k + max(3, int(round(SOFT_EDGE * level / width)))
+    above = counts[j0:j0 + 3]
     if below.size < 3:
         return level, 0.0, int(counts[k])
-    ratio = counts[k] / max(float(np.median(below)), 1.0)
-    if above.size:
-        ratio = min(ratio, counts[k] / max(float(np.max(above)), 1.0))
-    return level, float(ratio), int(counts[k])
+    if above.size and pile < SOFT_EDGE_FALL * max(float(np.max(above)), 1.0):
+        return level, 0.0, int(counts[k])
+    return level, pile / max(float(np.median(below)), 1.0), int(counts[k])
 
 
 def _clip_estimate(ctx):
