@@ -64,7 +64,7 @@ Z_SIGMA = 3.0
 MIN_REL = 0.3
 MAX_FLOOR = 0.5
 WHERE_KINDS = ("band", "window")  # the splits whose parts `where` weighs against the floor's
-FORCE_CLEAR_REL = 0.5  # an unmeasured force: its residual this much above the sensors' noise
+FORCE_CLEAR_REL = 0.2  # an unmeasured force: its residual this much above the sensors' noise
 
 
 @dataclass
