@@ -319,7 +319,7 @@ def imprint_snr(scenario: Scenario, seed: int, rec: Recording | None = None) -> 
     return out
 
 
-def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed, real):
+def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed, real=False):
     """The drawn case, or one drawn again from its own generator while an effect's imprint is
     below the noise: (scenario, source, sim_seed, recording, redraws)."""
     rng = np.random.default_rng(case_seed)
