@@ -46,6 +46,7 @@ How: a parametric bootstrap of the fitted baseline.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -333,12 +334,24 @@ def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray
 
 def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
     """The bootstrap above on the engine's recording (fixed seed: the same data give the same
-    floor)."""
+    floor). A floor the unmeasured force makes unusable (MAX_FLOOR: half the door's energy
+    unpredictable) is no disturbance of a working door but a model error the flexible models
+    miss: then the floor of the sensors' noise alone, said in `parts`."""
+    spectra = floor_spectra(engine)
+    floor = _bootstrap(engine, spectra, n_boot, seed)
+    if not floor.usable and any(np.any(f > 0) for f in spectra.force.values()):
+        quiet = {d: np.zeros_like(f) for d, f in spectra.force.items()}
+        parts = {d: {**p, "unmeasured_forcing_counted": False} for d, p in spectra.parts.items()}
+        floor = _bootstrap(engine, dataclasses.replace(spectra, force=quiet, parts=parts),
+                           n_boot, seed)
+    return floor
+
+
+def _bootstrap(engine, spectra: FloorSpectra, n_boot: int, seed: int) -> Floor:
     from busdoor_ros.core.gap.engine import held_out_only, simulate_model
 
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
-    spectra = floor_spectra(engine)
     clean = engine.base_sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
     gaps, diffs, part_gaps = [], [], {kind: [] for kind in WHERE_KINDS}
