@@ -80,7 +80,8 @@ def test_back_to_back_diagnoses_at_low_priority_delay_nothing_live(ros_graph, tm
     # worker at the parameter's niceness
     assert sum(busy) >= 0.8 * len(busy) and gap.error is None
     own = os.getpriority(os.PRIO_PROCESS, 0)
-    (worker,) = multiprocessing.active_children()
+    # this gap node's worker (an earlier test's may still be winding down)
+    (worker,) = [c for c in multiprocessing.active_children() if c.pid in gap._pool._processes]
     assert _nice_of_threads(worker.pid) == {min(19, own + 10)} == {gap.worker_nice}
     assert _nice_of_threads(os.getpid()) == {own}  # the live nodes keep theirs
     # nothing lost: once the replay stops, every node has taken every message published

@@ -51,6 +51,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.signal
 
 from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.candidates import fit_baseline
@@ -65,6 +66,7 @@ Z_SIGMA = 3.0
 MIN_REL = 0.3
 MAX_FLOOR = 0.5
 WHERE_KINDS = ("band", "window")  # the splits whose parts `where` weighs against the floor's
+AXES_REL = 2.0  # a sensor's axes differ in noise by up to this factor
 FORCE_CLEAR_REL = 0.2  # an unmeasured force: its residual this much above the sensors' noise
 
 
@@ -249,8 +251,9 @@ def floor_spectra(engine) -> FloorSpectra:
         # smoothed as its estimate is (steep: f^-4 below the resonance)
         noise = smoothed(band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
                                  + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2))
-        # the mean over time: what no model predicts counts whenever it comes
-        eq = noise_psd(unpredictable.equation_residual[start:], fs)
+        # a force's share: as much as the residual holds where the door swings least
+        eq = noise_psd(unpredictable.equation_residual[start:], fs) * _swing_share(
+            unpredictable.equation_residual, engine.base_sim.accel_ms2[d], start)
         inside = band >= 0.5
         # a force where the residual clearly stands above the sensors' noise there (the
         # baseline's own misfit of a noisy record, which the replicates make anew, is not)
@@ -269,6 +272,19 @@ def floor_spectra(engine) -> FloorSpectra:
             "lines_hz": list(unpredictable.lines_hz),
         }
     return FloorSpectra(sensor, force, modal, parts)
+
+
+def _swing_share(x: np.ndarray, motion: np.ndarray, start: int) -> float:
+    """x's variance where the door's modelled swing (the envelope of its simulated y) is below
+    its median, over x's variance: about 1 for a force nobody measures (it does not know how
+    far the door swings), below 1 for what an effect the flexible models miss leaves (stops,
+    a hardening spring: it grows with the swing). At most 1."""
+    env = np.abs(scipy.signal.hilbert(motion))[start:]
+    x = x[start:]
+    total = float(np.var(x))
+    if total <= 0:
+        return 1.0
+    return min(1.0, float(np.var(x[env <= np.median(env)])) / total)
 
 
 def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -> np.ndarray:
@@ -292,7 +308,9 @@ def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -
                      * win, axis=1) for r in residuals]
     scale = 2.0 / (fs_hz * np.sum(win ** 2))
     ratio = np.real(x[0] * np.conj(x[1]) / (t[0] * np.conj(t[1]))) * scale
-    cross = np.maximum(smoothed(np.mean(ratio, axis=0)), 0.0)
+    # at most AXES_REL^2 of noise_spectra's (taken from the x / z axes: a MEMS part's axes
+    # differ by 1.5-2 x): both leaves' misfit of one effect (stops on both) is common too
+    cross = np.clip(smoothed(np.mean(ratio, axis=0)), 0.0, AXES_REL ** 2 * fallback)
     return np.where(np.abs(t[0] * t[1]) >= 1.0, cross, fallback)
 
 
