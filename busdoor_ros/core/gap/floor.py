@@ -51,7 +51,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.signal
 
 from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.candidates import fit_baseline
@@ -66,7 +65,7 @@ Z_SIGMA = 3.0
 MIN_REL = 0.3
 MAX_FLOOR = 0.5
 WHERE_KINDS = ("band", "window")  # the splits whose parts `where` weighs against the floor's
-AXES_REL = 2.0  # a sensor's axes differ in noise by up to this factor
+AXES_REL = 3.0  # a sensor's axes differ in noise by up to this factor (1.5-2 x seen)
 FORCE_CLEAR_REL = 0.2  # an unmeasured force: its residual this much above the sensors' noise
 
 
@@ -251,9 +250,7 @@ def floor_spectra(engine) -> FloorSpectra:
         # smoothed as its estimate is (steep: f^-4 below the resonance)
         noise = smoothed(band * (sensor[d] * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
                                  + sensor["portal"] * np.abs((b_zd * s + b_z) / (s * s)) ** 2))
-        # a force's share: as much as the residual holds where the door swings least
-        eq = noise_psd(unpredictable.equation_residual[start:], fs) * _swing_share(
-            unpredictable.equation_residual, engine.base_sim.accel_ms2[d], start)
+        eq = noise_psd(unpredictable.equation_residual[start:], fs)
         inside = band >= 0.5
         # a force where the residual clearly stands above the sensors' noise there (the
         # baseline's own misfit of a noisy record, which the replicates make anew, is not)
@@ -272,19 +269,6 @@ def floor_spectra(engine) -> FloorSpectra:
             "lines_hz": list(unpredictable.lines_hz),
         }
     return FloorSpectra(sensor, force, modal, parts)
-
-
-def _swing_share(x: np.ndarray, motion: np.ndarray, start: int) -> float:
-    """x's variance where the door's modelled swing (the envelope of its simulated y) is below
-    its median, over x's variance: about 1 for a force nobody measures (it does not know how
-    far the door swings), below 1 for what an effect the flexible models miss leaves (stops,
-    a hardening spring: it grows with the swing). At most 1."""
-    env = np.abs(scipy.signal.hilbert(motion))[start:]
-    x = x[start:]
-    total = float(np.var(x))
-    if total <= 0:
-        return 1.0
-    return min(1.0, float(np.var(x[env <= np.median(env)])) / total)
 
 
 def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -> np.ndarray:
