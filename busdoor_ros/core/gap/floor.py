@@ -66,6 +66,7 @@ MIN_REL = 0.3
 MAX_FLOOR = 0.5
 WHERE_KINDS = ("band", "window")  # the splits whose parts `where` weighs against the floor's
 AXES_REL = 3.0  # a sensor's axes differ in noise by up to this factor (1.5-2 x seen)
+FORCE_MAX_REL = 2.0  # the force's response over the door y's unpredicted power, at most
 FORCE_CLEAR_REL = 0.2  # an unmeasured force: its residual this much above the sensors' noise
 
 
@@ -256,8 +257,17 @@ def floor_spectra(engine) -> FloorSpectra:
         # baseline's own misfit of a noisy record, which the replicates make anew, is not)
         clear = inside & (eq > (1.0 + FORCE_CLEAR_REL) * noise)
         force[d] = np.where(clear, (eq - noise) / np.maximum(band, 1e-12), 0.0)
+        # its response at most FORCE_MAX_REL x what the door y holds unpredicted beside the
+        # sensors' noise (a resonance with little damping, zeta 0.004 on a shake table,
+        # amplifies any error of the force's estimate there 100-fold)
+        left_ms2 = (psd_rms(noise_psd(unpredictable.residual[start:], fs)) ** 2
+                    - psd_rms(sensor[d]) ** 2
+                    - _response_power(sensor["portal"], fs, _transmissibility(b_z, b_zd)))
+        forced = _response_power(force[d], fs, _door_gain(b_z, b_zd))
+        if forced > FORCE_MAX_REL * max(left_ms2, 0.0):
+            force[d] = force[d] * FORCE_MAX_REL * max(left_ms2, 0.0) / forced
         sensor_ms2 = psd_rms(sensor[d])
-        forced_ms2 = math.sqrt(_response_power(force[d], fs, b_z, b_zd))
+        forced_ms2 = math.sqrt(_response_power(force[d], fs, _door_gain(b_z, b_zd)))
         total = sensor_ms2 ** 2 + forced_ms2 ** 2
         parts[d] = {
             "sensor_noise_rms_ms2": sensor_ms2,
@@ -298,18 +308,28 @@ def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -
     return np.where(np.abs(t[0] * t[1]) >= 1.0, cross, fallback)
 
 
-def _door_gain(f_hz: np.ndarray, b_z: float, b_zd: float) -> np.ndarray:
-    """s^2 / (s^2 + (c/m) s + k/m): a force per unit mass -> the door's y."""
-    s = 2j * np.pi * f_hz
-    return s * s / (s * s + b_zd * s + b_z)
+def _door_gain(b_z: float, b_zd: float):
+    """f_hz -> s^2 / (s^2 + (c/m) s + k/m): a force per unit mass -> the door's y."""
+    def gain(f_hz):
+        s = 2j * np.pi * f_hz
+        return s * s / (s * s + b_zd * s + b_z)
+    return gain
 
 
-def _response_power(force_psd: np.ndarray, fs_hz: float, b_z: float, b_zd: float) -> float:
-    """Mean square door y (m/s^2)^2 of a force with this PSD (1 s grid), on a fine grid (the
-    resonance is narrower than 1 Hz)."""
+def _transmissibility(b_z: float, b_zd: float):
+    """f_hz -> ((c/m) s + k/m) / (s^2 + (c/m) s + k/m): the portal's y -> the door's y."""
+    def gain(f_hz):
+        s = 2j * np.pi * f_hz
+        return (b_zd * s + b_z) / (s * s + b_zd * s + b_z)
+    return gain
+
+
+def _response_power(psd: np.ndarray, fs_hz: float, gain) -> float:
+    """Mean square door y (m/s^2)^2 of an input with this PSD (1 s grid) through gain(f_hz), on
+    a fine grid (the resonance is narrower than 1 Hz)."""
     grid = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
     fine = np.linspace(0.0, grid[-1], 64 * grid.size)
-    p = np.interp(fine, grid, force_psd) * np.abs(_door_gain(fine, b_z, b_zd)) ** 2
+    p = np.interp(fine, grid, psd) * np.abs(gain(fine)) ** 2
     return float(np.sum(p) * (fine[1] - fine[0]))
 
 
@@ -318,7 +338,7 @@ def forced_response(rng: np.random.Generator, n: int, fs_hz: float, force_psd: n
     """n samples of the door's y response to a Gaussian force per unit mass with this PSD."""
     grid = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
     f = np.fft.rfftfreq(n, 1.0 / fs_hz)
-    gain = np.sqrt(np.interp(f, grid, force_psd) * fs_hz / 2.0) * _door_gain(f, b_z, b_zd)
+    gain = np.sqrt(np.interp(f, grid, force_psd) * fs_hz / 2.0) * _door_gain(b_z, b_zd)(f)
     return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
