@@ -258,7 +258,9 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
             span_s = float(re.search(r"([\d.]+) s of data", line)[1])
             assert run["reported"][life + 1]["crashed_splits"] == "1"
             assert run["reported"][life + 1]["crash_lost_messages"] == str(lost)
-            assert 0 <= span_s < CHUNK_S  # what the recorder had taken and lost
+            # what the recorder had taken and lost: a chunk closes once its oldest message is
+            # chunk_s old, so it holds at most chunk_s and the row that reached it
+            assert 0 <= span_s <= CHUNK_S + 1.0 / RATE_HZ
             # what that span holds: the three topics arrive apart by a few rows (more on a
             # loaded machine), so a chunk may end on different rows of each
             assert lost <= (span_s + 0.1) * RATE_HZ * 3
