@@ -25,10 +25,11 @@ How: a parametric bootstrap of the fitted baseline.
    That is the sensors' noise. A door is also pushed by forces nobody measures, and real sensor
    chains colour their noise in ways no x / z difference shows (axes unequally noisy): the part
    of the baseline's residual that no model of the measured input predicts (disturbance.py,
-   a cross-validated instrumental-variable fit of the door's equation error) holds both. Its
-   PSD, less the portal noise that the replicates add through the door's transmissibility
-   anyway, is the door's floor spectrum where it exceeds the sensor noise: what is left is
-   the unmeasured forcing (`parts` in the JSON, with the shares).
+   three cross-validated flexible models of it) holds both. As the door's law leaves it, less
+   what the sensors' noise puts there, it is an unmeasured force (floor_spectra: where it
+   stands FORCE_CLEAR_REL above that noise, its response at most FORCE_MAX_REL x the door y's
+   unpredicted power); the replicates add the baseline door's response to a fresh force of
+   that PSD. `parts` in the JSON says per door the sensor noise and the force, with shares.
 2. Replicates: the baseline's simulated door response to the measured portal plus fresh door
    noise, and the measured portal plus fresh portal noise (white noise shaped to the PSDs),
    then the whole baseline procedure (fit on the training blocks, simulate on the held-out
@@ -108,9 +109,9 @@ class Floor:
             "method": self.method,
             "test": f"gap significant when > max(floor + {Z_SIGMA:g} sd, "
                     f"{1 + MIN_REL:g} floor) over {len(self.replicates)} replicates",
-            "noise": "per door the larger of the sensor noise (per-frequency minimum of the "
-                     "door y and x / z difference spectra) and the residual that no model of "
-                     "the measured input predicts (cross-validated instrumental variables)",
+            "noise": "per door the sensor noise (per-frequency minimum of the door y and "
+                     "x / z difference spectra) and an unmeasured force: what no model of the "
+                     "measured input predicts, passed through the door",
             "parts": self.parts,
             "difference_mode": {"gap_floor": self.diff_floor, "sd": self.diff_sd,
                                 "threshold": self.diff_threshold,
