@@ -171,7 +171,7 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
         while not stop.is_set():
             due = t0 + k / RATE_HZ
             if due > time.monotonic():
-                time.sleep(min(0.004, due - time.monotonic()))
+                time.sleep(max(0.0, min(0.004, due - time.monotonic())))
                 continue
             stamp = 1_700_000_000 * 10**9 + round(k * 1e9 / RATE_HZ)
             for s in SENSORS:

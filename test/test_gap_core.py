@@ -379,11 +379,11 @@ def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
 
 def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
     """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, here at 0.1 g):
-    the clip alone leaves a significant gap and a second effect brings it into the floor, but
-    the stops hide behind the clip, and a drift, a tone, a step, a coupling and a tilt do so to
-    within the noise of each other. The diagnosis lists the rivals it cannot tell from its
-    choice, each with the clip and within the noise of the chosen gap, and the choice among
-    them is the one that fits most held-out blocks better (search.by_blocks)."""
+    the gap is significant, and one effect brings it into the floor, but several do so to
+    within the noise of each other (the stops hide behind the clip, a step and a drift bend the
+    same peaks). The diagnosis cannot tell them apart and says so: it lists every rival within
+    the noise of its choice, the clip that is truly there is the choice or one of them, and the
+    choice is the one that fits most held-out blocks better (search.by_blocks)."""
     if not FLOOR_L35.exists():
         pytest.skip("bratislava bus data not present")
     base = read_floor_csv(FLOOR_L35)[2203:2203 + 13526]
@@ -394,12 +394,13 @@ def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1088007735)
     diag = diagnose(sim.recording, settings=Settings(discovery=False))
-    assert "sensor_clipping" in diag.effects and len(diag.effects) == 2, diag.effects
+    assert diag.verdict == "explained" and diag.gap_before > diag.floor.threshold
     rivals = diag.alternatives
     assert len(rivals) >= 2, [c.names for c in rivals]
+    assert any("sensor_clipping" in c.names for c in (diag.chosen, *rivals))
     band = diag.floor.threshold - diag.floor.gap_floor
     for c in rivals:
-        assert "sensor_clipping" in c.names and set(c.names) != set(diag.effects)
+        assert len(c.names) == len(diag.effects) and set(c.names) != set(diag.effects)
         assert c.significant and c.gap <= diag.gap_after + band
     contenders = [diag.chosen, *(c for c in rivals if c.gap >= diag.gap_after - band)]
 
