@@ -20,9 +20,13 @@ from hypothesis import strategies as st
 from busdoor_ros.cli import main
 from busdoor_ros.core.align import fit_clock
 from busdoor_ros.core.bags import read_bag, write_imu_streams
+from busdoor_ros.core.errors import RecordingError
+from busdoor_ros.core.fleet.layout import scan_fleet
+from busdoor_ros.core.fleet.tasks import TaskOptions, analyze_entry
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.modal.window import find_modes
 from busdoor_ros.core.recording import Recording, read_csv, write_csv
+from busdoor_ros.core.sim import Scenario, simulate
 from busdoor_ros.core.sources import read_recording
 
 SHAKE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "shake-table"
@@ -250,3 +254,51 @@ def test_gap_diagnose_on_the_3_story_starts_the_top_floor_from_the_analyzer():
     start, base = diag.analyzer_start["right"], diag.base.baseline_json()["right"]
     assert start["f0_hz_ci95"][0] <= base["f0_hz"] <= start["f0_hz_ci95"][1]
     assert 3.5 * 0.97 <= base["f0_hz"] <= 3.75 * 1.03 and diag.gap_before < 1.0
+
+
+def _per_sensor_folder(folder: Path, rec: Recording, names: dict[str, str],
+                       offset_s: float = 0.0) -> None:
+    """rec's sensors as one CSV each, named names[sensor], each sampling at its own instants
+    (offset_s apart from one sensor to the next)."""
+    folder.mkdir(parents=True)
+    for i, (sensor, name) in enumerate(names.items()):
+        one = Recording(rec.time_s + offset_s * i, {sensor: rec.accel[sensor]}, rec.units)
+        write_csv(one, folder / name)
+
+
+def test_a_folder_of_sensor_files_reads_as_the_sensor_options_do(tmp_path):
+    """A folder holding portal.csv and left.csv is the recording --sensor would give, and its
+    other files are named as ignored; names of another logger map with --sensor (FILE inside
+    the folder), so one map serves a fleet of such folders."""
+    rec = _sine_rec(np.arange(3000) / 256.0)
+    _per_sensor_folder(tmp_path / "a", rec, {"portal": "portal.csv", "left": "left.csv"})
+    (tmp_path / "a" / "notes.txt").write_text("door 3, after the latch repair\n")
+    by_name = read_recording(tmp_path / "a")
+    by_option = read_recording(sensor_files={s: str(tmp_path / "a" / f"{s}.csv")
+                                             for s in ("portal", "left")})  # fmt: skip
+    for s in ("portal", "left"):
+        assert np.array_equal(by_name.accel[s], by_option.accel[s])
+        assert np.allclose(by_name.accel[s], rec.accel[s], rtol=0, atol=1e-9)  # as written
+    assert list(by_name.ignored_files) == ["notes.txt"]
+    _per_sensor_folder(tmp_path / "b", rec, {"portal": "table.csv", "left": "top.csv"})
+    mapped = read_recording(tmp_path / "b", sensor_files={"portal": "table.csv",
+                                                          "left": "top.csv"})  # fmt: skip
+    assert np.array_equal(mapped.accel["left"], by_name.accel["left"])
+    with pytest.raises(RecordingError, match="no sensor files"):
+        read_recording(tmp_path / "b")
+
+
+def test_a_fleet_of_sensor_folders_is_analysed_with_one_map(tmp_path):
+    sim = simulate(Scenario(duration_s=60.0), seed=4)
+    rec = sim.recording
+    names = {"portal": "table.csv", "left": "door_l.csv", "right": "door_r.csv"}
+    _per_sensor_folder(tmp_path / "bus1" / "2026-03-02T07-45-00", rec, names, offset_s=1.3e-3)
+    entries, skipped = scan_fleet(tmp_path)
+    assert [(e.path.name, e.kind) for e in entries] == [("2026-03-02T07-45-00", "sensors")]
+    result = analyze_entry(entries[0], TaskOptions(sensor_files=names))
+    assert result.error is None, result.error
+    for row in result.rows:
+        leaf = sim.truth.leaves[row["door"]]
+        truth = np.sqrt(leaf.k_n_per_m / leaf.m_kg) / (2 * np.pi)
+        assert abs(row["f0_hz"] / truth - 1) < 0.01, (row["door"], row["f0_hz"], truth)
+    assert {r["door"] for r in result.rows} == {"left", "right"}

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from busdoor_ros.cli.options import add_source_maps, count, positive, sensor_files, source_maps
-from busdoor_ros.core.bags import find_recordings
+from busdoor_ros.core.bags import find_recordings, is_bag_dir, is_sensor_folder
 from busdoor_ros.core.errors import BusdoorError, ParameterError, RecordingError
 from busdoor_ros.core.modal import (
     AnalyzerConfig,
@@ -66,7 +66,8 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     path = Path(args.recording) if args.recording else None
-    if path and path.is_dir() and not (path / "metadata.yaml").exists():
+    if path and path.is_dir() and not (is_bag_dir(path) or is_sensor_folder(path)
+                                       or sensor_files(args)):
         return run_fleet(args, find_recordings(path))
     progress = _bar if args.window else None
     out, table, notes = analyze_file(str(path) if path else None, _options(args), progress)

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import sys
 
-from busdoor_ros.cli.options import source_maps
+from busdoor_ros.cli.options import add_source_maps, sensor_files, source_maps
 from busdoor_ros.core.errors import ParameterError
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "fleet", help="a fleet of buses: analyse every recording into a store, find door wear",
-        description="Fleet layout: ROOT/<bus_id>/<start time>.<csv|bag>, the start time in "
-        "ISO 8601 with '-' for ':' (2026-03-02T07-45-00, UTC unless the name gives a zone).",
+        description="Fleet layout: ROOT/<bus_id>/<start time>.<csv|bag> or a folder "
+        "ROOT/<bus_id>/<start time>/ of one file per sensor, the start time in ISO 8601 with '-' "
+        "for ':' (2026-03-02T07-45-00, UTC unless the name gives a zone).",
     )
     sub = p.add_subparsers(dest="fleet_command", required=True, metavar="{analyze,trend}")
     a = sub.add_parser(
@@ -32,14 +33,7 @@ def register(subparsers) -> None:
     a.add_argument("--units", help="units of CSV values, 'g' or 'm/s^2' (if the header omits)")
     a.add_argument("--lenient", action="store_true", help="skip bad CSV rows, report counts")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
-    a.add_argument(
-        "--topics", metavar="MAP", default="",
-        help="bag topics per sensor, e.g. portal=/imu_front/data,left=/door_l/imu",
-    )  # fmt: skip
-    a.add_argument(
-        "--axes", metavar="MAP", default="",
-        help="the sensor axis along the door normal, with sign, e.g. left=-x,right=z (default y)",
-    )  # fmt: skip
+    add_source_maps(a)
     a.set_defaults(run=run_analyze)
 
     t = sub.add_parser(
@@ -72,7 +66,7 @@ def run_analyze(args) -> int:
         print(f"busdoor fleet: skipped {path}: {reason}", file=sys.stderr)
     topics, axes = source_maps(args)
     options = TaskOptions(units=args.units, lenient=args.lenient, gap=args.gap, topics=topics,
-                          axes=axes)
+                          axes=axes, sensor_files=sensor_files(args))
     with FleetStore(args.db) as store:
         summary = run_fleet(entries, store, options, args.scheduler, args.workers,
                             args.retry_failed, progress=not args.quiet)

@@ -11,6 +11,7 @@ import argparse
 import math
 
 from busdoor_ros.core.bags import parse_sensor_map
+from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.outputs import check_outputs
 
 
@@ -72,7 +73,8 @@ def add_source_maps(parser) -> None:
         "--sensor", metavar="NAME=FILE", action="append", default=[],
         help="one file per sensor, each with its own clock (repeat: --sensor portal=table.csv "
         "--sensor left=top.csv); a vendor export (Xsens DOT) or a CSV of that sensor; "
-        "instead of a recording",
+        "instead of a recording, or with a folder of per-sensor files: FILE inside it (files "
+        "named portal.csv, left.csv, right.csv need no option)",
     )  # fmt: skip
     parser.add_argument(
         "--topics", metavar="MAP", default="",
@@ -103,7 +105,6 @@ def read_input(args, path, units=None, lenient=False):
 
     files = sensor_files(args)
     if path is None and not files:
-        from busdoor_ros.core.errors import ParameterError
-
-        raise ParameterError("no recording: give a CSV or bag, or --sensor NAME=FILE per sensor")
+        raise ParameterError("no recording: give a CSV, a bag, a folder of per-sensor files, or "
+                             "--sensor NAME=FILE per sensor")
     return read_recording(path, units, lenient, *source_maps(args), sensor_files=files)

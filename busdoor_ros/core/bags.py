@@ -18,10 +18,7 @@ import numpy as np
 
 from busdoor_ros.core.errors import BagError, RecordingError
 from busdoor_ros.core.imu_cdr import stamp_accel
-from busdoor_ros.core.recording import (
-    Recording,
-    stamps_ns,
-)
+from busdoor_ros.core.recording import SENSORS, Recording, stamps_ns
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 STORAGES = ("mcap", "sqlite3")
@@ -68,19 +65,34 @@ def bundled_sample(kind: str = "bag") -> Path:
 def is_bag_path(path: str | Path) -> bool:
     """A rosbag2 directory, a bare .mcap/.db3 storage file or a ROS 1 .bag."""
     path = Path(path)
-    return path.is_dir() or path.suffix.lower() in BAG_SUFFIXES
+    return path.suffix.lower() in BAG_SUFFIXES or is_bag_dir(path)
+
+
+def is_bag_dir(path: str | Path) -> bool:
+    """A rosbag2 directory: metadata.yaml or storage files in it (a crashed recorder's bag
+    keeps its .mcap splits)."""
+    path = Path(path)
+    return path.is_dir() and ((path / "metadata.yaml").exists() or any(
+        p.suffix.lower() in BAG_SUFFIXES for p in path.iterdir()))
+
+
+def is_sensor_folder(path: str | Path) -> bool:
+    """A folder of one file per sensor, each named after its sensor (portal.csv, left.csv)."""
+    path = Path(path)
+    return path.is_dir() and not is_bag_dir(path) and any(
+        p.is_file() and p.stem in SENSORS for p in path.iterdir())
 
 
 def find_recordings(folder: str | Path) -> list[Path]:
-    """The recordings in a fleet folder (not itself a rosbag2 directory): CSV files, bag files
-    and rosbag2 directories directly inside it, sorted by name."""
+    """The recordings in a fleet folder (not itself a rosbag2 directory): CSV files, bag files,
+    rosbag2 directories and folders of per-sensor files directly inside it, sorted by name."""
     folder = Path(folder)
     if not folder.is_dir() or (folder / "metadata.yaml").exists():
         raise RecordingError(f"{folder}: not a folder of recordings")
     found = [
         p
         for p in sorted(folder.iterdir())
-        if (p.is_dir() and (p / "metadata.yaml").exists())
+        if (p.is_dir() and ((p / "metadata.yaml").exists() or is_sensor_folder(p)))
         or (p.is_file() and (p.suffix.lower() == ".csv" or p.suffix.lower() in BAG_SUFFIXES))
     ]
     if not found:

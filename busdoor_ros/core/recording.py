@@ -48,6 +48,7 @@ class Recording:
     glitches: dict[str, dict[str, int]] = field(default_factory=dict)
     excluded: dict[str, str] = field(default_factory=dict)  # sensor -> why it was left out
     axes: dict[str, str] = field(default_factory=dict)  # sensor -> door normal given (with_axes)
+    ignored_files: dict[str, str] = field(default_factory=dict)  # a sensor folder's other files
 
     def __post_init__(self) -> None:
         self.time_s = np.asarray(self.time_s, dtype=np.float64)
@@ -93,7 +94,7 @@ class Recording:
         """A Recording with this one's source and reading report (skips, grid, glitches)."""
         rec = Recording(time_s, accel, units or self.units, self.source, dict(self.skipped_rows))
         rec.alignment, rec.glitches, rec.excluded = self.alignment, self.glitches, self.excluded
-        rec.axes = self.axes
+        rec.axes, rec.ignored_files = self.axes, self.ignored_files
         return rec
 
     def take(self, index) -> Recording:

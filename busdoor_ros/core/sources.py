@@ -195,6 +195,7 @@ def glitch_notes(rec: Recording) -> list[str]:
     notes = [f"{sensor}: bad samples bridged like dropped ones: {_describe(c)}"
              for sensor, c in rec.glitches.items()]  # fmt: skip
     notes += [f"{sensor}: excluded: {why}" for sensor, why in rec.excluded.items()]
+    notes += [f"ignored {name}: {why}" for name, why in rec.ignored_files.items()]
     return notes
 
 
@@ -263,10 +264,15 @@ def read_recording(
     from busdoor_ros.core import bags
     from busdoor_ros.core.recording import read_csv
 
-    if sensor_files:
+    if path is not None and Path(path).is_dir() and not bags.is_bag_dir(path):
+        files, ignored = folder_sensor_files(path, sensor_files)
+        rec = read_sensor_files(files, units, lenient)
+        rec.ignored_files = ignored
+    elif sensor_files:
         if path is not None:
             raise RecordingError(
-                f"{path}: give either a recording or --sensor files, not both"
+                f"{path}: give either a recording or --sensor files, not both (a folder of "
+                "per-sensor files takes --sensor for the files not named after their sensor)"
             )
         rec = read_sensor_files(sensor_files, units, lenient)
     elif path is None:
@@ -283,6 +289,33 @@ def read_recording(
             )
         rec = bags.read_bag(path, topics, lenient)
     return rec.with_axes(axes) if axes else rec
+
+
+def folder_sensor_files(
+    folder: str | Path, mapped: dict[str, str] | None = None
+) -> tuple[dict[str, str], dict[str, str]]:
+    """(sensor -> file, ignored file -> why) of a folder holding one file per sensor: each file
+    named after its sensor (portal.csv, left.csv, right.csv) or given by --sensor NAME=FILE, a
+    relative FILE found inside the folder (so one map serves every folder of a fleet)."""
+    folder = Path(folder)
+    files = {s: str(folder / f) for s, f in (mapped or {}).items()}  # absolute f stays f
+    given = {Path(f).resolve() for f in files.values()}
+    ignored = {}
+    for p in sorted(folder.iterdir()):
+        if p.resolve() in given:
+            continue
+        if p.is_file() and p.stem in SENSORS and p.stem not in files:
+            files[p.stem] = str(p)
+        elif p.is_file() and p.stem in SENSORS:
+            ignored[p.name] = f"sensor {p.stem} given by --sensor"
+        else:
+            ignored[p.name] = "not named after a sensor (portal, left, right) nor given by --sensor"
+    if not files:
+        raise RecordingError(
+            f"{folder}: no sensor files in the folder: name them portal.csv, left.csv, right.csv "
+            "or map them with --sensor NAME=FILE"
+        )
+    return files, ignored
 
 
 def read_sensor_files(files: dict[str, str], units: str | None, lenient: bool) -> Recording:

@@ -1,4 +1,5 @@
-"""The fleet layout: ROOT/<bus_id>/<start time>.<csv | bag>, start in ISO 8601 with '-' for ':'.
+"""The fleet layout: ROOT/<bus_id>/<start time>.<csv | bag> (or a folder of one file per sensor),
+start in ISO 8601 with '-' for ':'.
 
 `2026-03-02T07-45-00.csv` is UTC; a zone in the name wins (`...07-45-00+01-00`, `...Z`);
 fractional seconds are allowed (`07-45-00.250`). A bag's own start time wins over its name when
@@ -12,6 +13,8 @@ import re
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
+
+from busdoor_ros.core.bags import is_bag_dir
 
 BAG_FILE_SUFFIXES = (".mcap", ".db3", ".bag")
 _START = re.compile(
@@ -28,7 +31,7 @@ class FleetEntry:
     bus: str
     path: Path
     start_utc: datetime  # from the name (timezone-aware, UTC)
-    kind: str  # 'csv' or 'bag'
+    kind: str  # 'csv', 'bag' or 'sensors' (a folder of one file per sensor)
 
     @property
     def key(self) -> str:
@@ -61,6 +64,8 @@ def parse_start(stem: str) -> datetime | None:
 def _recording(path: Path) -> tuple[str, str] | None:
     """(stem, kind) of a path that is a recording in the layout, else None."""
     if path.is_dir():
+        if not is_bag_dir(path):  # a folder of one file per sensor
+            return (path.name, "sensors") if any(p.is_file() for p in path.iterdir()) else None
         if not (path / "metadata.yaml").exists():
             return None
         stem = path.name[:-4] if path.name.endswith(".bag") else path.name
@@ -91,7 +96,7 @@ def scan_fleet(root: str | Path) -> tuple[list[FleetEntry], list[tuple[str, str]
         for path in sorted(bus_dir.iterdir()):
             found = _recording(path)
             if found is None:
-                skipped.append((str(path), "not a CSV or bag recording"))
+                skipped.append((str(path), "not a CSV, bag or folder of sensor files"))
                 continue
             stem, kind = found
             start = parse_start(stem)

@@ -35,6 +35,7 @@ class TaskOptions:
     gap: bool = False
     topics: dict | None = None  # sensor -> Imu topic of another driver's bags
     axes: dict | None = None  # sensor -> its axis along the door normal ('-x')
+    sensor_files: dict | None = None  # sensor -> its file inside each per-sensor folder
 
 
 def start_time(entry: FleetEntry, first_stamp_s: float) -> datetime:
@@ -65,7 +66,9 @@ def _rows(entry: FleetEntry, options: TaskOptions) -> list[dict]:
     from busdoor_ros.core.bags import read_recording
     from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 
-    rec = read_recording(entry.path, options.units, options.lenient, options.topics, options.axes)
+    files = options.sensor_files if entry.kind == "sensors" else None
+    rec = read_recording(entry.path, options.units, options.lenient, options.topics, options.axes,
+                         sensor_files=files)
     reference = options.reference if options.reference in rec.sensors else ""
     sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
     cfg = AnalyzerConfig(sensors=sensors, reference=reference, axis=options.axis)
