@@ -178,6 +178,27 @@ def test_streaming_is_independent_of_chunking(sim60):
     )
 
 
+def test_a_live_stream_on_a_1_ms_clock_runs_at_its_true_rate(sim60):
+    """A logger stamping 256 Hz samples with a 1 ms clock (steps of 3 and 4 ms): the live
+    analyzer's grid is 256 Hz from a line through the first stamps, not the median step's 250,
+    and its f0 / zeta are the exact-stamp stream's within their intervals."""
+    rec = sim60.recording.select(0.0, 30.0)
+    cfg = AnalyzerConfig(window_s=20.0, hop_s=5.0, min_window_s=10.0)
+    exact, coarse = Analyzer(cfg), Analyzer(cfg)
+    ns = stamps_ns(rec.time_s)
+    ms = ns // 1_000_000 * 1_000_000
+    for i in range(0, rec.n_samples, 64):
+        for s in rec.sensors:
+            exact.push(s, ns[i:i + 64], rec.accel_ms2(s)[i:i + 64])
+            coarse.push(s, ms[i:i + 64], rec.accel_ms2(s)[i:i + 64])
+    assert coarse.fs_hz == pytest.approx(256.0, rel=2e-3) and exact.fs_hz == 256.0
+    a, b = exact.poll()[-1], coarse.poll()[-1]
+    for leaf, ea in a.estimates.items():
+        eb = b.estimates[leaf]
+        assert ea.f0_hz_ci95[0] <= eb.f0_hz <= ea.f0_hz_ci95[1]
+        assert ea.zeta_ci95[0] <= eb.zeta <= ea.zeta_ci95[1]
+
+
 def test_excitation_peak_at_f0_fools_output_only_but_not_reference():
     leaves = {"left": LeafParams.from_modal(10.0, 0.05), "right": LeafParams.from_modal(12.0, 0.05)}
     sim = simulate(Scenario(duration_s=60.0, leaves=leaves, tonal_portal=((10.3, 0.5),)), seed=3)

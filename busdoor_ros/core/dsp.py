@@ -137,7 +137,8 @@ class Spectrum:
     def coherence(self) -> np.ndarray | None:
         if self.csd is None:
             return None
-        return np.abs(self.csd) ** 2 / (self.psd_ref * self.psd)
+        power = self.psd_ref * self.psd  # 0 where a line is silent (a held sensor): coherence 0
+        return np.divide(np.abs(self.csd) ** 2, power, out=np.zeros_like(power), where=power > 0)
 
 
 @dataclass

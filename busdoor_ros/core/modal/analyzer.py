@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from busdoor_ros.core.align import GridResampler
+from busdoor_ros.core.align import GridResampler, fit_clock
 from busdoor_ros.core.dsp import RingBuffer, StreamingDecimator, StreamingSOS
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.window import (
@@ -107,24 +107,24 @@ class Analyzer:
 
     def _probe_rate(self) -> int | None:
         """The grid step once every sensor has sent RATE_PROBE_SAMPLES (or one has sent LAG_S
-        worth, the others being silent): the fastest sensor's median step (the reference's
-        among equally fast ones), so no stream is decimated by the grid. It depends on the
-        data only, not on how they arrive."""
+        worth, the others being silent): the fastest sensor's step from a line through its
+        stamps (core.align.fit_clock: a 1 ms logger clock at 256 Hz is 256 Hz, not the median
+        step's 250), the reference's among equally fast ones, so no stream is decimated by the
+        grid. It depends on the data only, not on how they arrive."""
         steps = {}
         for name, ch in self.channels.items():
             probe = np.concatenate(ch.probe_ns) if ch.probe_ns else np.zeros(0, np.int64)
-            positive = np.diff(probe)
-            positive = positive[positive > 0]
-            if positive.size >= RATE_PROBE_SAMPLES - 1:
-                steps[name] = float(np.median(positive[: RATE_PROBE_SAMPLES - 1]))
-                if positive.size * steps[name] >= LAG_S * 1e9:
+            probe = np.unique(probe)
+            if probe.size >= RATE_PROBE_SAMPLES:
+                steps[name] = fit_clock(probe[:RATE_PROBE_SAMPLES]).step_ns
+                if probe.size * steps[name] >= LAG_S * 1e9:
                     break  # waited long enough for the silent ones
         else:
             if len(steps) < len(self.channels):
                 return None
         fastest = min(steps.values())
         near = [n for n, step in steps.items() if step <= fastest * (1 + 1e-3)]
-        return int(steps[self.cfg.reference if self.cfg.reference in near else near[0]])
+        return int(round(steps[self.cfg.reference if self.cfg.reference in near else near[0]]))
 
     def _start(self, dt_ns: int) -> None:
         cfg = self.cfg
