@@ -53,6 +53,26 @@ class Variant:
 
 
 @dataclass(frozen=True)
+class OutputErrorScan:
+    """A force parameter the equation error sets poorly, set by the simulated training
+    residual over `values(fit, data, fitted_value)`; beside_clip_only: only when a measurement
+    term pins readings (a clip hides where that law shows), and then never screened out."""
+
+    param: str
+    values: Callable
+    beside_clip_only: bool = False
+
+
+@dataclass(frozen=True)
+class CouplingScan:
+    """A force between the leaves set by output error over its stiffness, `grid_rel` shares of
+    the leaves' mean k; `params(k_c_n_per_m)` the effect's parameters at one grid point."""
+
+    grid_rel: tuple[float, ...]
+    params: Callable
+
+
+@dataclass(frozen=True)
 class EffectSpec:
     """The one declaration of an effect.
 
@@ -63,6 +83,14 @@ class EffectSpec:
     damping (N/m, N s/m) for sizing RK4 steps; `variants(ctx)` its equation-error fits.
     measurement effects: `measure(channels_g, params, fs_hz, leaves)` the sensor-side map the
     simulator applies; `estimate` / `undo` / `forward` how the gap fitter finds and models it.
+
+    How the gap fitter treats it beyond its equation-error variants, one typed field each:
+    `stage` where the simulator applies a measurement ('clean' motion in m/s^2 before the
+    sensor's noise, or the 'reading' in g); `pinned(ctx, params)` -> door -> readings the sensor
+    pinned (filled with the model's prediction for equation-error fits); `against_model`
+    re-estimated against each model's simulated response; `knob_grid` the variants' knob by
+    output error; `output_error` / `coupling` scans by output error (OutputErrorScan,
+    CouplingScan).
     """
 
     name: str
@@ -86,7 +114,12 @@ class EffectSpec:
     forward: Callable | None = None
     # params -> the parameter sets a fit cannot tell apart; a prediction is their mean response
     ensemble: Callable | None = None
-    fit_extra: dict = field(default_factory=dict)
+    stage: str = ""
+    pinned: Callable | None = None
+    against_model: bool = False
+    knob_grid: tuple[float, ...] = ()
+    output_error: OutputErrorScan | None = None
+    coupling: CouplingScan | None = None
     weak: dict = field(default_factory=dict)  # the range's weak end where it is not every `lo`
 
     @property
@@ -185,5 +218,6 @@ def effects_table() -> str:
     return "\n".join(lines)
 
 
-__all__ = ["EFFECT_NAMES", "NAMED", "REGISTRY", "EffectSpec", "LeafTerm", "Param", "Variant",
+__all__ = ["EFFECT_NAMES", "NAMED", "REGISTRY", "CouplingScan", "EffectSpec", "LeafTerm",
+           "OutputErrorScan", "Param", "Variant",
            "effects_table", "of_kind", "spec"]

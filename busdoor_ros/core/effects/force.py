@@ -13,9 +13,10 @@ import math
 import numpy as np
 from scipy.signal import welch
 
-from busdoor_ros.core.effects import EffectSpec, Param, Variant
+from busdoor_ros.core.effects import CouplingScan, EffectSpec, OutputErrorScan, Param, Variant
+from busdoor_ros.core.thesis import LEAF_MASS_KG
 
-MASS_KG = 80.0  # thesis ch. 3.2; only ratios to m are identifiable from accelerations
+MASS_KG = LEAF_MASS_KG  # only ratios to m are identifiable from accelerations
 V_EPS_GRID_M_PER_S = (2e-4, 5e-4, 1e-3, 3e-3)
 # clearances to try: 3-4 % of the peak apart near the peaks, where the stops of the benchmark
 # sit (9 quantiles put it 20 % off beside friction and the pair lost to a cubic stand-in)
@@ -66,7 +67,8 @@ COUPLED = EffectSpec(
     lti=lambda p: (p["k_c_n_per_m"] * np.array([[1.0, -1.0], [-1.0, 1.0]]),
                    p["c_c_ns_per_m"] * np.array([[1.0, -1.0], [-1.0, 1.0]])),
     variants=_coupled_variants,
-    fit_extra={"coupling_grid_rel": (0.05, 0.1, 0.2, 0.35, 0.5)},
+    coupling=CouplingScan((0.05, 0.1, 0.2, 0.35, 0.5),
+                          lambda k_c: {"k_c_n_per_m": k_c, "c_c_ns_per_m": 0.0}),
 )
 
 
@@ -94,7 +96,8 @@ CUBIC = EffectSpec(
     variants=_cubic_variants,
     # the clip pins the peaks where a hardening shows and the fit sees them filled with the
     # linear prediction: the equation error put k3 100 x low (floor pair 44)
-    fit_extra={"output_error_beside_clip": ("k3_n_per_m3", _k3_grid)},
+    output_error=OutputErrorScan("k3_n_per_m3", lambda fit, data, own: _k3_grid(fit, data),
+                                 beside_clip_only=True),
 )
 
 
@@ -119,7 +122,7 @@ FRICTION = EffectSpec(
     rate=lambda p, k, c: (0.0, p["f_c_n"] / p["v_eps_m_per_s"]),
     variants=_friction_variants,
     # the filtered states smooth the tanh: equation error put v_eps 2.5 x high (floor pair 2)
-    fit_extra={"knob_by_output_error": V_EPS_GRID_M_PER_S},
+    knob_grid=V_EPS_GRID_M_PER_S,
 )
 
 
@@ -155,8 +158,8 @@ IMPACTS = EffectSpec(
     rate=lambda p, k, c: (p["k_stop_n_per_m"], 0.0),
     variants=_impact_variants,
     # the filtered states dilute the stop force: the equation error puts k_stop low (up to 5 x)
-    fit_extra={"output_error_scale": ("k_stop_n_per_m",
-                                      tuple(2 ** (k / 4) for k in (-1, 1, 2, 3, 4)))},
+    output_error=OutputErrorScan("k_stop_n_per_m", lambda fit, data, own: [
+        2 ** (k / 4) * own for k in (-1, 1, 2, 3, 4)]),
 )
 
 

@@ -1,7 +1,7 @@
 """Measurement effects: the door's motion is right, its sensors read it wrongly.
 
 Each declaration gives the sensor-side map the simulator applies (`measure`, on the clean
-accelerations in m/s^2 before noise, or on the readings in g when fit_extra["stage"] is
+accelerations in m/s^2 before noise, or on the readings in g when its `stage` is
 "reading") and, for the gap fitter, `estimate` (parameters from the training blocks, through a
 context the fitter provides), `undo` (the recording as a correct sensor would have read it, where
 that is possible: the model is then fitted and judged on it) and `forward` (what the sensor makes
@@ -69,7 +69,7 @@ def _delay_estimate(ctx):
     def score(t):
         t = round(float(t), 7)
         if t not in seen:
-            seen[t] = ctx.train_rss({"delay_s": t})
+            seen[t] = ctx.train_rss("sensor_delay", {"delay_s": t})
         return seen[t]
 
     best = min(np.arange(-DELAY_GRID_MAX_S, DELAY_GRID_MAX_S + 1e-12, DELAY_COARSE_S), key=score)
@@ -98,7 +98,7 @@ DELAY = EffectSpec(
     measure=_delay_measure,
     estimate=_delay_estimate,
     undo=_delay_undo,
-    fit_extra={"stage": "clean"},
+    stage="clean",
     weak={"delay_s": 0.005},
 )
 
@@ -230,7 +230,8 @@ CLIPPING = EffectSpec(
     measure=_clip_measure,
     estimate=_clip_estimate,
     forward=_clip_forward,
-    fit_extra={"stage": "reading", "pinned": _clip_pinned},
+    stage="reading",
+    pinned=_clip_pinned,
     weak={"full_scale_g": 0.09},
 )
 
@@ -295,7 +296,8 @@ MISALIGNMENT = EffectSpec(
     estimate=_tilt_estimate,
     undo=_tilt_undo,
     # estimated from a model's residual: in a combination, again from the combination's model
-    fit_extra={"stage": "clean", "against_model": True},
+    stage="clean",
+    against_model=True,
 )
 
 SPECS = [DELAY, CLIPPING, MISALIGNMENT]

@@ -21,10 +21,11 @@ import numpy as np
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.fleet.layout import start_name
+from busdoor_ros.core.thesis import LEAF_MASS_KG
 
 DOORS = ("left", "right")
 FIRST_DAY = date(2026, 3, 2)
-MASS_KG = 80.0  # thesis leaf
+MASS_KG = LEAF_MASS_KG
 
 
 @dataclass

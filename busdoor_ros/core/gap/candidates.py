@@ -15,7 +15,7 @@ jointly with each member's variant from its single fit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -47,6 +47,14 @@ class Term:
         """Across processes (gap_node's worker) the fitted term goes, not its fitter: a
         variant holds the closures that built its regressors."""
         return {**self.__dict__, "variant": None}
+
+
+@dataclass
+class DiscoveredTerm(Term):
+    """A library term the discovery added (core.gap.discover): in no registry, simulated by
+    its force text `law`; `label` names it in the library."""
+
+    label: str = ""
 
 
 @dataclass
@@ -87,7 +95,7 @@ class Fit:
         if not self.feasible:
             return ()
         return tuple(Effect(t.name, dict(t.params), t.leaves_on) for t in self.terms
-                     if t.law is None and spec(t.name).kind == "force")
+                     if not isinstance(t, DiscoveredTerm) and spec(t.name).kind == "force")
 
     def extra_force(self) -> tuple[str, str] | tuple[()]:
         """The discovered terms' force texts per simulator leaf (left, right)."""
@@ -297,8 +305,8 @@ def fit_joint(members: tuple[Term, ...], data: GapData, mask: np.ndarray, base: 
     theta, rss, widths = _solve(ctx, [t.variant for t in members],
                                 _offsets(fixed) if fixed else None)
     b_z, b_zd = _base_dicts(theta, data.doors)
-    terms = _terms_from(theta[n_base:], [Term(t.name, t.leaves_on, {}, variant=t.variant)
-                                         for t in members], widths, b_z)
+    terms = _terms_from(theta[n_base:], [replace(t, params={}, feasible=True, n_params=0,
+                                                 law=None) for t in members], widths, b_z)
     return Fit(b_z, b_zd, (*terms, *fixed), rss)
 
 
@@ -312,6 +320,7 @@ def _terms_from(theta: np.ndarray, terms: list[Term], widths: list[int],
             params = v.rescale(params, b_z)
         known = REGISTRY.get(t.name)  # a discovered term is in no registry
         ok = ok and (known is None or known.check(params) is None)  # the simulator's refusal
-        out.append(Term(t.name, v.on, params, bool(ok), v.n_extra, v))
+        out.append(replace(t, leaves_on=v.on, params=params, feasible=bool(ok),
+                           n_params=v.n_extra, variant=v))
         j += width
     return out

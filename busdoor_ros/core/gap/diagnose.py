@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from busdoor_ros.core import thesis
 from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
@@ -36,9 +37,8 @@ from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
 from busdoor_ros.core.report import json_ready
 
-THESIS_F_N = 25.0  # ch. 5.2
-THESIS_OMEGA_RAD_S = 10.73  # ch. 5.1
-THESIS_LEAF = dict(m_kg=80.0, k_n_per_m=344531.52, c_ns_per_m=670.0)
+THESIS_LEAF = dict(m_kg=thesis.LEAF_MASS_KG, k_n_per_m=thesis.LEAF_STIFFNESS_N_PER_M,
+                   c_ns_per_m=thesis.LEAF_DAMPING_NS_PER_M)
 BASELINES = ("base", "thesis")
 VERDICTS = ("adequate", "explained", "partly_explained", "unexplained")
 
@@ -147,7 +147,8 @@ class Diagnosis:
         if self.chosen.terms:
             params["effect"] = self.chosen.terms[0].to_json()
         if self.baseline == "thesis":
-            params["thesis"] = dict(THESIS_LEAF, f_n=THESIS_F_N, omega_rad_s=THESIS_OMEGA_RAD_S,
+            params["thesis"] = dict(THESIS_LEAF, f_n=thesis.FORCE_N,
+                                    omega_rad_s=thesis.FORCE_OMEGA_RAD_S,
                                     phase_rad=self.thesis_phase_rad)
         return {
             "verdict": self.verdict,
@@ -370,9 +371,9 @@ def min_wins(split: BlockSplit) -> int:
 
 def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.ndarray], float]:
     """Thesis ch. 5 forced SDOF, steady state; its phase (not given) fitted on training blocks."""
-    m, k, c = THESIS_LEAF["m_kg"], THESIS_LEAF["k_n_per_m"], THESIS_LEAF["c_ns_per_m"]
-    w = THESIS_OMEGA_RAD_S
-    amp = THESIS_F_N / m * w**2 / math.hypot(k / m - w**2, c / m * w)  # |z''|, m/s^2
+    m, k, c = thesis.LEAF_MASS_KG, thesis.LEAF_STIFFNESS_N_PER_M, thesis.LEAF_DAMPING_NS_PER_M
+    w = thesis.FORCE_OMEGA_RAD_S
+    amp = thesis.FORCE_N / m * w**2 / math.hypot(k / m - w**2, c / m * w)  # |z''|, m/s^2
     train = split.mask("train")
     t = data.t_s[train]
     s, co = np.sin(w * t), np.cos(w * t)

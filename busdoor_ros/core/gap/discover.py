@@ -22,7 +22,7 @@ import numpy as np
 
 from busdoor_ros.core.effects import Variant
 from busdoor_ros.core.effects.force import MASS_KG
-from busdoor_ros.core.gap.candidates import Term, fit_joint
+from busdoor_ros.core.gap.candidates import DiscoveredTerm, Term, fit_joint
 from busdoor_ros.core.gap.engine import Candidate
 from busdoor_ros.core.gap.search import block_noise, judge
 
@@ -89,10 +89,15 @@ def _variant(term: LibraryTerm, cols: dict[str, np.ndarray], doors) -> Variant:
     return Variant(tuple(doors), term.text, lambda r: cols[r["leaf"]][:, None], to_params, 1)
 
 
+def _term(term: LibraryTerm, cols: dict[str, np.ndarray], doors) -> DiscoveredTerm:
+    return DiscoveredTerm(f"discovered:{term.label}", tuple(doors), {}, True, 1,
+                          _variant(term, cols, doors), label=term.label)
+
+
 def _set_laws(fit) -> None:
     """Each discovered term's force text per leaf with its (re)fitted coefficient."""
     for t in fit.terms:
-        if t.name.startswith("discovered:"):
+        if isinstance(t, DiscoveredTerm):
             coef = next(iter(t.params.values()))
             t.law = tuple(f"{coef!r} * ({t.variant.knob.format(**_SYMBOLS[i])})"
                           for i in range(2))
@@ -111,9 +116,8 @@ class Setup:
     free: tuple[Term, ...]
     fixed: tuple[Term, ...]
 
-    def term(self, term: LibraryTerm) -> Term:
-        return Term(f"discovered:{term.label}", tuple(self.doors), {}, True, 1,
-                    _variant(term, self.columns[term.label], self.doors))
+    def term(self, term: LibraryTerm) -> DiscoveredTerm:
+        return _term(term, self.columns[term.label], self.doors)
 
     def evaluate(self, engine, chosen: Candidate, terms: list[LibraryTerm]):
         """The chosen model plus `terms`, fitted jointly on the training rows, simulated."""
@@ -137,7 +141,8 @@ def setup(engine, chosen: Candidate) -> Setup:
         states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
     z_all = np.concatenate([np.abs(states[d][0][mask]) for d in doors])
     lib = library({q: float(np.quantile(z_all, q)) for q in (0.8, 0.95)}, data.duration_s)
-    free = tuple(t for t in chosen.fit.terms if t.variant is not None and t.law is None)
+    free = tuple(t for t in chosen.fit.terms
+                 if t.variant is not None and not isinstance(t, DiscoveredTerm))
     fixed = tuple(t for t in chosen.fit.terms if t.variant is None)
     columns = {term.label: _columns(term, data, states, doors, mask) for term in lib}
     return Setup(data, mask, doors, lib, columns, free, fixed)
@@ -155,10 +160,9 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
     for _ in range(MAX_TERMS):
         scored = []
         for term in lib:
-            if any(t.name == f"discovered:{term.label}" for t in current):
+            if any(isinstance(t, DiscoveredTerm) and t.label == term.label for t in current):
                 continue
-            t_new = Term(f"discovered:{term.label}", tuple(doors), {}, True, 1,
-                         _variant(term, columns[term.label], doors))
+            t_new = _term(term, columns[term.label], doors)
             fit = fit_joint((*current, t_new), data, mask, base, None, fixed)
             scored.append((fit.train_rss, term.label, term, fit))
         scored.sort(key=lambda s: s[0])

@@ -119,8 +119,8 @@ class MeasurementContext:
         self.fs_hz = engine.data.fs_hz
         self.n_samples = engine.data.n_samples
 
-    def train_rss(self, params: dict) -> float:
-        name = "sensor_delay"
+    def train_rss(self, name: str, params: dict) -> float:
+        """The baseline's training residual on the data as `name`'s undo at params leaves it."""
         data = self.e.data_for((Term(name, self.doors, params),), other_axes=False)
         return fit_baseline(data, self.e.train).train_rss
 
@@ -177,7 +177,7 @@ class Engine:
         prediction, so equation-error fits see no flat tops. Judged unfilled: the held-out
         gap is against what the sensor read."""
         undo = tuple(t for t in meas if spec(t.name).undo is not None)
-        fill = tuple(t for t in meas if filled and spec(t.name).fit_extra.get("pinned"))
+        fill = tuple(t for t in meas if filled and spec(t.name).pinned)
         if not undo and not fill:
             return self.data
         key = (tuple((t.name, tuple(sorted(t.params.items()))) for t in (*undo, *fill)),
@@ -199,7 +199,7 @@ class Engine:
         ctx = MeasurementContext(self)
         out = {s: a.copy() for s, a in arrays.items()}
         for t in fill:
-            for door, at in spec(t.name).fit_extra["pinned"](ctx, t.params).items():
+            for door, at in spec(t.name).pinned(ctx, t.params).items():
                 offset = t.params.get(f"{door}_offset_ms2", float(np.mean(arrays[door][:, 1])))
                 out[door][at, 1] = pred[door][at] + offset
         return out
@@ -233,23 +233,24 @@ class Engine:
         than SCREEN_REL over screen_rss (not simulated). Nonlinear: refitted on its own
         simulated states (refine). Coupled leaves: by output error over a k_c grid."""
         s = spec(name)
-        grid = s.fit_extra.get("coupling_grid_rel") if len(data.doors) == 2 else None
+        coupling = s.coupling if len(data.doors) == 2 else None
+        grid = coupling.grid_rel if coupling else None
         knobs = (self._knob[name],) if name in self._knob else None
         fit = fit_single(name, data, mask, base, states, extra, fixed, knobs)
         if grid and (extra or fixed) and (name,) in self.cache:
             grid = _near(grid, self.cache[(name,)], base)
         if grid:
-            return self._coupled_by_output_error(fit, grid, data, mask, base, states, extra,
-                                                 fixed, meas), states, False
-        # beside a clip the pinned samples hold the linear prediction, where a hardening shows
-        beside_clip = s.fit_extra.get("output_error_beside_clip") if any(
-            spec(t.name).fit_extra.get("pinned") for t in meas) else None
+            return self._coupled_by_output_error(fit, name, grid, data, mask, base, states,
+                                                 extra, fixed, meas), states, False
+        scan = s.output_error
+        if scan and scan.beside_clip_only and not any(spec(t.name).pinned for t in meas):
+            scan = None  # beside a clip the pinned samples hold the linear prediction
+        beside_clip = scan is not None and scan.beside_clip_only
         if (screen_rss is not None and fit.train_rss > (1 - SCREEN_REL) * screen_rss
                 and not beside_clip):
             return fit, states, True
-        knob_grid = s.fit_extra.get("knob_by_output_error")
-        if knob_grid and knobs is None and fit.feasible and not (extra or fixed or meas):
-            fit = self._knob_by_output_error(name, knob_grid, fit, data, mask, base, states)
+        if s.knob_grid and knobs is None and fit.feasible and not (extra or fixed or meas):
+            fit = self._knob_by_output_error(name, s.knob_grid, fit, data, mask, base, states)
             knobs = (self._knob[name],)
         if refine and fit.feasible and not all(spec(t.name).linear for t in fit.terms
                                                if t.name in REGISTRY):
@@ -257,14 +258,9 @@ class Engine:
             if refined is not None:
                 states = refined
                 fit = fit_single(name, data, mask, base, refined, extra, fixed, knobs)
-        scale = s.fit_extra.get("output_error_scale")
-        if scale and fit.feasible:
-            param, grid = scale
-            own = fit.term(name).params[param]
-            fit = self._by_output_error(fit, name, param, [g * own for g in grid], meas)
-        if beside_clip and fit.feasible:
-            param, values = beside_clip
-            fit = self._by_output_error(fit, name, param, values(fit, data), meas)
+        if scan and fit.feasible:
+            own = fit.term(name).params[scan.param]
+            fit = self._by_output_error(fit, name, scan.param, scan.values(fit, data, own), meas)
         return fit, states, False
 
     def _knob_by_output_error(self, name, grid, fit, data, mask, base, states) -> Fit:
@@ -373,12 +369,12 @@ class Engine:
         """Measurement terms re-estimated against this model's simulated door response and the
         force terms refitted on the data so corrected; kept when the training output error
         falls (training blocks only: the held-out blocks stay the judge)."""
-        if not any(spec(t.name).fit_extra.get("against_model") for t in meas):
+        if not any(spec(t.name).against_model for t in meas):
             return fit, meas
         ctx = MeasurementContext(self, self._simulated(fit, self.data_for(meas)).accel_ms2)
         new_meas = []
         for t in meas:
-            if spec(t.name).fit_extra.get("against_model"):
+            if spec(t.name).against_model:
                 params, ok = spec(t.name).estimate(ctx)
                 t = Term(t.name, t.leaves_on, params, bool(ok), len(params))
             new_meas.append(t)
@@ -406,7 +402,7 @@ class Engine:
             return self._infeasible(key)
         data = self.data_for(meas)
         base = fit_baseline(data, self.train)
-        if any(spec(t.name).fit_extra.get("pinned") for t in meas):
+        if any(spec(t.name).pinned for t in meas):
             raw = self.data_for(meas, filled=False)
             base, meas = self._forward_baseline(fit_baseline(raw, self.train), raw, meas)
         return self.evaluate(key, base, meas, data)
@@ -547,7 +543,7 @@ class Engine:
                 total += float(np.sum(hp**2))
         return total
 
-    def _coupled_by_output_error(self, fit0: Fit, grid_rel, data, mask, base, states,
+    def _coupled_by_output_error(self, fit0: Fit, name: str, grid_rel, data, mask, base, states,
                                  extra=(), fixed=(), meas=()) -> Fit:
         """Coupled leaves by output error on the training blocks over a k_c / k grid: for each
         k_c the per-leaf k, c (and the `extra` members) are refitted with the coupling force
@@ -557,8 +553,8 @@ class Engine:
         k_m = max(float(np.mean([base.b_z[d] for d in doors])), 0.0)  # k / m
         options = [fit0] if fit0.feasible else []
         for rel in grid_rel:
-            term = Term("coupled_leaf", tuple(doors),
-                        {"k_c_n_per_m": MASS_KG * rel * k_m, "c_c_ns_per_m": 0.0}, True, 2, None)
+            params = spec(name).coupling.params(MASS_KG * rel * k_m)
+            term = Term(name, tuple(doors), params, True, len(params), None)
             options.append(fit_joint(extra, data, mask, base, states, (*fixed, term)))
         scored = [(self._train_output_error(f, meas), i, f) for i, f in enumerate(options)
                   if f.feasible]

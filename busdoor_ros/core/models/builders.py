@@ -23,11 +23,12 @@ import numpy as np
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models.linear import LinearModel, modal_properties
+from busdoor_ros.core.thesis import LEAF_DAMPING_NS_PER_M, LEAF_MASS_KG, LEAF_STIFFNESS_N_PER_M
 
 MODEL_KINDS = ("sdof", "2dof", "2d", "2d2dof")
 
 DEFAULTS: dict[str, dict[str, float]] = {
-    "sdof": {"m": 80.0, "k": 344531.52293809, "c": 670.0},
+    "sdof": {"m": LEAF_MASS_KG, "k": LEAF_STIFFNESS_N_PER_M, "c": LEAF_DAMPING_NS_PER_M},
     "2dof": {
         "m1": 40.0,
         "m2": 40.0,

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from busdoor_ros.core import effects
+from busdoor_ros.core import effects, thesis
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.sim import rk4
 
@@ -46,9 +46,9 @@ EFFECT_RANGES: dict[str, dict[str, tuple[float, float]]] = {
 class LeafParams:
     """Linear SDOF of one leaf relative to the portal (thesis ch. 3.2, 5.1, 5.2)."""
 
-    m_kg: float = 80.0
-    k_n_per_m: float = 344531.52
-    c_ns_per_m: float = 670.0
+    m_kg: float = thesis.LEAF_MASS_KG
+    k_n_per_m: float = thesis.LEAF_STIFFNESS_N_PER_M
+    c_ns_per_m: float = thesis.LEAF_DAMPING_NS_PER_M
 
     def __post_init__(self) -> None:
         if not (self.m_kg > 0 and self.k_n_per_m > 0 and self.c_ns_per_m >= 0):
@@ -71,7 +71,8 @@ class LeafParams:
         return self.c_ns_per_m / (2 * math.sqrt(self.k_n_per_m * self.m_kg))
 
     @classmethod
-    def from_modal(cls, f0_hz: float, zeta: float, m_kg: float = 80.0) -> LeafParams:
+    def from_modal(cls, f0_hz: float, zeta: float,
+                   m_kg: float = thesis.LEAF_MASS_KG) -> LeafParams:
         omega = 2 * math.pi * f0_hz
         return cls(m_kg, m_kg * omega**2, 2 * zeta * m_kg * omega)
 

@@ -25,7 +25,8 @@ EXCITATION_BAND_HZ = (0.5, 5.0)
 
 
 def default_leaves() -> dict[str, LeafParams]:
-    """Thesis leaf (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m, f0 = 10.44 Hz) with f0 -/+ 3 %."""
+    """The thesis leaf (core.thesis: m = 80 kg, k = 344531.52 N/m, c = 670 N s/m, f0 = 10.44 Hz)
+    with f0 -/+ 3 %."""
     thesis = LeafParams()
     return {
         leaf: LeafParams(
@@ -184,7 +185,7 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
         clean[leaf] = np.column_stack([mx, door.accel_ms2[leaf], mz])
     measurement = [e for e in scenario.effects if e.spec.kind == "measurement"]
     for e in measurement:  # the sensors' own errors on the clean motion (delay, tilt)
-        if e.spec.fit_extra.get("stage") == "clean":
+        if e.spec.stage == "clean":
             clean = e.spec.measure(clean, e.params, fs, e.leaves)
     clean = {s: v[sl] for s, v in clean.items()}
     noise_g = scenario.noise_g * np.asarray(scenario.noise_axes_rel, dtype=np.float64)
@@ -192,7 +193,7 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     quantum = scenario.quantum_g if word_first else 0.0
     accel_g = {s: measure_g(v, noise_g, quantum, rng) for s, v in clean.items()}
     for e in measurement:  # ... and on the readings (saturation)
-        if e.spec.fit_extra.get("stage") == "reading":
+        if e.spec.stage == "reading":
             accel_g = e.spec.measure(accel_g, e.params, fs, e.leaves)
     if not word_first:
         accel_g = {s: lowpass_word(v, scenario.lowpass_hz, fs, scenario.quantum_g)
