@@ -8,7 +8,7 @@ section, so the same file serves `ros2 run ... --ros-args --params-file`), plus 
       ros__parameters:
         source: driver               # driver | replay
         drivers: [driver_left]       # driver node names, one per serial port, own sections
-        nodes: [analyzer_node, model_node, gap_node, recorder_node]
+        nodes: [analyzer_node, model_node, gap_node, recorder_node]  # kind, or kind:name
         executor: events             # events | single_threaded | multi_threaded
         threads: 4                   # multi_threaded only: threads (0 = one per CPU)
         exit_when_done: false        # replay source: shut down once the replay has finished
@@ -63,18 +63,21 @@ class NodeSpec:
 
 
 def node_specs(plan: dict) -> list[NodeSpec]:
-    """The nodes a plan runs, in order of creation: the source(s), then plan['nodes']. Graph
-    builds these in one process, launch/busdoor.launch.py as one process each."""
+    """The nodes a plan runs, in order of creation: the source(s), then plan['nodes'], each a
+    kind or kind:name (a second node of a kind, e.g. model_node:model_right, with its own
+    parameter section). Graph builds these in one process, launch/busdoor.launch.py as one
+    process each, `busdoor demo` in its own process with its reporters."""
     namespace = plan["namespace"]
     if plan["source"] == "replay":
         sources = [NodeSpec("replay_node", "replay_node", namespace)]
     else:
         sources = [NodeSpec("driver_node", name, namespace) for name in plan["drivers"]]
-    return sources + [NodeSpec(kind, kind, namespace) for kind in plan["nodes"]]
+    nodes = [entry.partition(":") for entry in plan["nodes"]]
+    return sources + [NodeSpec(kind, name or kind, namespace) for kind, _, name in nodes]
 
 
-def default_config() -> Path:
-    """config/graph.yaml of the installed package (colcon or pip), else of the source tree."""
+def default_config(name: str = "graph.yaml") -> Path:
+    """config/<name> of the installed package (colcon or pip), else of the source tree."""
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -87,9 +90,9 @@ def default_config() -> Path:
         Path(__file__).parents[1] / "config",
     ]
     for directory in candidates:
-        if (directory / "graph.yaml").exists():
-            return directory / "graph.yaml"
-    raise ParameterError(f"no graph.yaml in {[str(c) for c in candidates]}; pass --config")
+        if (directory / name).exists():
+            return directory / name
+    raise ParameterError(f"no {name} in {[str(c) for c in candidates]}; pass --config")
 
 
 def load_plan(config: Path, source: str | None = None, namespace: str | None = None) -> dict:
@@ -117,9 +120,13 @@ def load_plan(config: Path, source: str | None = None, namespace: str | None = N
 
     if plan["executor"] not in EXECUTORS:
         raise ParameterError(f"{config}: {GRAPH_SECTION}.executor must be one of {EXECUTORS}")
-    for kind in plan["nodes"]:
+    for entry in plan["nodes"]:
+        kind, colon, name = entry.partition(":")
         if kind not in NODE_CLASSES or kind in ("replay_node", "driver_node"):
             raise ParameterError(f"{config}: {GRAPH_SECTION}.nodes: {kind!r} is not a node kind")
+        if colon and not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
+            raise ParameterError(f"{config}: {GRAPH_SECTION}.nodes: {entry!r}: {name!r} is not "
+                                 "a ROS node name")
     return plan
 
 
@@ -137,10 +144,13 @@ def _node_class(kind: str):
 class Graph:
     """The nodes of a plan on one context and one executor (nodes.common.make_executor)."""
 
-    def __init__(self, plan: dict, context, logger=None) -> None:
+    def __init__(self, plan: dict, context, logger=None, overrides: dict | None = None) -> None:
+        """overrides: node name -> rclpy Parameters that win over the context's parameter files
+        (the demo's recording and rate factor)."""
         from busdoor_ros.nodes.common import make_executor
 
         self.plan, self.context = plan, context
+        self.overrides = overrides or {}
         self.executor = make_executor(plan["executor"], context, plan["threads"])
         self.nodes: list = []
         self.skipped: list[str] = []
@@ -160,7 +170,8 @@ class Graph:
             self.skipped.append(spec.kind)
             return None
         names = {"node_name": spec.name} if spec.name != spec.kind else {}
-        node = cls(context=self.context, namespace=spec.namespace, **names)
+        node = cls(context=self.context, namespace=spec.namespace,
+                   parameter_overrides=self.overrides.get(spec.name, []), **names)
         self.executor.add_node(node)
         self.nodes.append(node)
         return node

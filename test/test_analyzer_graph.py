@@ -6,6 +6,7 @@ topics carry them stamped with the data's time, and they match the simulator's g
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from busdoor_ros.cli import demo
 from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_recording
 
@@ -123,8 +125,10 @@ def test_replayed_sample_node_equals_cli_and_truth(ros_graph, bundled_sample):
         return {s.name: s.level for msg in got["diag"] for s in msg.status}
 
     assert ros_graph.spin_until(lambda: "busdoor/analyzer_node: left" in levels(), timeout_s=5.0)
-    assert analyzer.settled() or ros_graph.spin_until(analyzer.settled, timeout_s=3.0)
-    assert "left" in analyzer.report() and f"t = {node[-1].t_end_s:g} s" in analyzer.report()
+    settled = functools.partial(demo.analyzer_settled, analyzer)
+    assert settled() or ros_graph.spin_until(settled, timeout_s=3.0)
+    report = demo.analyzer_report(analyzer)
+    assert "left" in report and f"t = {node[-1].t_end_s:g} s" in report
 
     # Ground truth of the simulator that made the sample.
     truth = _sample_truth(bundled_sample)

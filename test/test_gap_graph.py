@@ -8,6 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 
+from busdoor_ros.cli import demo
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import Effect, Scenario, simulate
 from busdoor_ros.nodes.gap_node import GapNode
@@ -76,7 +77,7 @@ def test_replay_to_gap_node_names_the_effect(ros_graph, tmp_path):
     assert msg.band_hz[0] < 21.0 < msg.band_hz[1]  # the tone at 21 Hz holds most of the gap
     assert 0.0 < msg.band_share <= 1.0 and msg.header.stamp.sec > 0
     assert msg.window_s == pytest.approx(16.5, abs=3.5)
-    assert "tonal_force" in gap.report()
+    assert "tonal_force" in demo.gap_report(gap)
 
 
 def rclpy_node(name, context):

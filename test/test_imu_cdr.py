@@ -22,9 +22,12 @@ def test_stamp_and_acceleration_read_in_place_equal_rclpy(n_chars):
     cdr = serialize_message(msg)
     assert imu_cdr.stamp_accel(cdr) == (1_700_000_000_123_456_789, 0.25, -9.80665, 1e-3)
     assert imu_cdr.header_stamp_ns(cdr) == 1_700_000_000_123_456_789
-    patched = bytearray(cdr)  # model_node's writer: patch y in place, then it is an Imu's y
-    struct.pack_into("<d", patched, imu_cdr.accel_offset(patched) + 8, 4.5)
+    patched = bytearray(cdr)  # model_node's writer: patch stamp and y in place, an Imu's still
+    imu_cdr.write_stamp(patched, 1_800_000_000_000_000_007)
+    imu_cdr.write_accel(patched, imu_cdr.accel_offset(patched) + 8, 4.5)
     back = deserialize_message(bytes(patched), Imu)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (1_800_000_000, 7)
+    assert back.header.frame_id == "f" * n_chars
     assert back.linear_acceleration.y == 4.5 and back.linear_acceleration.x == 0.25
     assert back.orientation.w == 7.0 and back.linear_acceleration_covariance[0] == 5.0
 

@@ -1,133 +1,91 @@
 """`busdoor demo`: the product's main job in miniature, one process, one executor.
 
-The graph is built from two lists, so later stages join it without touching the loop:
-- NODE_FACTORIES: f(setup) -> Node, the working nodes (models, then the replay).
-- REPORTERS: f(setup) -> Node with report() -> str, subscribers that print what arrived.
-Any node may define settled() -> bool; after the replay is done the demo spins until every such
-node is settled (or --settle-s passes), then prints each reporter's report in list order.
+The graph is config/demo.yaml's plan, built by busdoor_ros.graph.Graph as `graph --config
+config/demo.yaml` builds it (and the launch file, one process per node): the replay, a model
+per door leaf, the analyzer and the gap node. The demo adds its reporters: two subscribers
+counting what the replay and the models published, and a report of the analyzer's and the
+gap node's latest results. After the replay is done the demo spins until every reporter is
+settled (or --settle-s passes), then prints each report in that order.
 """
 
 from __future__ import annotations
 
-import functools
 import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from busdoor_ros.cli.options import non_negative, positive
 from busdoor_ros.core.bags import bundled_sample
 from busdoor_ros.core.errors import RecordingError
+from busdoor_ros.core.modal import summary_table
+from busdoor_ros.core.recording import SENSORS
+from busdoor_ros.graph import default_config, load_plan
+
+DOORS = ("left", "right")  # the output_sensor of config/demo.yaml's model nodes
 
 
-@dataclass
-class DemoSetup:
-    """What factories get: the Context to create nodes in, the recording, the CLI arguments."""
+@dataclass(frozen=True)
+class Reporter:
+    """What the demo prints about one node once it is settled."""
 
-    context: object
-    recording: str
-    args: object
-    nodes: dict[str, object] = field(default_factory=dict)  # name -> node, filled as built
+    report: object  # () -> str
+    settled: object  # () -> bool
 
 
-def replay_factory(setup: DemoSetup):
-    from rclpy.parameter import Parameter
-
-    from busdoor_ros.nodes.replay_node import ReplayNode
-
-    params = [
-        Parameter("recording", value=setup.recording),
-        Parameter("rate_factor", value=float(setup.args.rate_factor)),
-    ]
-    node = ReplayNode(context=setup.context, parameter_overrides=params)
-    setup.nodes["replay"] = node
-    return node
+def analyzer_settled(node) -> bool:
+    """Estimates exist and no message arrived for a second (the stream ended)."""
+    lasts = [t for t in node.last_rx_s.values() if t is not None]
+    return bool(node.history) and bool(lasts) and time.monotonic() - max(lasts) > 1.0
 
 
-def imu_summary_factory(setup: DemoSetup):
-    """What the replay delivered, per sensor topic."""
-    from busdoor_ros.core.recording import SENSORS
-    from busdoor_ros.nodes.common import imu_topic
-
-    topics = {imu_topic(s): imu_topic(s) for s in SENSORS}
-    node = ImuSummary("demo_measured", topics, context=setup.context)
-    setup.nodes["imu_summary"] = node
-    return node
+def analyzer_report(node) -> str:
+    """The newest estimate of every door sensor, as `busdoor analyze` prints it."""
+    if not node.history:
+        return "analyzer: no estimate yet"
+    last = node.history[-1]
+    head = f"analyzer: window ending at t = {last.t_end_s:g} s ({node.updates} updates)"
+    return head + "\n" + summary_table(last)
 
 
-def model_factory(setup: DemoSetup, door: str):
-    """The thesis' SDOF (m = 80 kg, k = 344531.52 N/m, c = 670 N s/m) base-excited by the portal."""
-    from rclpy.parameter import Parameter
-
-    from busdoor_ros.nodes.common import imu_topic
-    from busdoor_ros.nodes.model_node import ModelNode
-
-    node = ModelNode(
-        context=setup.context,
-        cli_args=["--ros-args", "-r", f"__node:=model_{door}"],
-        parameter_overrides=[
-            Parameter("base_topic", value=imu_topic("portal")),
-            Parameter("output_sensor", value=door),
-        ],
-    )
-    setup.nodes[f"model_{door}"] = node
-    return node
+def gap_settled(node) -> bool:
+    """A diagnosis of data that stopped arriving has been published."""
+    quiet = time.monotonic() - node.last_msg_s > 0.5
+    return quiet and node.published_run_s > node.last_msg_s
 
 
-def model_summary_factory(setup: DemoSetup):
-    """What the model nodes predicted: one door sample per portal sample."""
-    from busdoor_ros.nodes.common import imu_topic, model_imu_topic
+def gap_report(node) -> str:
+    """One paragraph on the latest diagnosis."""
+    from busdoor_ros.nodes.diagnostics import where_text  # rclpy: only once the demo runs
 
-    topics = {model_imu_topic(d): imu_topic("portal") for d in DOORS}
-    node = ImuSummary("demo_predicted", topics, context=setup.context)
-    setup.nodes["model_summary"] = node
-    return node
-
-
-def analyzer_factory(setup: DemoSetup):
-    from busdoor_ros.nodes.analyzer_node import demo_factory
-
-    return demo_factory(setup)
-
-
-def gap_factory(setup: DemoSetup):
-    from busdoor_ros.nodes.gap_node import demo_factory
-
-    return demo_factory(setup)
+    if node.error:
+        return f"gap_node: diagnosis failed: {node.error}"
+    if node.last is None:
+        return "gap_node: no diagnosis yet (window shorter than min_window_s?)"
+    d = node.last
+    where = ", ".join(f"{w['kind']} {where_text(w)} {100 * w['share']:.0f} %" for w in d.where[:4])
+    return (f"gap_node: {node.runs} diagnoses; latest: {d.verdict}, effect {d.effect} "
+            f"(effects {'+'.join(d.effects) or 'none'}), held-out gap {d.gap_before:.4g} -> "
+            f"{d.gap_after:.4g}, floor {d.gap_floor:.3g}; where: {where}")
 
 
-DOORS = ("left", "right")
-NODE_FACTORIES: list[Callable[[DemoSetup], object]] = [
-    functools.partial(model_factory, door=d) for d in DOORS
-] + [replay_factory]
-# Reporters join the graph first (the replay waits for subscribers) and print in this order.
-REPORTERS: list[Callable[[DemoSetup], object]] = [
-    imu_summary_factory,
-    model_summary_factory,
-    analyzer_factory,
-    gap_factory,
-]
-
-
-@functools.cache
-def _imu_summary_class():
-    from rclpy.node import Node
+def imu_summary(name: str, topics: dict[str, str], context):
+    """A node counting the Imu of `topics` (topic -> replayed topic whose count it must reach):
+    per topic messages, rate from the stamps, RMS of y (m/s^2)."""
+    from rclpy.node import Node  # rclpy: only once the demo runs (the CLI starts without it)
     from sensor_msgs.msg import Imu
 
     from busdoor_ros.nodes.common import ANALYSIS_QOS, ns_from_time, with_namespace
 
-    class _ImuSummary(Node):
-        """Per topic: messages, rate from the stamps, RMS of y (m/s^2)."""
-
-        def __init__(self, name: str, topics: dict[str, str], **kwargs) -> None:
-            super().__init__(name, **with_namespace(kwargs))
-            topics = {self.resolve_topic_name(t): self.resolve_topic_name(s)
-                      for t, s in topics.items()}  # as the replay counts them: absolute
-            self.sources = topics  # topic -> replayed topic whose count it must reach
-            self.stats = {topic: [0, None, None, 0.0] for topic in topics}
-            for topic in topics:
+    class ImuSummary(Node):
+        def __init__(self) -> None:
+            super().__init__(name, **with_namespace({"context": context}))
+            resolved = {self.resolve_topic_name(t): self.resolve_topic_name(s)
+                        for t, s in topics.items()}  # as the replay counts them: absolute
+            self.sources = resolved
+            self.stats = {topic: [0, None, None, 0.0] for topic in resolved}
+            for topic in resolved:
                 self.create_subscription(
                     Imu, topic, lambda msg, t=topic: self._take(t, msg), ANALYSIS_QOS
                 )
@@ -154,11 +112,7 @@ def _imu_summary_class():
                 lines.append(f"{topic:<28}{n:>10}{rate:>10.2f}{rms:>14.4f}")
             return "\n".join(lines)
 
-    return _ImuSummary
-
-
-def ImuSummary(name: str, topics: dict[str, str], **kwargs):  # noqa: N802 - built lazily
-    return _imu_summary_class()(name, topics, **kwargs)
+    return ImuSummary()
 
 
 def register(subparsers) -> None:
@@ -180,44 +134,58 @@ def register(subparsers) -> None:
 
 def run_demo(args) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # stay on this machine
-    import rclpy
+    import rclpy  # rclpy: only once the demo runs (the CLI starts without it)
     from rclpy.context import Context
+    from rclpy.parameter import Parameter
 
-    from busdoor_ros.nodes.common import make_executor, spin_until
+    from busdoor_ros.graph import Graph
+    from busdoor_ros.nodes.common import imu_topic, model_imu_topic, spin_until
 
-    context = Context()
-    rclpy.init(context=context)
-    executor = make_executor(context=context)
+    config = default_config("demo.yaml")
+    plan = load_plan(config)
     recording = args.recording or str(bundled_sample("bag"))
-    setup = DemoSetup(context, recording, args)
-    nodes = []
+    context = Context()
+    rclpy.init(context=context, args=["busdoor-demo", "--ros-args", "--params-file", str(config)])
+    summaries, graph = [], None
     try:
         # reporters first: the replay waits for subscribers, so they must exist when it starts
-        reporters = [factory(setup) for factory in REPORTERS]
-        nodes = reporters + [factory(setup) for factory in NODE_FACTORIES]
-        for node in nodes:
-            executor.add_node(node)
-        replay = setup.nodes["replay"]
+        summaries = [
+            imu_summary("demo_measured", {imu_topic(s): imu_topic(s) for s in SENSORS}, context),
+            imu_summary("demo_predicted", {model_imu_topic(d): imu_topic("portal") for d in DOORS},
+                        context),
+        ]
+        graph = Graph(plan, context, overrides={"replay_node": [
+            Parameter("recording", value=recording),
+            Parameter("rate_factor", value=float(args.rate_factor)),
+        ]})
+        for node in summaries:
+            graph.executor.add_node(node)
+        analyzer, gap = graph.node("analyzer_node"), graph.node("gap_node")
+        reporters = [Reporter(n.report, n.settled) for n in summaries] + [
+            Reporter(lambda: analyzer_report(analyzer), lambda: analyzer_settled(analyzer)),
+            Reporter(lambda: gap_report(gap), lambda: gap_settled(gap)),
+        ]
+        replay = graph.source
         start = time.monotonic()
-        spin_until(executor, lambda: replay.done, args.timeout_s)
+        spin_until(graph.executor, lambda: replay.done, args.timeout_s)
         if replay.error:
             raise RecordingError(replay.error)
         if not replay.done:
             raise RecordingError(f"{recording}: replay not done after {args.timeout_s} s")
         elapsed_s = time.monotonic() - start
-        for node in nodes:
-            if hasattr(node, "expected"):
-                node.expected = dict(replay.counts)
-        waiting = [n for n in nodes if hasattr(n, "settled")]
-        spin_until(executor, lambda: all(n.settled() for n in waiting), args.settle_s, 0.05)
+        for node in summaries:
+            node.expected = dict(replay.counts)
+        spin_until(graph.executor, lambda: all(r.settled() for r in reporters), args.settle_s,
+                   0.05)
         total = sum(replay.counts.values())
         print(f"replayed {recording}: {total} Imu messages in {elapsed_s:.1f} s "
               f"({total / elapsed_s:.0f} msg/s)")
         for reporter in reporters:
             print(reporter.report())
     finally:
-        executor.shutdown()
-        for node in nodes:
+        if graph is not None:
+            graph.close()  # the executor, then the graph's nodes
+        for node in summaries:
             node.destroy_node()
         context.try_shutdown()
     return 0

@@ -15,6 +15,8 @@ import struct
 LITTLE_ENDIAN = 1  # byte 1 of the encapsulation header
 _STAMP = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}
 _XYZ = struct.Struct("<3d")
+_SEC_NANOSEC = struct.Struct("<iI")  # header.stamp of a little-endian Imu, at byte 4
+_DOUBLE = struct.Struct("<d")
 _DOUBLES_BEFORE_ACCEL = 4 + 9 + 3 + 9
 _DOUBLES_TOTAL = _DOUBLES_BEFORE_ACCEL + 3 + 9
 
@@ -48,3 +50,13 @@ def stamp_accel(cdr) -> tuple[int, float, float, float] | None:
         return None
     x, y, z = _XYZ.unpack_from(cdr, start + 8 * _DOUBLES_BEFORE_ACCEL)
     return sec * 1_000_000_000 + nanosec, x, y, z
+
+
+def write_stamp(cdr: bytearray, stamp_ns: int) -> None:
+    """Set header.stamp of a little-endian serialized Imu in place."""
+    _SEC_NANOSEC.pack_into(cdr, 4, *divmod(stamp_ns, 1_000_000_000))
+
+
+def write_accel(cdr: bytearray, offset: int, value: float) -> None:
+    """Set one linear-acceleration double in place: offset = accel_offset(cdr) + 8 * axis."""
+    _DOUBLE.pack_into(cdr, offset, value)

@@ -26,9 +26,6 @@ import numpy as np
 from busdoor_interfaces.msg import ModalEstimate, Spectrum
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import (
-    SetParametersResult,
-)
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -39,7 +36,6 @@ from busdoor_ros.core.modal import (
     AnalyzerConfig,
     WindowResult,
     diagnostic_level,
-    summary_table,
 )
 from busdoor_ros.core.modal.window import FAULT
 from busdoor_ros.nodes import common, estimates
@@ -110,9 +106,9 @@ HISTORY_LEN = 120  # results kept in memory: 2 min at the default hop
 
 
 class AnalyzerNode(Node):
-    def __init__(self, **kwargs) -> None:
-        super().__init__("analyzer_node", **common.with_namespace(kwargs))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+    def __init__(self, node_name: str = "analyzer_node", **kwargs) -> None:
+        super().__init__(node_name, **common.with_namespace(kwargs))
+        # every parameter but the drift-check ones is read-only: checked once, by AnalyzerConfig
         common.declare_parameters(self, PARAMETERS)
         self.cfg = self._config()
         self.analyzer = Analyzer(self.cfg)
@@ -123,7 +119,7 @@ class AnalyzerNode(Node):
         self.updates = 0  # results since the start
         self.bad_messages = 0
         self._pending = {s: [] for s in self.cfg.sensors}
-        self._last_rx_s = {s: None for s in self.cfg.sensors}
+        self.last_rx_s = {s: None for s in self.cfg.sensors}  # monotonic s of the latest Imu
         self._stale_reported: set[str] = set()
         self._pub = {}
         for door in self.cfg.doors:
@@ -163,6 +159,7 @@ class AnalyzerNode(Node):
     # ---------------------------------------------------------------- parameters
 
     def _config(self) -> AnalyzerConfig:
+        """The parameters as core's AnalyzerConfig, which checks them (ParameterError)."""
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         band = tuple(float(v) for v in p["bandpass_hz"])
         try:
@@ -185,24 +182,8 @@ class AnalyzerNode(Node):
                 clip_level_ms2=p["clip_level_ms2"],
                 max_gap_fraction=p["max_gap_fraction"],
             )
-        except (ParameterError, TypeError, ValueError) as exc:
+        except ParameterError as exc:
             raise ParameterError(f"analyzer_node: {exc}") from None
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:
-            value = param.value
-            is_band = param.name in ("search_band_hz", "excitation_band_hz", "bandpass_hz")
-            if is_band and (len(value) != 2 or (value[0] >= value[1] and any(value))):
-                return SetParametersResult(
-                    successful=False, reason=f"{param.name} needs [low, high], low < high"
-                )
-            if param.name == "axis" and value not in ("x", "y", "z"):
-                return SetParametersResult(successful=False, reason="axis must be x, y or z")
-            if param.name == "input_model" and value not in ("continuous", "foh"):
-                return SetParametersResult(
-                    successful=False, reason="input_model must be continuous or foh"
-                )
-        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- input
 
@@ -212,7 +193,7 @@ class AnalyzerNode(Node):
             stamp, ax, ay, az = common.imu_stamp_accel(msg)
             pending = self._pending[sensor]
             pending.append((stamp, ax, ay, az))
-            self._last_rx_s[sensor] = time.monotonic()
+            self.last_rx_s[sensor] = time.monotonic()
             due = self.analyzer.next_update_ns
             if len(pending) >= BATCH_SAMPLES or (due is not None and stamp >= due) or due is None:
                 self._flush_and_poll()
@@ -231,21 +212,6 @@ class AnalyzerNode(Node):
             self.history.append(result)
             self.updates += 1
             self._publish(result)
-
-    # ---------------------------------------------------------------- demo
-
-    def settled(self) -> bool:
-        """True once estimates exist and no message arrived for a second (the stream ended)."""
-        lasts = [t for t in self._last_rx_s.values() if t is not None]
-        return bool(self.history) and bool(lasts) and time.monotonic() - max(lasts) > 1.0
-
-    def report(self) -> str:
-        """The newest estimate of every door sensor, as `busdoor analyze` prints it."""
-        if not self.history:
-            return "analyzer: no estimate yet"
-        last = self.history[-1]
-        head = f"analyzer: window ending at t = {last.t_end_s:g} s ({self.updates} updates)"
-        return head + "\n" + summary_table(last)
 
     # ---------------------------------------------------------------- output
 
@@ -281,7 +247,7 @@ class AnalyzerNode(Node):
     def _check_stale(self) -> None:
         now = time.monotonic()
         timeout = self.get_parameter("stale_timeout_s").value
-        for sensor, last in self._last_rx_s.items():
+        for sensor, last in self.last_rx_s.items():
             topic = common.imu_topic(sensor)
             if last is None or now - last > timeout:
                 since = "never" if last is None else f"for {now - last:.1f} s"
@@ -316,13 +282,6 @@ def _spectrum(spec) -> Float64MultiArray:
     ]
     msg.data = np.concatenate([spec.freq_hz, spec.psd, gain]).tolist()
     return msg
-
-
-def demo_factory(setup):
-    """For busdoor demo's NODE_FACTORIES / REPORTERS: an analyzer with the default parameters."""
-    node = AnalyzerNode(context=setup.context)
-    setup.nodes["analyzer"] = node
-    return node
 
 
 def main(args=None) -> None:

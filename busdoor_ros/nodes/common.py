@@ -150,6 +150,31 @@ def make_imu(stamp_ns: int, accel_ms2, frame: str, accel_stddev_ms2: float = 0.0
     return msg
 
 
+class ImuPublishers:
+    """One sensor_msgs/Imu publisher per sensor on <sensor>/imu, each with one message that
+    publish() refills: publish() serializes at once, and building a fresh Imu per sample costs
+    more than the rest of the publish path (the driver's and the replay's hot loop)."""
+
+    def __init__(self, node, sensors, qos, frame_prefix: str = FRAME_PREFIX,
+                 accel_stddev_ms2: float = 0.0) -> None:
+        self.sensors = tuple(sensors)
+        self.frames = {s: frame_id(s, frame_prefix) for s in self.sensors}
+        self.pubs = {s: node.create_publisher(Imu, imu_topic(s), qos) for s in self.sensors}
+        self._pairs = [
+            (self.pubs[s], make_imu(0, (0.0, 0.0, 0.0), self.frames[s], accel_stddev_ms2))
+            for s in self.sensors
+        ]
+
+    def publish(self, stamp_ns: int, accels_ms2) -> None:
+        """One sample: accels_ms2 holds an (x, y, z) in m/s^2 per sensor, in order."""
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        for (pub, msg), (ax, ay, az) in zip(self._pairs, accels_ms2, strict=True):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            accel = msg.linear_acceleration
+            accel.x, accel.y, accel.z = ax, ay, az
+            pub.publish(msg)
+
+
 def imu_accel(msg: Imu) -> np.ndarray:
     """(3,) linear acceleration of an Imu in m/s^2."""
     a = msg.linear_acceleration

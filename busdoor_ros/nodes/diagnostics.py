@@ -76,3 +76,41 @@ class Diagnostics:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self._pub.publish(msg)
         self.published += 1
+
+
+def where_text(where: dict) -> str:
+    """A gap Diagnosis' `where` entry's range: '20.5-21.5 Hz', or its own text."""
+    r = where["range"]
+    return r if isinstance(r, str) else f"{r[0]:.4g}-{r[1]:.4g} {where['unit']}"
+
+
+def gap_status(diag, received: dict[str, int], worker_nice: int | None) -> tuple[str, str, dict]:
+    """gap_node's status of a core.gap Diagnosis: (level, message, key/values). OK when the
+    model is adequate, WARN for any other verdict; numbers as text with their precision."""
+    level = "OK" if diag.verdict == "adequate" else "WARN"
+    message = (f"{diag.verdict}: effects {'+'.join(diag.effects) or 'none'}, gap "
+               f"{diag.gap_before:.3g} -> {diag.gap_after:.3g} (floor {diag.gap_floor:.3g})")
+    values = {
+        "verdict": diag.verdict,
+        "effect": diag.effect,
+        "effects": ",".join(diag.effects),
+        "alternatives": ";".join(",".join(c.names) for c in diag.alternatives),
+        "gap_before": f"{diag.gap_before:.6g}",
+        "gap_after": f"{diag.gap_after:.6g}",
+        "gap_floor": f"{diag.gap_floor:.6g}",
+        "unexplained_share": f"{diag.unexplained_share:.4g}",
+        "gap_diff_before": f"{diag.gap_diff_base:.6g}",
+        "gap_diff_after": f"{diag.chosen.gap_diff:.6g}",
+        "gap_diff_floor": f"{diag.floor.diff_floor:.6g}",
+        "window_s": f"{diag.split.n_samples / diag.split.fs_hz:.3g}",
+    }
+    for c in [*diag.ranking, *diag.combinations]:
+        values[f"gap[{c.name}]"] = f"{c.gap:.6g}"
+    for term in diag.discovered:
+        values[f"discovered {term['expression']}"] = f"{term['gap']:.6g}"
+    for w in diag.where:
+        values[f"where {w['kind']} {where_text(w)}"] = f"{100 * w['share']:.1f} %"
+    for sensor, n in received.items():
+        values[f"received[{sensor}]"] = str(n)
+    values["worker_nice"] = str(worker_nice)
+    return level, message, values

@@ -20,9 +20,8 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.serial_lines import (
     FAULTS,
     PARTIAL,
@@ -35,10 +34,8 @@ from busdoor_ros.core.serial_lines import (
 from busdoor_ros.nodes.common import (
     IMU_PARAMETERS,
     SENSOR_QOS,
+    ImuPublishers,
     declare_parameters,
-    frame_id,
-    imu_topic,
-    make_imu,
     quiet_on_shutdown,
     run,
     with_namespace,
@@ -101,19 +98,18 @@ class DriverNode(Node):
         super().__init__(node_name, **with_namespace(kwargs))
         p = self._declare_parameters()
         self.port, self.baud = p["port"], p["baud"]
-        try:
+        try:  # core validates: the parser the line format, the stamper the rate
             self.parser = LineParser(
                 tuple(p["sensors"]), p["time_field"], p["units"], p["range_max"]
             )
             self.stamper = Stamper(p["rate_hz"])
         except BusdoorError as exc:
-            raise ValueError(f"{self.get_name()}: {exc}") from None
+            raise ParameterError(f"{self.get_name()}: {exc}") from None
         self.silence_s, self.reconnect_s = p["silence_s"], p["reconnect_s"]
         self.splitter = LineSplitter()
         self.sensors = self.parser.sensors
-        self.frames = [frame_id(s, p["frame_prefix"]) for s in self.sensors]
-        self._msgs = [make_imu(0, (0.0, 0.0, 0.0), f, p["accel_stddev_ms2"]) for f in self.frames]
-        self.imu_pubs = [self.create_publisher(Imu, imu_topic(s), SENSOR_QOS) for s in self.sensors]
+        self.imu = ImuPublishers(self, self.sensors, SENSOR_QOS, p["frame_prefix"],
+                                 p["accel_stddev_ms2"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.lock = threading.Lock()
@@ -147,30 +143,24 @@ class DriverNode(Node):
         }
         values = declare_parameters(self, table)
         if values["baud"] not in BAUDS:
-            raise ValueError(f"{self.get_name()}: baud {values['baud']} not one of {sorted(BAUDS)}")
+            raise ParameterError(
+                f"{self.get_name()}: baud {values['baud']} not one of {sorted(BAUDS)}")
         return values
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        updates = {}
-        for param in params:
-            if param.name == "units":
-                if param.value not in ("g", "m/s^2"):
-                    return SetParametersResult(successful=False, reason="units: 'g' or 'm/s^2'")
-                updates["units"] = param.value
-            elif param.name == "range_max":
-                updates["range_max"] = float(param.value)
-            elif param.name in ("silence_s", "reconnect_s"):
-                updates[param.name] = float(param.value)
+        updates = {p.name: p.value for p in params}
+        parser = self.parser
+        if "units" in updates or "range_max" in updates:
+            try:  # LineParser checks what a sample means, as at the start
+                parser = LineParser(parser.sensors, parser.time_field,
+                                    updates.get("units", parser.units),
+                                    float(updates.get("range_max", parser.range_max)))
+            except BusdoorError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
         with self.lock:
-            if "units" in updates or "range_max" in updates:
-                self.parser = LineParser(
-                    self.parser.sensors,
-                    self.parser.time_field,
-                    updates.get("units", self.parser.units),
-                    updates.get("range_max", self.parser.range_max),
-                )
-            self.silence_s = updates.get("silence_s", self.silence_s)
-            self.reconnect_s = updates.get("reconnect_s", self.reconnect_s)
+            self.parser = parser
+            self.silence_s = float(updates.get("silence_s", self.silence_s))
+            self.reconnect_s = float(updates.get("reconnect_s", self.reconnect_s))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ reader thread
@@ -288,14 +278,7 @@ class DriverNode(Node):
 
     @quiet_on_shutdown
     def _publish(self, stamp_ns: int, sample: Sample) -> None:
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        for pub, msg, (ax, ay, az) in zip(self.imu_pubs, self._msgs, sample.accel_ms2.tolist(),
-                                          strict=True):  # fmt: skip
-            # One message per sensor, refilled: publish() serializes it at once (as replay does).
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            accel = msg.linear_acceleration
-            accel.x, accel.y, accel.z = ax, ay, az
-            pub.publish(msg)
+        self.imu.publish(stamp_ns, sample.accel_ms2.tolist())
         self.counts["samples"] += 1
         window = self._window
         if window[0] is None:
@@ -325,7 +308,7 @@ class DriverNode(Node):
             "device_clock_steps": self.stamper.clock_steps,
             **self.counts,
         }
-        for sensor, frame in zip(self.sensors, self.frames, strict=True):  # one per sensor
+        for sensor, frame in self.imu.frames.items():  # one per sensor
             self.diagnostics.set(sensor, level, message, frame, values)
 
     def _health(self, rate_hz: float, flow_hz: float, age_s: float) -> tuple[str, str]:

@@ -54,7 +54,7 @@ from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.priority import MAX_NICE, lower_priority, niceness
 from busdoor_ros.core.recording import Recording, time_s_from_ns
 from busdoor_ros.nodes import common, estimates
-from busdoor_ros.nodes.diagnostics import Diagnostics
+from busdoor_ros.nodes.diagnostics import Diagnostics, gap_status
 
 HARDWARE_ID = "busdoor_gap"
 TASK = "gap"
@@ -80,8 +80,8 @@ PARAMETERS = {  # name: (default, description, read_only, range): nodes.common's
 class GapNode(Node):
     """Rolling-window gap diagnosis; `last` holds the latest Diagnosis, `runs` counts them."""
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__("gap_node", **common.with_namespace(kwargs))
+    def __init__(self, node_name: str = "gap_node", **kwargs) -> None:
+        super().__init__(node_name, **common.with_namespace(kwargs))
         common.declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._check(self._params())
@@ -93,8 +93,8 @@ class GapNode(Node):
         self._pool: ProcessPoolExecutor | None = None  # started with the first diagnosis
         self._pending = None  # (Diagnosis | None, error | None) handed from the worker
         self._last_run = -np.inf
-        self._last_msg = -np.inf  # monotonic time of the latest Imu
-        self._published_run = -np.inf  # start time of the run whose result was published last
+        self.last_msg_s = -np.inf  # monotonic time of the latest Imu
+        self.published_run_s = -np.inf  # monotonic start of the run published last
         self._running_since = -np.inf
         self.last = None
         self.runs = 0
@@ -148,7 +148,7 @@ class GapNode(Node):
 
     # -- data
     def _on_imu(self, sensor: str, msg: Imu) -> None:
-        self._last_msg = time.monotonic()
+        self.last_msg_s = time.monotonic()
         self.received[sensor] += 1
         buf = self._buffers[sensor]
         buf.append((common.ns_from_time(msg.header.stamp), common.imu_accel(msg)))
@@ -228,26 +228,9 @@ class GapNode(Node):
             self._pool.shutdown(wait=False, cancel_futures=True)
         super().destroy_node()
 
-    def settled(self) -> bool:
-        """True once a diagnosis of data that stopped arriving has been published (the demo)."""
-        quiet = time.monotonic() - self._last_msg > 0.5
-        return quiet and self._published_run > self._last_msg
-
-    def report(self) -> str:
-        """One paragraph on the latest diagnosis (the demo's reporter)."""
-        if self.error:
-            return f"gap_node: diagnosis failed: {self.error}"
-        if self.last is None:
-            return "gap_node: no diagnosis yet (window shorter than min_window_s?)"
-        d = self.last
-        where = ", ".join(f"{w['kind']} {_fmt(w)} {100 * w['share']:.0f} %" for w in d.where[:4])
-        return (f"gap_node: {self.runs} diagnoses; latest: {d.verdict}, effect {d.effect} "
-                f"(effects {'+'.join(d.effects) or 'none'}), held-out gap {d.gap_before:.4g} -> "
-                f"{d.gap_after:.4g}, floor {d.gap_floor:.3g}; where: {where}")
-
     @common.quiet_on_shutdown
     def _publish(self, diag, error: str | None) -> None:
-        self._published_run = self._running_since
+        self.published_run_s = self._running_since
         if error is not None:
             self.error = error
             self.get_logger().error(f"gap diagnosis failed: {error}")
@@ -273,46 +256,8 @@ class GapNode(Node):
                 band.vector.x, band.vector.y = (float(v) for v in bands[0]["range"])
                 band.vector.z = float(bands[0]["share"])
                 self._pub_band.publish(band)
-            level = "OK" if diag.verdict == "adequate" else "WARN"
-            message = (f"{diag.verdict}: effects {'+'.join(diag.effects) or 'none'}, gap "
-                       f"{diag.gap_before:.3g} -> {diag.gap_after:.3g} (floor "
-                       f"{diag.gap_floor:.3g})")
-            values = [("verdict", diag.verdict), ("effect", diag.effect),
-                      ("effects", ",".join(diag.effects)),
-                      ("alternatives", ";".join(",".join(c.names) for c in diag.alternatives)),
-                      ("gap_before", f"{diag.gap_before:.6g}"),
-                      ("gap_after", f"{diag.gap_after:.6g}"),
-                      ("gap_floor", f"{diag.gap_floor:.6g}"),
-                      ("unexplained_share", f"{diag.unexplained_share:.4g}"),
-                      ("gap_diff_before", f"{diag.gap_diff_base:.6g}"),
-                      ("gap_diff_after", f"{diag.chosen.gap_diff:.6g}"),
-                      ("gap_diff_floor", f"{diag.floor.diff_floor:.6g}"),
-                      ("window_s", f"{diag.split.n_samples / diag.split.fs_hz:.3g}")]
-            for c in [*diag.ranking, *diag.combinations]:
-                values.append((f"gap[{c.name}]", f"{c.gap:.6g}"))
-            for term in diag.discovered:
-                values.append((f"discovered {term['expression']}", f"{term['gap']:.6g}"))
-            for w in diag.where:
-                values.append((f"where {w['kind']} {_fmt(w)}", f"{100 * w['share']:.1f} %"))
-            values += [(f"received[{s}]", str(n)) for s, n in self.received.items()]
-            values.append(("worker_nice", str(self.worker_nice)))
-            self.diagnostics.set(TASK, level, message, HARDWARE_ID, dict(values))
-
-
-def _fmt(w: dict) -> str:
-    r = w["range"]
-    return r if isinstance(r, str) else f"{r[0]:.4g}-{r[1]:.4g} {w['unit']}"
-
-
-def demo_factory(setup):
-    """For busdoor demo's NODE_FACTORIES / REPORTERS: a gap node diagnosing every second."""
-    from rclpy.parameter import Parameter
-
-    node = GapNode(context=setup.context, parameter_overrides=[
-        Parameter("update_period_s", value=1.0),
-    ])
-    setup.nodes["gap"] = node
-    return node
+            level, message, values = gap_status(diag, self.received, self.worker_nice)
+            self.diagnostics.set(TASK, level, message, HARDWARE_ID, values)
 
 
 def main(args=None) -> None:

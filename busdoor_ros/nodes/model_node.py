@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 
 import numpy as np
 from busdoor_interfaces.msg import ModalEstimate, ModelInfo
@@ -29,8 +28,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
+from busdoor_ros.core import imu_cdr
 from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.imu_cdr import accel_offset
 from busdoor_ros.core.models import Stream, discretize, modal_properties, retune
 from busdoor_ros.core.models.builders import (
     DEFAULTS,
@@ -58,7 +57,6 @@ from busdoor_ros.nodes.diagnostics import Diagnostics
 from busdoor_ros.nodes.estimates import model_info
 
 MODAL_TOPIC = topic("model", "modal")  # relative: /busdoor/model/modal by default
-_STAMP, _Y = struct.Struct("<iI"), struct.Struct("<d")
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
@@ -111,8 +109,8 @@ def _parameters(kind: str, coords: tuple[str, ...]) -> dict:
 
 
 class ModelNode(Node):
-    def __init__(self, **kwargs) -> None:
-        super().__init__("model_node", **with_namespace(kwargs))
+    def __init__(self, node_name: str = "model_node", **kwargs) -> None:
+        super().__init__(node_name, **with_namespace(kwargs))
         self._stream: Stream | None = None
         self._model = None
         self._twin: tuple[float, float] | None = None  # (f0_hz, zeta) applied by the twin
@@ -143,7 +141,7 @@ class ModelNode(Node):
         # The prediction goes out as CDR bytes patched in place (stamp, y): per sample a few us
         # instead of building and serializing an Imu (rclpy's publish takes serialized bytes).
         self._cdr = bytearray(serialize_message(make_imu(0, (0.0, 0.0, 0.0), self.frame)))
-        self._y_offset = accel_offset(self._cdr) + 8  # linear_acceleration.y (core.imu_cdr)
+        self._y_offset = imu_cdr.accel_offset(self._cdr) + 8  # linear_acceleration.y
         self.pub = self.create_publisher(Imu, model_imu_topic(sensor), ANALYSIS_QOS)
         self.modal_pub = self.create_publisher(String, MODAL_TOPIC, LATCHED_QOS)  # deprecated
         self.info_pub = self.create_publisher(
@@ -370,8 +368,8 @@ class ModelNode(Node):
     def _step(self, stamp_ns: int, force_n: float, base_ms2: float) -> None:
         y = self._stream.step(np.array((force_n, base_ms2)))
         self._k += 1
-        _STAMP.pack_into(self._cdr, 4, *divmod(stamp_ns, 1_000_000_000))
-        _Y.pack_into(self._cdr, self._y_offset, y[self._out])
+        imu_cdr.write_stamp(self._cdr, stamp_ns)
+        imu_cdr.write_accel(self._cdr, self._y_offset, y[self._out])
         self.pub.publish(bytes(self._cdr))
         self.published += 1
 

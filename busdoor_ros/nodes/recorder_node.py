@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.errors import BusdoorError, ParameterError
 from busdoor_ros.core.outputs import check_inside_roots
 from busdoor_ros.core.recorder import BagRecorder, header_stamp_ns
 from busdoor_ros.core.recording import SENSORS
@@ -68,8 +68,8 @@ class RecorderNode(Node):
                 max_splits=p["max_splits"] or None,
                 max_total_mb=p["max_total_mb"] or None,
             )
-        except (BusdoorError, OSError) as exc:
-            raise ValueError(f"{self.get_name()}: {exc}") from None
+        except (BusdoorError, OSError) as exc:  # a directory it cannot use: refused as a parameter
+            raise ParameterError(f"{self.get_name()}: {exc}") from None
         for crash in self.recorder.stats.crashes:
             self.get_logger().warning(_crash_line(crash))
         qos = ANALYSIS_QOS

@@ -23,7 +23,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import Imu
 
 from busdoor_ros.core.bags import bundled_sample, parse_sensor_map, read_recording
 from busdoor_ros.core.errors import BusdoorError, ParameterError
@@ -73,13 +72,15 @@ class ReplayNode(Node):
     exit_when_done: shut the context down when finished (what `ros2 run` wants; graphs don't).
     """
 
-    def __init__(self, *, exit_when_done: bool = False, **kwargs) -> None:
-        super().__init__("replay_node", **common.with_namespace(kwargs))
+    def __init__(self, node_name: str = "replay_node", *, exit_when_done: bool = False,
+                 **kwargs) -> None:
+        super().__init__(node_name, **common.with_namespace(kwargs))
         self._exit_when_done = exit_when_done
         self.done = False
         self.error: str | None = None
         self.counts: dict[str, int] = {}
         self._timer = None
+        self.imu: common.ImuPublishers | None = None  # once the recording is loaded
         self._declare()
         # 1 Hz wall clock: '<ns>/replay_node: <sensor>' per sensor ('replay' before loading)
         self.diagnostics = Diagnostics(self, update=self._update_diagnostics)
@@ -148,22 +149,16 @@ class ReplayNode(Node):
             raise ParameterError(f"parameter sensors: {path} has no {missing}; has {rec.sensors}")
         self.path = path
         self.sensors = tuple(sensors)
-        self._rows = {s: rec.accel_ms2(s).tolist() for s in sensors}  # python floats: cheap
+        # per row, an (x, y, z) per sensor as python floats: cheap to publish
+        self._rows = list(zip(*(rec.accel_ms2(s).tolist() for s in sensors), strict=True))
         self._stamps_ns = stamps_ns(rec.time_s)
         steps = np.diff(self._stamps_ns)
         self._step_ns = int(np.median(steps)) if steps.size else 1  # loop gap, timer period
         self._pass_ns = int(self._stamps_ns[-1] - self._stamps_ns[0]) + self._step_ns
         self._stamps_mode = p["stamps"]
-        self._imu_pubs = {
-            s: self.create_publisher(Imu, common.imu_topic(s), common.REPLAY_QOS) for s in sensors
-        }
-        self.counts = {pub.topic_name: 0 for pub in self._imu_pubs.values()}  # resolved names
-        # one message per sensor, refilled per row: publish() serialises at once, and building
-        # a fresh Imu costs more than the rest of the publish path
-        prefix, stddev = p["frame_prefix"], p["accel_stddev_ms2"]
-        self.frames = {s: common.frame_id(s, prefix) for s in sensors}
-        self._msgs = {s: common.make_imu(0, (0.0, 0.0, 0.0), self.frames[s], stddev)
-                      for s in sensors}
+        self.imu = common.ImuPublishers(self, sensors, common.REPLAY_QOS, p["frame_prefix"],
+                                        p["accel_stddev_ms2"])
+        self.counts = {pub.topic_name: 0 for pub in self.imu.pubs.values()}  # resolved names
         self._rows_started = False
         self.get_logger().info(
             f"replaying {path}: {rec.n_samples} samples x {len(sensors)} sensors "
@@ -175,7 +170,7 @@ class ReplayNode(Node):
     @common.quiet_on_shutdown
     def _wait_for_subscribers(self) -> None:
         need = self.get_parameter("min_subscribers").value
-        ready = all(pub.get_subscription_count() >= need for pub in self._imu_pubs.values())
+        ready = all(pub.get_subscription_count() >= need for pub in self.imu.pubs.values())
         waited_s = time.monotonic() - self._wait_started_s
         if not ready and waited_s < self.get_parameter("wait_for_subscribers_s").value:
             return
@@ -229,14 +224,9 @@ class ReplayNode(Node):
             return
         i = self._row
         stamp_ns = int(self._stamps_ns[i]) + self._shift_ns + self._pass * self._pass_ns
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        for s, pub in self._imu_pubs.items():
-            msg = self._msgs[s]
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            accel = msg.linear_acceleration
-            accel.x, accel.y, accel.z = self._rows[s][i]
-            pub.publish(msg)
-            self.counts[pub.topic_name] += 1
+        self.imu.publish(stamp_ns, self._rows[i])
+        for topic in self.counts:
+            self.counts[topic] += 1
         self._row += 1
         if self._row < len(self._stamps_ns):
             return
@@ -266,12 +256,12 @@ class ReplayNode(Node):
         self._drop_timer()
         self.diagnostics.publish()  # the final status at once (the process may end now)
         if self._exit_when_done:
-            for pub in getattr(self, "_imu_pubs", {}).values():
+            for pub in (self.imu.pubs if self.imu else {}).values():
                 pub.wait_for_all_acked(Duration(seconds=5.0))  # remote readers get the tail
             self.context.try_shutdown()
 
     def _update_diagnostics(self) -> None:
-        pubs = getattr(self, "_imu_pubs", {})
+        pubs = self.imu.pubs if self.imu else {}
         if self.error or not pubs:
             self.diagnostics.set("replay", "ERROR" if self.error else "OK",
                                  self.error or "loading", "busdoor")
@@ -285,7 +275,7 @@ class ReplayNode(Node):
                 message = f"waiting for subscribers on {pub.topic_name}"
             else:
                 message = f"replaying {self.path}: row {self._row} of {rows}"
-            self.diagnostics.set(sensor, "OK", message, self.frames[sensor],
+            self.diagnostics.set(sensor, "OK", message, self.imu.frames[sensor],
                                  {"topic": pub.topic_name, "published": sent, "rows": rows,
                                   "loop": self.get_parameter("loop").value})
 

@@ -93,6 +93,13 @@ class AnalyzerConfig:
         check(0 < self.min_window_s <= self.window_s, "min_window_s", "must be in (0, window_s]")
         check(self.fs_hz >= 0, "fs_hz", "must be >= 0 (0 = from the stamps)")
         check(self.highpass_hz >= 0, "highpass_hz", "must be >= 0 (0 = off)")
+        for name in ("search_band_hz", "excitation_band_hz", "bandpass_hz"):
+            band = getattr(self, name)
+            check(band is None and name == "bandpass_hz" or len(band) == 2, name,
+                  "needs [low, high]")  # fmt: skip
+        if self.bandpass_hz is not None:
+            check(0 <= self.bandpass_hz[0] < self.bandpass_hz[1], "bandpass_hz",
+                  "needs 0 <= low < high")  # fmt: skip
         lo, hi = self.search_band_hz
         check((lo, hi) == AUTO_BAND or 0 < lo < hi, "search_band_hz",
               "needs 0 < low < high, or [0, 0] for the automatic band")  # fmt: skip
