@@ -48,6 +48,40 @@ def test_launch_plan_is_the_graph_of_the_same_yaml(tmp_path):
     assert all(e["parameters"] == [str(config)] for e in entries)
 
 
+def test_the_demo_runs_its_plan_two_models_under_their_own_names(tmp_path):
+    """config/demo.yaml (busdoor demo's graph): a second node of a kind as kind:name, with its
+    own parameter section, in the launch plan and in the Graph alike."""
+    import rclpy
+    from rclpy.context import Context
+
+    config = ROOT / "config" / "demo.yaml"
+    entries = node_entries(config)
+    assert [(e["executable"], e["name"]) for e in entries] == [
+        ("replay_node", "replay_node"), ("model_node", "model_left"),
+        ("model_node", "model_right"), ("analyzer_node", "analyzer_node"),
+        ("gap_node", "gap_node")]
+    context = Context()
+    rclpy.init(args=["demo", "--ros-args", "--params-file", str(config)], context=context,
+               domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    try:
+        graph = Graph(load_plan(config), context)
+        try:
+            models = {n.get_name(): n for n in graph.nodes if n.get_name().startswith("model")}
+            assert {name: m.sensor for name, m in models.items()} == {
+                "model_left": "left", "model_right": "right"}
+            assert {m.get_parameter("base_topic").value for m in models.values()} == {
+                "portal/imu"}
+            assert graph.node("gap_node").get_parameter("update_period_s").value == 1.0
+        finally:
+            graph.close()
+    finally:
+        context.try_shutdown()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("busdoor_graph:\n  ros__parameters:\n    nodes: ['model_node:2nd']\n")
+    with pytest.raises(ParameterError, match="not a ROS node name"):
+        load_plan(bad)
+
+
 def test_launch_arguments_namespace_and_source_move_every_node(tmp_path):
     entries = node_entries(CONFIG, source="driver", namespace="/bus7",
                            extra_params=[str(tmp_path / "more.yaml")])

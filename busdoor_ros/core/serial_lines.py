@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.recording import G_MS2, parse_units
 
 TIME_FIELDS = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "none": None}
@@ -114,7 +114,10 @@ class LineParser:
             raise ParameterError("sensors: at least one sensor name is needed")
         if self.time_field not in TIME_FIELDS:
             raise ParameterError(f"time_field: {self.time_field!r}, use one of {list(TIME_FIELDS)}")
-        self.units = parse_units(self.units, "units")
+        try:
+            self.units = parse_units(self.units, "units")
+        except RecordingError as exc:  # a parameter here, not a file's header
+            raise ParameterError(str(exc)) from None
         if not (self.range_max > 0 and math.isfinite(self.range_max)):
             raise ParameterError(f"range_max: must be a positive number, got {self.range_max!r}")
         self._scale = G_MS2 if self.units == "g" else 1.0

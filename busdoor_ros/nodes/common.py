@@ -29,6 +29,7 @@ from sensor_msgs.msg import Imu
 
 from busdoor_ros.core import imu_cdr
 from busdoor_ros.core.bags import frame_id as _bag_frame_id
+from busdoor_ros.core.errors import ParameterError
 
 # Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
 # `-r __ns:=/bus7` (or graph.yaml's namespace) moves every topic of a node; /diagnostics stays.
@@ -211,7 +212,7 @@ def make_executor(kind: str = "events", context=None, threads: int = 0):
         return SingleThreadedExecutor(context=context)
     if kind == "multi_threaded":
         return MultiThreadedExecutor(num_threads=threads or None, context=context)
-    raise ValueError(f"executor {kind!r} is not one of {EXECUTORS}")
+    raise ParameterError(f"executor {kind!r} is not one of {EXECUTORS}")
 
 
 def _events_executor(context):
