@@ -10,12 +10,8 @@ from models_reference import RTOL, numerical, rel_err
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models import LinearModel, build, modal_properties, retune
-from busdoor_ros.core.models.linear import (
-    decoupling_error,
-    exact_free_response,
-    is_classically_damped,
-    transfer_function,
-)
+from busdoor_ros.core.models.closed_forms import decoupling_error, exact_free_response
+from busdoor_ros.core.models.linear import is_classically_damped, transfer_function
 
 E2 = {"k1": 10000, "k2": 20000, "k3": 10000, "c1": 100, "c2": 300, "c3": 100}  # classical
 E3 = {"k1": 10000, "k2": 30000, "k3": 10000, "c1": 200, "c2": 230, "c3": 300}  # non-classical

@@ -9,7 +9,9 @@ The homogeneous part is written with
     S(t) = e^{-s t} sinh(g t)/g     (g^2 = s^2 - k/m > 0),
 and E(t) the matching e^{-s t} (cos | 1 | cosh), so that u = u0 E + (v0 + s u0) S is one formula
 for all three regimes, free of the 0/0 of the textbook forms near critical damping and of
-overflow for stiff over-damped parameters.
+overflow for stiff over-damped parameters. Ch. 7.1.1's decoupling approximation (each mode an
+exact SDOF, off-diagonal modal damping dropped) is measured here against the exact coupled
+free response.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models.linear import LinearModel, modal_properties
@@ -167,3 +170,58 @@ def modal_response(
     ]
     u, v, a = (np.column_stack([getattr(r, q) for r in modes]) @ phi.T for q in "uva")
     return Response(t, u, v, a)
+
+
+# ---------------------------------------------------------------- decoupling (ch. 7.1.1)
+
+
+@dataclass(frozen=True)
+class DecouplingError:
+    """Free response from u0, v0: the decoupling approximation against the exact solution."""
+
+    time_s: np.ndarray
+    exact_m: np.ndarray  # (n_t, n) displacements
+    decoupled_m: np.ndarray
+    max_abs_error_m: float
+    relative_error: float  # max |decoupled - exact| / max |exact|
+
+
+def decoupled_free_response(model: LinearModel, u0, v0, time_s: np.ndarray) -> np.ndarray:
+    """Ch. 7.1.1: keep only the diagonal of Phi^T C Phi; each mode an exact SDOF free motion."""
+    props = modal_properties(model)
+    phi = props.mode_shapes
+    r0 = phi.T @ model.M @ np.asarray(u0, dtype=float)
+    rd0 = phi.T @ model.M @ np.asarray(v0, dtype=float)
+    w0 = 2 * np.pi * props.f0_hz
+    r = np.column_stack(
+        [
+            sdof_free(time_s, 1.0, w0[i] ** 2, props.modal_damping[i, i], r0[i], rd0[i]).u
+            for i in range(model.n)
+        ]
+    )
+    return r @ phi.T
+
+
+def exact_free_response(model: LinearModel, u0, v0, time_s: np.ndarray) -> np.ndarray:
+    """x(t) = [e^{A t} s0]_x of the coupled first-order system (exact, no modal truncation)."""
+    t = np.asarray(time_s, dtype=float)
+    A = model.state_space()[0]
+    s0 = np.concatenate([np.asarray(u0, dtype=float), np.asarray(v0, dtype=float)])
+    steps = np.diff(t)
+    if t.size > 2 and t[0] == 0 and np.allclose(steps, steps[0], rtol=1e-12, atol=0):
+        step = scipy.linalg.expm(A * steps[0])  # uniform grid: powers of one exponential
+        out = np.empty((t.size, s0.size))
+        out[0] = s0
+        for i in range(1, t.size):
+            out[i] = step @ out[i - 1]
+        return out[:, : model.n]
+    return np.array([scipy.linalg.expm(A * ti) @ s0 for ti in t])[:, : model.n]
+
+
+def decoupling_error(model: LinearModel, u0, v0, time_s: np.ndarray) -> DecouplingError:
+    time_s = np.asarray(time_s, dtype=float)
+    exact = exact_free_response(model, u0, v0, time_s)
+    approx = decoupled_free_response(model, u0, v0, time_s)
+    err = float(np.abs(approx - exact).max())
+    scale = max(float(np.abs(exact).max()), np.finfo(float).tiny)
+    return DecouplingError(time_s, exact, approx, err, err / scale)
