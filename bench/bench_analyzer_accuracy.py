@@ -42,8 +42,8 @@ from scipy import signal
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.modal.baselines import thesis_app_a, welch_half_power
 from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.sensor_chain import delay
 from busdoor_ros.core.sim import LeafParams, Scenario, simulate
-from busdoor_ros.core.sim.sensor import delay
 
 LEAVES = ("left", "right")
 FS = 256.0

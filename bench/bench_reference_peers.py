@@ -31,7 +31,7 @@ were not tuned on: 16 s narrows the Hann leakage that biases the rational fit's 
 Windows: bench_analyzer_accuracy.make_window(seed) (f0 ~ U(8, 14) Hz, zeta ~ U(0.02, 0.10) per
 leaf, ISO 8608 road C/D, a portal line near the left f0 in a third of the windows, white noise of
 10 % of the door RMS). Each seed is run twice: as is (no delay) and with both door sensors lagging
-the portal by delay_s ~ U(0, 15 ms) (one draw per window): sim.sensor.delay on the clean door y
+the portal by delay_s ~ U(0, 15 ms) (one draw per window): sensor_chain.delay on the clean door y
 channels before noise, simulated 2 s longer and the first 2 s cut so the delay's start-up is
 outside the window. f0, zeta, road class, speed and line are the same draws in both variants
 (the road realisation differs: 62 s are simulated).
@@ -60,8 +60,8 @@ from scipy import optimize, signal
 
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.recording import Recording
+from busdoor_ros.core.sensor_chain import delay
 from busdoor_ros.core.sim import SimResult
-from busdoor_ros.core.sim.sensor import delay
 
 PRE_S = 2.0  # simulated before the window and cut, so a delayed sensor's start-up is outside it
 MAX_DELAY_S = 0.015

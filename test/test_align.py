@@ -12,8 +12,8 @@ from busdoor_ros.core.bags import read_bag, read_recording, write_imu_streams
 from busdoor_ros.core.errors import BagError, RecordingError
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.recording import G_MS2, stamps_ns
+from busdoor_ros.core.sensor_chain import delay
 from busdoor_ros.core.sim import Scenario, simulate
-from busdoor_ros.core.sim.sensor import delay
 
 FS = 256.0
 DT_NS = 1e9 / FS

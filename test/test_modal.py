@@ -25,8 +25,8 @@ from busdoor_ros.core.modal import (
 from busdoor_ros.core.modal.baselines import thesis_app_a, welch_half_power
 from busdoor_ros.core.modal.sdof import peak_gain, transmissibility_terms
 from busdoor_ros.core.recording import G_MS2, Recording, stamps_ns
+from busdoor_ros.core.sensor_chain import delay
 from busdoor_ros.core.sim import LeafParams, Scenario, simulate
-from busdoor_ros.core.sim.sensor import delay
 
 FS = 256.0
 

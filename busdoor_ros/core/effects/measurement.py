@@ -18,6 +18,7 @@ import numpy as np
 
 from busdoor_ros.core.effects import EffectSpec, Param
 from busdoor_ros.core.recording import G_MS2
+from busdoor_ros.core.sensor_chain import clip_g, delay
 
 DELAY_MAX_S = 0.05
 DELAY_COARSE_S = 0.004
@@ -35,11 +36,9 @@ TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
 
 def shift(signal: np.ndarray, delay_s: float, fs_hz: float) -> np.ndarray:
-    """busdoor_ros.core.sim.sensor.delay with the record mirrored at both ends as pre- and
+    """busdoor_ros.core.sensor_chain.delay with the record mirrored at both ends as pre- and
     post-roll (what the sensor read before and after the record is not known; a mirror keeps
     the ends continuous, so no ringing enters the record)."""
-    from busdoor_ros.core.sim.sensor import delay
-
     x = np.asarray(signal, dtype=np.float64)
     if delay_s == 0:
         return x.copy()
@@ -105,8 +104,6 @@ DELAY = EffectSpec(
 
 # ------------------------------------------------------------------ sensor_clipping
 def _clip_measure(channels, p, fs_hz, leaves):
-    from busdoor_ros.core.sim.sensor import clip_g
-
     out = dict(channels)
     for leaf in leaves:
         a = channels[leaf].copy()

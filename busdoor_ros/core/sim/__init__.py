@@ -1,7 +1,8 @@
 """Simulator of the thesis' test: road -> bus body -> portal -> door leaves -> accelerometers.
 
 Physics in one place per concern: road (ISO 8608), body (bounce mode), door (the force law with
-its named unmodelled effects, exact and RK4 integrators), sensor (noise, quantisation).
+its named unmodelled effects, exact and RK4 integrators); the sensors (noise, quantisation,
+delay, saturation) are core.sensor_chain, shared with the gap's measurement effects.
 """
 
 from busdoor_ros.core.sim.door import (

@@ -11,10 +11,10 @@ import scipy.signal
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.recording import G_MS2, Recording
+from busdoor_ros.core.sensor_chain import measure_g
 from busdoor_ros.core.sim.body import PortalMotion, portal_motion, portal_y_psd_model
 from busdoor_ros.core.sim.door import LEAVES, Effect, LeafParams, respond
 from busdoor_ros.core.sim.road import class_roughness_m3
-from busdoor_ros.core.sim.sensor import measure_g
 
 # left 3 % below, right 3 % above (thesis: "approximately 10 Hz" in both; coupled_leaf needs
 # a difference between the leaves to show at all)

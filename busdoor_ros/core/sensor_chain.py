@@ -1,4 +1,7 @@
-"""Accelerometer model: clean m/s^2 -> g, plus white noise and quantisation."""
+"""The accelerometer chain: clean m/s^2 -> g with white noise and quantisation, a sensor's
+delay, its saturation. Plain functions over arrays, below both the simulator (core.sim), which
+makes readings with them, and the gap's measurement effects (core.effects.measurement), which
+fit and undo them."""
 
 from __future__ import annotations
 
