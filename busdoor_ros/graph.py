@@ -80,7 +80,7 @@ def default_config(name: str = "graph.yaml") -> Path:
     """config/<name> of the installed package (colcon or pip), else of the source tree."""
     candidates = []
     try:
-        from ament_index_python.packages import get_package_share_directory
+        from ament_index_python.packages import get_package_share_directory  # colcon only
 
         candidates.append(Path(get_package_share_directory("busdoor_ros")) / "config")
     except Exception:  # not in an ament index (plain venv)
@@ -116,7 +116,7 @@ def load_plan(config: Path, source: str | None = None, namespace: str | None = N
                              "an absolute ROS namespace such as /busdoor or /bus7")
     if plan["source"] not in ("replay", "driver"):
         raise ParameterError(f"{config}: {GRAPH_SECTION}.source must be replay or driver")
-    from busdoor_ros.nodes.common import EXECUTORS
+    from busdoor_ros.nodes.common import EXECUTORS  # rclpy: plans are read without it (launch)
 
     if plan["executor"] not in EXECUTORS:
         raise ParameterError(f"{config}: {GRAPH_SECTION}.executor must be one of {EXECUTORS}")
@@ -147,7 +147,7 @@ class Graph:
     def __init__(self, plan: dict, context, logger=None, overrides: dict | None = None) -> None:
         """overrides: node name -> rclpy Parameters that win over the context's parameter files
         (the demo's recording and rate factor)."""
-        from busdoor_ros.nodes.common import make_executor
+        from busdoor_ros.nodes.common import make_executor  # rclpy: see load_plan
 
         self.plan, self.context = plan, context
         self.overrides = overrides or {}
@@ -184,7 +184,7 @@ class Graph:
 
     def spin(self, stop=lambda: False, drain_s: float = 1.0) -> None:
         """Spin until the context shuts down (signal) or stop() is true, then drain_s more."""
-        from busdoor_ros.nodes.common import spin_until
+        from busdoor_ros.nodes.common import spin_until  # rclpy: see load_plan
 
         if spin_until(self.executor, stop):
             spin_until(self.executor, timeout_s=drain_s, slice_s=0.05)
@@ -200,7 +200,7 @@ class Graph:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import rclpy
+    import rclpy  # rclpy: see load_plan
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv[1:] if argv is None else argv

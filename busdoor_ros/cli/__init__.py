@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 
+from busdoor_ros.cli.options import check_io
 from busdoor_ros.core.errors import BusdoorError
 
 # Each module defines register(subparsers), which adds its subcommand(s) with set_defaults(run=...).
@@ -42,8 +43,6 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from busdoor_ros.cli.options import check_io
-
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = build_parser(argv[0] if argv else None).parse_args(argv)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from busdoor_ros.cli.options import add_source_maps, count, positive, sensor_files, source_maps
@@ -80,8 +81,6 @@ def run(args) -> int:
 
 def run_fleet(args, recordings: list[Path]) -> int:
     """Every recording in its own process; failures are counted and listed, never fatal."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed  # a folder only
-
     jobs = args.jobs or os.cpu_count() or 1
     options = _options(args)
     results: dict[str, dict] = {}

@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 from busdoor_ros.cli.options import source_maps
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.fleet.layout import scan_fleet
+from busdoor_ros.core.fleet.report import write_report
+from busdoor_ros.core.fleet.run import run_fleet
+from busdoor_ros.core.fleet.store import FleetStore
+from busdoor_ros.core.fleet.tasks import TaskOptions
+from busdoor_ros.core.fleet.trend import trend
 
 
 def register(subparsers) -> None:
@@ -55,13 +63,6 @@ def register(subparsers) -> None:
 
 
 def run_analyze(args) -> int:
-    from pathlib import Path
-
-    from busdoor_ros.core.fleet.layout import scan_fleet
-    from busdoor_ros.core.fleet.run import run_fleet
-    from busdoor_ros.core.fleet.store import FleetStore
-    from busdoor_ros.core.fleet.tasks import TaskOptions
-
     root = Path(args.root)
     if not root.is_dir():
         raise ParameterError(f"{root}: not a fleet folder")
@@ -97,11 +98,6 @@ def _table(summary) -> str:
 
 
 def run_trend(args) -> int:
-    import json
-
-    from busdoor_ros.core.fleet.store import FleetStore
-    from busdoor_ros.core.fleet.trend import trend
-
     with FleetStore(args.db, read_only=True) as store:
         rows = store.door_rows()
     result = trend(rows)
@@ -113,8 +109,6 @@ def run_trend(args) -> int:
     with open(args.json, "w") as handle:
         json.dump({"alarms": [a.as_json() for a in result.alarms]}, handle, indent=1)
     if args.report:
-        from busdoor_ros.core.fleet.report import write_report
-
         print(f"report: {write_report(result, args.report, args.db)}")
     n_doors = len({(s.bus, s.door) for s in result.series})
     print(f"{len(rows)} rows, {n_doors} doors: {len(result.alarms)} alarm(s)")

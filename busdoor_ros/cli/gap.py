@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -10,7 +11,9 @@ from busdoor_ros.cli.options import add_source_maps, count, non_negative, positi
 from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.gap import Settings, diagnose
+from busdoor_ros.core.gap.benchmark import run_benchmark as bench
 from busdoor_ros.core.gap.diagnose import BASELINES
+from busdoor_ros.core.gap.report import write_report
 from busdoor_ros.core.report import write_json
 from busdoor_ros.core.sources import glitch_notes
 
@@ -71,8 +74,6 @@ def register(subparsers) -> None:
 
 
 def argparse_suppress():
-    import argparse
-
     return argparse.SUPPRESS
 
 
@@ -95,8 +96,6 @@ def run_diagnose(args) -> int:
     out = diag.to_json()
     write_json(args.json, out)
     if args.report:
-        from busdoor_ros.core.gap.report import write_report
-
         write_report(diag, args.report)
     top = ", ".join(f"{w['kind']} {_fmt_range(w)} {100 * w['share']:.0f} %" for w in diag.where[:4])
     effects = "+".join(diag.effects) or "none"
@@ -126,8 +125,6 @@ def run_diagnose(args) -> int:
 
 
 def run_benchmark(args) -> int:
-    from busdoor_ros.core.gap.benchmark import run_benchmark as bench
-
     def progress(c) -> None:
         if args.jsonl:
             with open(args.jsonl, "a") as handle:

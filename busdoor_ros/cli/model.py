@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from busdoor_ros.cli.options import add_source_maps, positive
+from busdoor_ros.cli.options import add_source_maps, positive, read_input
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.models import build, modal_properties, simulate
 from busdoor_ros.core.models.builders import MODEL_KINDS, model_param_names
 from busdoor_ros.core.models.closed_forms import Forcing
+from busdoor_ros.core.outputs import write_text_atomic
 
 FORCING_CHOICES = ("free", "constant", "periodic", "base")
 # ch. 5: F = 25 N at the road's 1.7 Hz (omega from app. A)
@@ -118,8 +119,6 @@ def _initial(kind: str, ics: dict, coords) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _base_input(args, path: str | None, duration_s: float | None):
-    from busdoor_ros.cli.options import read_input
-
     rec = read_input(args, path, getattr(args, "units", None))
     path = path or rec.source
     if "portal" not in rec.sensors:
@@ -189,8 +188,6 @@ def write_simulation_csv(sim, kind: str, path: str) -> None:
     if path == "-":
         sys.stdout.write(text)
     else:
-        from busdoor_ros.core.outputs import write_text_atomic
-
         write_text_atomic(Path(path), text)
 
 

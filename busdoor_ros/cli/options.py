@@ -11,7 +11,9 @@ import argparse
 import math
 
 from busdoor_ros.core.bags import parse_sensor_map
+from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.outputs import check_outputs
+from busdoor_ros.core.sources import read_recording
 
 
 def _number(text: str) -> float:
@@ -99,11 +101,7 @@ def sensor_files(args) -> dict[str, str] | None:
 def read_input(args, path, units=None, lenient=False):
     """The recording a command reads: `path` (CSV or bag) or the --sensor files, with
     --topics and --axes applied; one call for every command."""
-    from busdoor_ros.core.sources import read_recording
-
     files = sensor_files(args)
     if path is None and not files:
-        from busdoor_ros.core.errors import ParameterError
-
         raise ParameterError("no recording: give a CSV or bag, or --sensor NAME=FILE per sensor")
     return read_recording(path, units, lenient, *source_maps(args), sensor_files=files)

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 from busdoor_ros.cli.options import count, non_negative, positive
+from busdoor_ros.core.bags import write_bag
 from busdoor_ros.core.errors import ParameterError
+from busdoor_ros.core.fleet.simfleet import plan_fleet, render_recording, write_truth
+from busdoor_ros.core.outputs import atomic_output
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import (
     EFFECT_NAMES,
@@ -90,12 +97,6 @@ def register(subparsers) -> None:
 
 
 def run_fleet(args) -> int:
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-    from pathlib import Path
-
-    from busdoor_ros.core.fleet.simfleet import plan_fleet, render_recording, write_truth
-
     out = Path(args.out)
     if out.exists():
         raise ParameterError(f"{out}: exists already, not overwriting")
@@ -164,10 +165,6 @@ def run(args) -> int:
     if args.csv:
         write_csv(rec, args.csv)
     if args.bag:
-        try:
-            from busdoor_ros.core.bags import write_bag
-        except ModuleNotFoundError:
-            raise ParameterError("--bag: busdoor_ros.core.bags is not available") from None
         write_bag(rec, args.bag)
     summary = truth_summary(result)
     if args.truth:
@@ -209,11 +206,10 @@ def truth_summary(result) -> dict:
 
 def plot_spectra(result, path: str) -> None:
     """FFT amplitude of the y channels (in g), truth f0 and excitation marked."""
-    import matplotlib
+    import matplotlib  # a second of imports, only for --plot
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     rec, truth = result.recording, result.truth
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
@@ -231,8 +227,6 @@ def plot_spectra(result, path: str) -> None:
     axes[-1].set_xlabel("frequency [Hz]")
     fig.suptitle(f"FFT amplitude of the y accelerations, {rec.source}", fontsize=10)
     fig.tight_layout()
-    from busdoor_ros.core.outputs import atomic_output
-
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=90, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)

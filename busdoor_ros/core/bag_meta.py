@@ -27,6 +27,7 @@ SENSOR_QOS = {"reliability": "best_effort", "durability": "volatile", "history":
 
 def rosbags_qos(profile: dict):
     """A QoS dict -> rosbags' Qos (for Writer.add_connection's offered_qos_profiles)."""
+    # rosbags: half a second of imports, paid only where a bag is written
     from rosbags.interfaces import (
         Qos,
         QosDurability,

@@ -16,12 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.core.bag_meta import REPLAY_QOS, TIME_ORIGIN_KEY, rosbags_qos, stamp_distro
 from busdoor_ros.core.errors import BagError, RecordingError
 from busdoor_ros.core.imu_cdr import stamp_accel
+from busdoor_ros.core.outputs import atomic_output
 from busdoor_ros.core.recording import (
     Recording,
     stamps_ns,
 )
+
+# read_recording: for the callers that import it from bags
+from busdoor_ros.core.sources import SensorSamples, assemble, read_recording  # noqa: F401
 
 IMU_MSGTYPE = "sensor_msgs/msg/Imu"
 STORAGES = ("mcap", "sqlite3")
@@ -88,13 +93,6 @@ def find_recordings(folder: str | Path) -> list[Path]:
     return found
 
 
-def read_recording(*args, **kwargs) -> Recording:
-    """core.sources.read_recording (kept here for the callers that import it from bags)."""
-    from busdoor_ros.core.sources import read_recording as read
-
-    return read(*args, **kwargs)
-
-
 # ---------------------------------------------------------------- writing
 
 
@@ -120,8 +118,6 @@ def write_imu_streams(
     """sensor -> (stamps_ns (n,), accel_ms2 (n, 3)), each sensor on its own clock, as a new
     rosbag2 directory: one Imu topic per sensor, messages in stamp order as a recorder of
     several drivers writes them (stamp = log time). A complete bag or none."""
-    from busdoor_ros.core.outputs import atomic_output
-
     path = Path(path)
     if storage not in STORAGES:
         raise BagError(f"{path}: storage must be one of {STORAGES}, got {storage!r}")
@@ -135,10 +131,9 @@ def write_imu_streams(
 
 
 def _write_streams_to(streams: dict[str, tuple], path: Path, storage: str, time_origin_ns):
+    # rosbags: half a second of imports, paid only where a bag is written
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-
-    from busdoor_ros.core.bag_meta import REPLAY_QOS, TIME_ORIGIN_KEY, rosbags_qos, stamp_distro
 
     sensors = list(streams)
     stamps = [np.asarray(streams[s][0], dtype=np.int64) for s in sensors]
@@ -243,8 +238,6 @@ def read_bag(
         raise BagError(
             f"{path}{topic}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
         ) from None
-    from busdoor_ros.core.sources import SensorSamples, assemble
-
     samples = {
         sensor: SensorSamples(*streams[topic], "m/s^2", f"{path}: topic {topic}")
         for sensor, topic in _sensor_topics(path, streams, topics).items()
@@ -254,6 +247,7 @@ def read_bag(
 
 def _read_imu_streams(path: Path, where: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """topic -> (header stamps in ns, (n, 3) linear accelerations), in the bag's order."""
+    # rosbags: half a second of imports, paid only where a bag is read
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 

@@ -279,6 +279,7 @@ class BagRecorder:
         )
 
     def _open_split(self, stamp_ns: int) -> None:
+        # rosbags: half a second of imports, paid once recording starts
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
@@ -464,6 +465,7 @@ class BagRecorder:
         self.stats.crashes.append(CrashReport(partial.name, len(messages), lost, span_s))
 
     def _write_copy(self, path: Path, messages: list) -> None:
+        # rosbags: half a second of imports, paid only to salvage a crashed split
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 

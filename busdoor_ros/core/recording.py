@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 import re
 from dataclasses import dataclass, field
@@ -9,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from busdoor_ros.core.align import fit_clock
 from busdoor_ros.core.errors import RecordingError
+from busdoor_ros.core.outputs import atomic_output
 
 G_MS2 = 9.80665  # standard gravity, m/s^2 per g
 SENSORS = ("portal", "left", "right")  # thesis order: bus portal, left and right door frame
@@ -83,8 +86,6 @@ class Recording:
         key = (self.n_samples, float(self.time_s[0]), float(self.time_s[-1]))
         cached = self.__dict__.get("_fs_cache")
         if cached is None or cached[0] != key:
-            from busdoor_ros.core.align import fit_clock
-
             cached = (key, fit_clock(stamps_ns(self.time_s)).rate_hz)
             self.__dict__["_fs_cache"] = cached
         return cached[1]
@@ -239,7 +240,7 @@ def read_csv(
     The numbers go through numpy's C parser; when it refuses the file, the row-by-row parser
     runs instead, to name the first bad row (or, lenient, to skip and count every bad row).
     """
-    from busdoor_ros.core.sources import SensorSamples, assemble
+    from busdoor_ros.core.sources import SensorSamples, assemble  # cycle: sources reads Recording
 
     path = Path(path)
     lines = _read_lines(path)
@@ -346,8 +347,6 @@ def write_csv(rec: Recording, path: str | Path, units: str | None = None) -> Non
     header = ["time [s]"] + [f"{s}_{a} [{unit}]" for s in out.sensors for a in AXES]
     columns = [out.time_s] + [out.accel[s][:, i] for s in out.sensors for i in range(3)]
     rows = zip(*(c.tolist() for c in columns), strict=True)
-    from busdoor_ros.core.outputs import atomic_output
-
     with atomic_output(path) as tmp, tmp.open("w") as handle:  # temp + rename: never half a CSV
         handle.write(",".join(header) + "\n")
         handle.writelines(",".join(map(repr, row)) + "\n" for row in rows)
@@ -552,8 +551,6 @@ def _check_time(path, time_s, table, start, lenient):
 
 def _longest_increasing(values: np.ndarray) -> np.ndarray:
     """Mask of one longest strictly increasing subsequence (patience sorting, O(n log n))."""
-    import bisect
-
     tails: list[float] = []  # smallest tail value of an increasing run of each length
     tail_index: list[int] = []
     parent = np.full(values.size, -1, dtype=np.int64)
@@ -605,7 +602,7 @@ def read_sensor_csv(path: str | Path, sensor: str, units: str | None = None,
     A vendor export with a preamble (Xsens DOT / Movella: `SampleTimeFine` in us, `Acc_*` in
     m/s^2, other columns ignored), or a CSV this module reads that holds that sensor (or just
     one sensor, under any name)."""
-    from busdoor_ros.core.sources import SensorSamples
+    from busdoor_ros.core.sources import SensorSamples  # cycle: sources reads Recording
 
     path = Path(path)
     lines = _read_lines(path)

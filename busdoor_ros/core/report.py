@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.outputs import write_text_atomic
 
 
 def json_ready(obj):
@@ -24,8 +25,6 @@ def json_ready(obj):
 
 def write_json(path: str | Path, obj) -> None:
     """Strict JSON, written atomically (a crash leaves the old file or none, never half)."""
-    from busdoor_ros.core.outputs import write_text_atomic
-
     text = json.dumps(json_ready(obj), indent=1) + "\n"
     try:
         write_text_atomic(path, text)

@@ -31,7 +31,17 @@ import numpy as np
 
 from busdoor_ros.core.align import FILL_STEPS, align_streams, clean, fit_clock, interpolate
 from busdoor_ros.core.errors import RecordingError
-from busdoor_ros.core.recording import G_MS2, SENSORS, Recording, parse_units, time_s_from_ns
+from busdoor_ros.core.quality import spike_mask
+from busdoor_ros.core.recording import (
+    G_MS2,
+    SENSORS,
+    Recording,
+    parse_units,
+    read_csv,
+    read_sensor_csv,
+    stamps_ns,
+    time_s_from_ns,
+)
 
 MAX_ACCEL_MS2 = 1e5  # ~10,000 g: beyond any accelerometer's range, a corrupt value
 MAX_BAD_SHARE = 0.2  # a sensor with more glitched samples than this is excluded, not bridged
@@ -137,8 +147,6 @@ def _own_times(s: SensorSamples, grid_ns: np.ndarray, time_origin_ns: int) -> np
 
 def bridge_glitches(s: SensorSamples, units: str):
     """(stamps, accel, {reason: count}, exclusion reason or '') of one sensor (module doc)."""
-    from busdoor_ros.core.quality import spike_mask
-
     accel = np.array(s.accel, dtype=np.float64)
     n = accel.shape[0]
     scale = G_MS2 if units == "g" else 1.0
@@ -211,8 +219,6 @@ def check_gaps(rec: Recording, lenient: bool = False, error=RecordingError) -> R
     """Dropped samples on the grid (sample numbers of the clock fit that no stamp has):
     short gaps counted and kept; a longer one refused, or (lenient) the longest stretch
     without one kept, the rest counted."""
-    from busdoor_ros.core.recording import stamps_ns
-
     clock = fit_clock(stamps_ns(rec.time_s))
     jumps = np.diff(clock.index)
     steps = np.diff(rec.time_s)
@@ -260,8 +266,7 @@ def read_recording(
     reinterpretation. topics: sensor -> Imu topic of a bag from another driver. axes: sensor ->
     its axis along the door normal, with sign ('-x'), made the y axis.
     """
-    from busdoor_ros.core import bags
-    from busdoor_ros.core.recording import read_csv
+    from busdoor_ros.core import bags  # cycle: bags assembles its topics with this module
 
     if sensor_files:
         if path is not None:
@@ -287,8 +292,6 @@ def read_recording(
 
 def read_sensor_files(files: dict[str, str], units: str | None, lenient: bool) -> Recording:
     """One file per sensor (a vendor export, or a CSV of one sensor), each on its own clock."""
-    from busdoor_ros.core.recording import read_sensor_csv
-
     samples, skipped = {}, {}
     for sensor, path in files.items():
         s, dropped = read_sensor_csv(path, sensor, units, lenient)

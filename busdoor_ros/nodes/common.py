@@ -18,6 +18,7 @@ from rclpy.executors import (
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
@@ -219,8 +220,6 @@ def _events_executor(context):
     """rclpy.experimental.EventsExecutor, whose faulthandler.enable() writes to sys.stderr and
     fails where that has no file descriptor (captured output, pytest): the process's own
     stderr stands in for the call, so a crash in C++ still shows a Python trace there."""
-    from rclpy.experimental import EventsExecutor
-
     captured = sys.stderr
     try:
         if sys.__stderr__ is not None:

@@ -145,6 +145,7 @@ class LeafTerm:
 
 
 def _build() -> dict[str, EffectSpec]:
+    # cycle: force and measurement declare their effects with EffectSpec from this module
     from busdoor_ros.core.effects import force, measurement
 
     specs = [EffectSpec("none", "none", True, {}, "-", "-", exact=True)]

@@ -12,7 +12,7 @@ from busdoor_ros.core.fleet.trend import TrendResult
 
 
 def write_report(result: TrendResult, folder: str | Path, store: str = "") -> Path:
-    import matplotlib
+    import matplotlib  # a second of imports, only for a report
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -65,7 +65,7 @@ def _collect(client, todo, store, options, summary, progress) -> None:
     """Commit results as they arrive, all those finished since the last commit in one
     transaction (group commit: a commit costs a WAL sync, 60-250 ms on a busy disk, which one
     commit per recording turned into the bottleneck of the whole run)."""
-    from distributed import as_completed
+    from distributed import as_completed  # dask: seconds of imports, only for a fleet run
     from tqdm import tqdm
 
     futures = client.map(analyze_entry, todo, options=options, pure=False)
@@ -111,7 +111,7 @@ class _client:
         self.scheduler, self.workers, self.cluster = scheduler, workers, None
 
     def __enter__(self):
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster  # dask: as in run_fleet
 
         if self.scheduler:
             self.client = Client(self.scheduler)

@@ -21,6 +21,8 @@ import numpy as np
 
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.fleet.layout import start_name
+from busdoor_ros.core.recording import write_csv
+from busdoor_ros.core.sim import LeafParams, Scenario, simulate
 
 DOORS = ("left", "right")
 FIRST_DAY = date(2026, 3, 2)
@@ -118,8 +120,6 @@ def plan_fleet(buses: int, days: int, per_day: int, seed: int, wear: int,
 
 
 def leaf(f0_hz: float, zeta: float):
-    from busdoor_ros.core.sim.door import LeafParams
-
     k = MASS_KG * (2 * math.pi * f0_hz) ** 2
     return LeafParams(MASS_KG, k, 2 * zeta * math.sqrt(k * MASS_KG))
 
@@ -130,9 +130,6 @@ def recording_path(root: Path, r: RecordingTruth) -> Path:
 
 def render_recording(root: str, r: RecordingTruth, duration_s: float) -> str:
     """Simulate one recording of the plan into the layout; returns its path."""
-    from busdoor_ros.core.recording import write_csv
-    from busdoor_ros.core.sim import Scenario, simulate
-
     leaves = {d: leaf(r.f0_hz[d], r.zeta[d]) for d in DOORS}
     rec = simulate(Scenario(duration_s=duration_s, leaves=leaves), seed=r.seed).recording
     path = recording_path(Path(root), r)

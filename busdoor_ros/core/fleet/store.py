@@ -50,7 +50,7 @@ class FleetStore:
     """Open (creating) the store at `path`; read_only for the trend and report side."""
 
     def __init__(self, path: str | Path, read_only: bool = False) -> None:
-        import duckdb
+        import duckdb  # optional: only the fleet store needs it
 
         self.path = Path(path)
         if read_only and not self.path.exists():
@@ -82,7 +82,7 @@ class FleetStore:
         """Rows and failures of finished recordings (fleet.tasks.TaskResult), committed in one
         transaction: a recording is in the store with all its doors or not at all. One
         multi-row INSERT per table (DuckDB runs executemany row by row: 20-40 ms a row)."""
-        import duckdb
+        import duckdb  # optional: only the fleet store needs it
 
         now = datetime.now(timezone.utc)
         rows = [tuple(r.get(n, now if n == "analyzed_utc" else None) for n in DOOR_NAMES)

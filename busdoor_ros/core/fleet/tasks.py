@@ -6,12 +6,16 @@ one failure row, not the end of the run.
 
 from __future__ import annotations
 
+import time
 import traceback
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 
+from busdoor_ros.core.bags import read_recording
 from busdoor_ros.core.errors import BusdoorError, RecordingError
 from busdoor_ros.core.fleet.layout import FleetEntry
+from busdoor_ros.core.gap import diagnose
+from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 
 EPOCH_2000_S = 946684800.0  # stamps from here on are wall-clock times, not time since start
 
@@ -45,8 +49,6 @@ def start_time(entry: FleetEntry, first_stamp_s: float) -> datetime:
 
 
 def analyze_entry(entry: FleetEntry, options: TaskOptions) -> TaskResult:
-    import time
-
     t0 = time.perf_counter()
     result = TaskResult(entry.key, entry.bus, str(entry.path))
     try:
@@ -62,9 +64,6 @@ def analyze_entry(entry: FleetEntry, options: TaskOptions) -> TaskResult:
 
 
 def _rows(entry: FleetEntry, options: TaskOptions) -> list[dict]:
-    from busdoor_ros.core.bags import read_recording
-    from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
-
     rec = read_recording(entry.path, options.units, options.lenient, options.topics, options.axes)
     reference = options.reference if options.reference in rec.sensors else ""
     sensors = rec.sensors if reference else tuple(s for s in rec.sensors if s != "portal")
@@ -96,8 +95,6 @@ def _rows(entry: FleetEntry, options: TaskOptions) -> list[dict]:
 
 
 def _gap(rec) -> dict:
-    from busdoor_ros.core.gap import diagnose
-
     diag = diagnose(rec)
     return {
         "gap_verdict": getattr(diag, "verdict", None),  # issue 11's verdict, once it exists
