@@ -13,6 +13,7 @@ import math
 from busdoor_ros.core.bags import parse_sensor_map
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.outputs import check_outputs
+from busdoor_ros.core.sources import read_recording
 
 
 def _number(text: str) -> float:
@@ -101,8 +102,6 @@ def sensor_files(args) -> dict[str, str] | None:
 def read_input(args, path, units=None, lenient=False):
     """The recording a command reads: `path` (CSV or bag) or the --sensor files, with
     --topics and --axes applied; one call for every command."""
-    from busdoor_ros.core.sources import read_recording
-
     files = sensor_files(args)
     if path is None and not files:
         raise ParameterError("no recording: give a CSV, a bag, a folder of per-sensor files, or "

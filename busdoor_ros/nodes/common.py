@@ -18,6 +18,7 @@ from rclpy.executors import (
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
@@ -29,6 +30,7 @@ from sensor_msgs.msg import Imu
 
 from busdoor_ros.core import imu_cdr
 from busdoor_ros.core.bags import frame_id as _bag_frame_id
+from busdoor_ros.core.errors import ParameterError
 
 # Every node's default namespace: its relative topics resolve below it (/busdoor/left/imu).
 # `-r __ns:=/bus7` (or graph.yaml's namespace) moves every topic of a node; /diagnostics stays.
@@ -150,6 +152,31 @@ def make_imu(stamp_ns: int, accel_ms2, frame: str, accel_stddev_ms2: float = 0.0
     return msg
 
 
+class ImuPublishers:
+    """One sensor_msgs/Imu publisher per sensor on <sensor>/imu, each with one message that
+    publish() refills: publish() serializes at once, and building a fresh Imu per sample costs
+    more than the rest of the publish path (the driver's and the replay's hot loop)."""
+
+    def __init__(self, node, sensors, qos, frame_prefix: str = FRAME_PREFIX,
+                 accel_stddev_ms2: float = 0.0) -> None:
+        self.sensors = tuple(sensors)
+        self.frames = {s: frame_id(s, frame_prefix) for s in self.sensors}
+        self.pubs = {s: node.create_publisher(Imu, imu_topic(s), qos) for s in self.sensors}
+        self._pairs = [
+            (self.pubs[s], make_imu(0, (0.0, 0.0, 0.0), self.frames[s], accel_stddev_ms2))
+            for s in self.sensors
+        ]
+
+    def publish(self, stamp_ns: int, accels_ms2) -> None:
+        """One sample: accels_ms2 holds an (x, y, z) in m/s^2 per sensor, in order."""
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        for (pub, msg), (ax, ay, az) in zip(self._pairs, accels_ms2, strict=True):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            accel = msg.linear_acceleration
+            accel.x, accel.y, accel.z = ax, ay, az
+            pub.publish(msg)
+
+
 def imu_accel(msg: Imu) -> np.ndarray:
     """(3,) linear acceleration of an Imu in m/s^2."""
     a = msg.linear_acceleration
@@ -186,15 +213,13 @@ def make_executor(kind: str = "events", context=None, threads: int = 0):
         return SingleThreadedExecutor(context=context)
     if kind == "multi_threaded":
         return MultiThreadedExecutor(num_threads=threads or None, context=context)
-    raise ValueError(f"executor {kind!r} is not one of {EXECUTORS}")
+    raise ParameterError(f"executor {kind!r} is not one of {EXECUTORS}")
 
 
 def _events_executor(context):
     """rclpy.experimental.EventsExecutor, whose faulthandler.enable() writes to sys.stderr and
     fails where that has no file descriptor (captured output, pytest): the process's own
     stderr stands in for the call, so a crash in C++ still shows a Python trace there."""
-    from rclpy.experimental import EventsExecutor
-
     captured = sys.stderr
     try:
         if sys.__stderr__ is not None:
