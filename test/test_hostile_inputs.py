@@ -8,6 +8,7 @@ bags/sample_truth.json) with one fault put in.
 from __future__ import annotations
 
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -116,8 +117,10 @@ def test_gap_diagnosis_leaves_a_dead_door_out_and_names_it(sample):
     dead = np.full_like(sample.accel["right"], 0.01)
     diag = diagnose(_copy(sample, right=dead))
     assert "right" in diag.excluded and "dead" in diag.excluded["right"]
-    assert diag.signals["data"].doors == ("left",)
+    assert diag.signals.data.doors == ("left",)
     assert all(np.isfinite(v) and v < 10 for v in diag.axes.values())  # not 1.4e302
+    back = pickle.loads(pickle.dumps(diag))  # as gap_node's worker sends it: no plot arrays
+    assert back.signals is None and json.dumps(back.to_json()) == json.dumps(diag.to_json())
 
 
 @pytest.mark.parametrize("broken", ["portal", "both doors"])

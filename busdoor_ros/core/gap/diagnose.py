@@ -25,14 +25,18 @@ import numpy as np
 
 from busdoor_ros.core import thesis
 from busdoor_ros.core.effects import NAMED
+from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidates import EFFECTS, MASS_KG, Fit
+from busdoor_ros.core.gap.discover import discover
 from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
 from busdoor_ros.core.gap.search import TIE_REL, Search, search
+from busdoor_ros.core.gap.signature import signature
 from busdoor_ros.core.gap.split import BlockSplit
+from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.quality import sensor_problems
 from busdoor_ros.core.recording import Recording
 from busdoor_ros.core.report import json_ready
@@ -75,6 +79,16 @@ class Settings:
             raise ParameterError(f"n_boot must be >= 2, got {self.n_boot}")
 
 
+@dataclass(frozen=True)
+class Signals:
+    """What the plots read (core.gap.report): the prepared data and the held-out residuals of
+    the baseline and of the chosen model."""
+
+    data: GapData
+    before: metrics.Residual
+    after: metrics.Residual
+
+
 @dataclass
 class Diagnosis:
     effect: str
@@ -101,11 +115,16 @@ class Diagnosis:
     thesis_phase_rad: float | None = None
     signature: list[dict] = field(default_factory=list)
     discovered: list[dict] = field(default_factory=list)
-    signals: dict = field(default_factory=dict, repr=False)  # for plots: residuals, predictions
+    signals: Signals | None = field(default=None, repr=False)  # for plots, in this process
     excluded: dict[str, str] = field(default_factory=dict)  # door sensor -> why it was left out
     blocks_note: str = ""  # why fewer blocks than Settings.n_blocks (a short record)
     analyzer_start: dict = field(default_factory=dict)  # door -> analyzer_start()'s report
     gap_diff_base: float = math.nan  # the baseline's difference-mode gap (two leaves)
+
+    def __getstate__(self) -> dict:
+        """Across processes (gap_node's worker) the verdict and its figures go, not the plots'
+        arrays: the node never draws them."""
+        return {**self.__dict__, "signals": None}
 
     @property
     def gap_floor(self) -> float:
@@ -260,9 +279,6 @@ def analyzer_start(rec: Recording, settings: Settings):
       do, not the door: a significant analyzer delay (interval clear of 0, above
       CLOCK_DELAY_MIN_S) is taken out of the door before the gap (the door advanced by it);
       on one clock a delay stays an effect to diagnose."""
-    from busdoor_ros.core.effects.measurement import shift
-    from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
-
     if PORTAL not in rec.sensors or rec.n_samples < int(15 * rec.fs_hz):
         return rec, None, {}
     duration_s = rec.n_samples / rec.fs_hz
@@ -449,21 +465,16 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         splits_after=parts_after, base=engine.base,
         split=split, axes=metrics.unmodelled_axes(data, split), settings=settings,
         source=rec.source, thesis_phase_rad=thesis_phase,
-        signals={"data": data, "before": before_res, "after": after_res, "base": none.residual,
-                 "engine": engine},
+        signals=Signals(data, before_res, after_res),
         excluded=excluded, gap_diff_base=none.gap_diff, blocks_note=blocks_note,
         analyzer_start=start,
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()
-        from busdoor_ros.core.gap.signature import signature
-
         diag.signature = signature(engine, chosen, floor)
         timing["signature_s"] = time.perf_counter() - t0
         if settings.discovery:
             t0 = time.perf_counter()
-            from busdoor_ros.core.gap.discover import discover
-
             diag.discovered = discover(engine, chosen, floor, settings)
             timing["discovery_s"] = time.perf_counter() - t0
     diag.timing_s = timing

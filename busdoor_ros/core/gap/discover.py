@@ -22,8 +22,14 @@ import numpy as np
 
 from busdoor_ros.core.effects import Variant
 from busdoor_ros.core.effects.force import MASS_KG
-from busdoor_ros.core.gap.candidates import DiscoveredTerm, Term, fit_joint
-from busdoor_ros.core.gap.engine import Candidate
+from busdoor_ros.core.gap.candidates import (
+    DiscoveredTerm,
+    Term,
+    fit_baseline,
+    fit_joint,
+    nonlinear_states,
+)
+from busdoor_ros.core.gap.engine import Candidate, simulate_model
 from busdoor_ros.core.gap.search import block_noise, judge
 
 TOP_K = 2
@@ -134,9 +140,6 @@ def setup(engine, chosen: Candidate) -> Setup:
     doors = data.doors
     states = engine.states if data is engine.data else None
     if states is None:
-        from busdoor_ros.core.gap.candidates import fit_baseline, nonlinear_states
-        from busdoor_ros.core.gap.engine import simulate_model
-
         sim = simulate_model(fit_baseline(data, mask), data)
         states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
     z_all = np.concatenate([np.abs(states[d][0][mask]) for d in doors])

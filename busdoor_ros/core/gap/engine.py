@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.optimize import least_squares
 
 from busdoor_ros.core.effects import REGISTRY, spec
 from busdoor_ros.core.effects.force import MASS_KG
@@ -415,8 +417,6 @@ class Engine:
         mean is not the offset), mapped, against the reading on the training samples; a grid
         over f0 and zeta, then least squares. The forward terms come back with the offsets
         (`<door>_offset_ms2`)."""
-        from scipy.optimize import least_squares
-
         n, fs = data.n_samples, data.fs_hz
         key = ("forward", id(data), tuple((t.name, tuple(sorted(t.params.items())))
                                           for t in meas))
@@ -600,8 +600,6 @@ def _ensemble(fit: Fit) -> list[Fit]:
 def _portal_spectrum(data: GapData):
     """rfft of the portal zero-padded by 4 s to a fast length (a linear convolution from rest)
     and s = j w of its bins."""
-    from scipy.fft import next_fast_len, rfft
-
     length = next_fast_len(data.n_samples + int(4 * data.fs_hz), real=True)
     return rfft(data.portal_ms2, length), 2j * np.pi * np.fft.rfftfreq(length, 1.0 / data.fs_hz)
 
@@ -615,8 +613,6 @@ def _transmitted(data: GapData, fit: Fit) -> dict[str, np.ndarray]:
 
 
 def _transmissibility(portal_spec, s_j, b_z, b_zd, n) -> np.ndarray:
-    from scipy.fft import irfft
-
     return irfft(portal_spec * (b_zd * s_j + b_z) / (s_j**2 + b_zd * s_j + b_z))[:n]
 
 

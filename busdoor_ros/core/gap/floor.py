@@ -55,6 +55,7 @@ import numpy as np
 
 from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.candidates import fit_baseline
+from busdoor_ros.core.gap.engine import held_out_only, simulate_model
 from busdoor_ros.core.gap.prepare import prepare
 from busdoor_ros.core.recording import Recording
 
@@ -371,8 +372,6 @@ def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
 
 
 def _bootstrap(engine, spectra: FloorSpectra, n_boot: int, seed: int) -> Floor:
-    from busdoor_ros.core.gap.engine import held_out_only, simulate_model
-
     rng = np.random.default_rng(seed)
     data, split = engine.data, engine.split
     clean = engine.base_sim.accel_ms2

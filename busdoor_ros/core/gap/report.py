@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from busdoor_ros.core.errors import BusdoorError
+from busdoor_ros.core.outputs import atomic_output, write_text_atomic
 
 
 def write_report(diag, out_dir: str | Path) -> Path:
@@ -25,8 +26,9 @@ def write_report(diag, out_dir: str | Path) -> Path:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BusdoorError(f"--report {out}: cannot create ({exc.strerror})") from None
-    data = diag.signals["data"]
-    before, after = diag.signals["before"], diag.signals["after"]
+    if diag.signals is None:
+        raise BusdoorError("the diagnosis' signals stay in the process that made it: report there")
+    data, before, after = diag.signals.data, diag.signals.before, diag.signals.after
     fs = data.fs_hz
     held = before.held
     nper = int(4 * fs)
@@ -110,8 +112,6 @@ most one held-out block (a change below a tenth of its noise floor is a tie).
 ![gap by band and amplitude](gap_splits.png)
 """
     path = out / "report.md"
-    from busdoor_ros.core.outputs import write_text_atomic
-
     write_text_atomic(path, text)
     return path
 
@@ -127,8 +127,6 @@ def _range(w: dict) -> str:
 
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
-    from busdoor_ros.core.outputs import atomic_output
-
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=90, format=Path(path).suffix.lstrip(".") or "png")
     import matplotlib.pyplot as plt
