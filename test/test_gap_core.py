@@ -438,10 +438,10 @@ def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
     noise = BlockNoise(np.full(4, 1.0))  # each block's noise-floor energy
     ref = Candidate((), None, (), 0.2, np.array([20.0, 20.0, 30.0, 10.0]))
     bursty = Candidate(("e",), None, (), 0.1, np.array([20.05, 20.05, 5.0, 5.0]))
-    judge(bursty, ref, floor, 0.05, 3, noise)
+    bursty = judge(bursty, ref, floor, 0.05, 3, noise)
     assert bursty.significant and (bursty.block_wins, bursty.block_losses) == (2, 0)
     worse = Candidate(("e",), None, (), 0.1, np.array([21.0, 21.0, 5.0, 5.0]))
-    judge(worse, ref, floor, 0.05, 3, noise)
+    worse = judge(worse, ref, floor, 0.05, 3, noise)
     assert not worse.significant and worse.block_losses == 2
 
 
@@ -679,14 +679,14 @@ def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
     for total, named in ((0.2, False), (0.011, True)):
         ref = cand((), total, 0.9, [9.0, 9.0, 9.0, 9.0])
         seal = cand(("coupled_leaf",), total, 0.5, [5.0, 5.0, 5.0, 5.0])
-        judge(seal, ref, floor, 0.05, 3, noise)
+        seal = judge(seal, ref, floor, 0.05, 3, noise)
         assert seal.significant is named
     # a total just above its floor that the candidate brings into it: the misfits are gone
     # from the total, so what it takes out of the difference mode counts (floor pair 28: a
     # door-sensor delay left 0.0182 for a threshold of 0.0178, the delay and the coupling 0.0173)
     ref = cand(("sensor_delay",), 0.0135, 0.9, [9.0, 9.0, 9.0, 9.0])
     pair = cand(("sensor_delay", "coupled_leaf"), 0.0129, 0.5, [5.0, 5.0, 5.0, 5.0])
-    judge(pair, ref, floor, 0.2, 3, noise)
+    pair = judge(pair, ref, floor, 0.2, 3, noise)
     assert pair.significant and pair.improvement_rel < 0.2  # by the difference mode alone
 
 
@@ -707,12 +707,13 @@ def test_a_combination_ties_where_its_new_member_does_not_act():
     rise = 1 + 0.6 * TIE_REL
     clip = Candidate(("coulomb_friction", "sensor_clipping"), None, (), 0.08,
                      np.array([50.0 * rise, 50.0 * rise, 20.0, 20.0]))
-    judge(clip, ref, floor, 0.2, 3, noise, nested=True)
-    assert clip.significant and clip.block_losses == 0
-    judge(clip, ref, floor, 0.2, 3, noise)
-    assert not clip.significant and clip.block_losses == 2
+    nested = judge(clip, ref, floor, 0.2, 3, noise, nested=True)
+    assert nested.significant and nested.block_losses == 0
+    flat = judge(clip, ref, floor, 0.2, 3, noise)
+    assert not flat.significant and flat.block_losses == 2
+    assert not clip.significant and clip.block_losses == 0  # judged copies; clip as it was
     worse = Candidate(clip.names, None, (), 0.08, np.array([60.0, 60.0, 20.0, 20.0]))
-    judge(worse, ref, floor, 0.2, 3, noise, nested=True)
+    worse = judge(worse, ref, floor, 0.2, 3, noise, nested=True)
     assert not worse.significant and worse.block_losses == 2
 
 

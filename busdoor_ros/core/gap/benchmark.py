@@ -413,7 +413,6 @@ def run_benchmark(
             if table == "single" and "loo" in tables:
                 loo = dataclasses.replace(
                     settings, candidates=tuple(c for c in settings.candidates if c != truth[0]))
-                engine.cache = {k: v for k, v in engine.cache.items() if truth[0] not in k}
                 d2 = diagnose(rec, settings=loo, engine=engine, floor=diag.floor)
                 emit(_case("loo", i, truth, scenario, d2, source, truth[0], redrawn))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"

@@ -174,7 +174,7 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
             _set_laws(fit)
             cand = engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit,
                                    chosen.meas, data)
-            judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
+            cand = judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
             ok, wins = cand.significant, cand.block_wins
             row = {"term": label, "expression": _expression(fit, label, term),
                    "coefficient": next(iter(fit.term(f"discovered:{label}").params.values())),

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -54,28 +54,34 @@ class BlockNoise:
 
 
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
-          noise: BlockNoise, nested: bool = False) -> None:
-    """TIE_REL of a block's noise-floor energy is a tie: an effect that acts in bursts, a clip
+          noise: BlockNoise, nested: bool = False) -> Candidate:
+    """c judged against ref: a copy with its improvement, blocks won / lost and significance
+    (the engine's cached candidate stays as fitted).
+
+    TIE_REL of a block's noise-floor energy is a tie: an effect that acts in bursts, a clip
     or a stop, changes nothing in the blocks without. Nested (one more effect against the
     combination without it): TIE_REL of the residual that one leaves in the block, if more;
     the shared members are refitted with the new one, and where the new one does not act that
     moves the residual by a share of what is left there, not of the noise."""
     tie = np.maximum(noise.total, ref.block_energy) if nested else noise.total
-    c.improvement_rel, c.block_wins, c.block_losses = _blocks(
+    improvement, block_wins, block_losses = _blocks(
         c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, tie)
     allowed = c.block_energy.size - wins_needed
-    total = (ref.gap > floor.threshold and c.improvement_rel >= margin and c.block_wins >= 1
-             and c.block_losses <= allowed)
-    diff = False  # the difference mode only with a total in its floor (see the module doc)
+    total = (ref.gap > floor.threshold and improvement >= margin and block_wins >= 1
+             and block_losses <= allowed)
+    diff, improvement_diff = False, c.improvement_diff_rel
+    # the difference mode only with a total in its floor (see the module doc)
     if (noise.diff is not None and floor.consistent(min(ref.gap, c.gap))
             and floor.diff_significant(ref.gap_diff)):
         tie_diff = np.maximum(noise.diff, ref.diff_block_energy) if nested else noise.diff
-        c.improvement_diff_rel, wins, losses = _blocks(
+        improvement_diff, wins, losses = _blocks(
             c.gap_diff, ref.gap_diff, floor.diff_floor, c.diff_block_energy,
             ref.diff_block_energy, tie_diff)
-        diff = (c.improvement_diff_rel >= margin and wins >= 1 and losses <= allowed
-                and c.block_losses <= allowed)
-    c.significant = bool(c.feasible and (total or diff) and floor.usable)
+        diff = (improvement_diff >= margin and wins >= 1 and losses <= allowed
+                and block_losses <= allowed)
+    return replace(c, improvement_rel=improvement, block_wins=block_wins,
+                   block_losses=block_losses, improvement_diff_rel=improvement_diff,
+                   significant=bool(c.feasible and (total or diff) and floor.usable))
 
 
 def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, tie):
@@ -101,9 +107,8 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
     noise = block_noise(engine, floor)
     singles = []
     for name in settings.candidates:
-        c = engine.single(name)
-        judge(c, none, floor, settings.margin_rel, wins_needed, noise)
-        singles.append(c)
+        singles.append(judge(engine.single(name), none, floor, settings.margin_rel,
+                             wins_needed, noise))
     t_single = time.perf_counter() - t0
     sig = [c for c in singles if c.significant]
     best_single = min(sig, key=lambda c: c.gap) if sig else None
@@ -120,9 +125,10 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
         pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
                   for a in sig for c in singles if c is not a}
         best_combo = None
+        judged = {c.names[0]: c for c in singles}
         for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
-            c = _combo(engine, pair, none, floor, settings, wins_needed,
-                       engine.single(pair[0]), noise)
+            c = _combo(engine, pair, none, floor, settings, wins_needed, judged[pair[0]],
+                       noise, judged[pair[1]])
             combos.append(c)
             if c.significant and (best_combo is None or c.gap < best_combo.gap):
                 best_combo = c
@@ -164,19 +170,21 @@ def by_blocks(best: Candidate, tried: list[Candidate], floor: Floor) -> Candidat
     return max(rivals, key=lambda c: (wins(c), -c.gap))
 
 
-def _combo(engine, names, none, floor, settings, wins_needed, ref, noise) -> Candidate:
+def _combo(engine, names, none, floor, settings, wins_needed, ref, noise,
+           other=None) -> Candidate:
     """names: the best single first; ref: the combination without the last member (for a pair
-    the first one). A pair must also beat its second member alone."""
+    the first one); other: a pair's second member alone, which it must also beat. Significant
+    against the baseline and against ref (nested); the improvements reported are against the
+    baseline."""
     c = engine.combo(names)
-    judge(c, none, floor, settings.margin_rel, wins_needed, noise)
-    against_none = c.significant
-    judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise, nested=True)
-    c.significant = c.significant and against_none
-    if len(names) == 2:
-        other = engine.single(names[1])
-        c.significant = c.significant and c.gap < other.gap
-    c.improvement_rel = (none.gap - c.gap) / max(none.gap - floor.gap_floor, 1e-12)
-    if np.isfinite(floor.diff_floor):
-        c.improvement_diff_rel = ((none.gap_diff - c.gap_diff)
-                                  / max(none.gap_diff - floor.diff_floor, 1e-12))
-    return c
+    against_none = judge(c, none, floor, settings.margin_rel, wins_needed, noise)
+    against_ref = judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise,
+                        nested=True)
+    improvement_diff = (c.improvement_diff_rel if not np.isfinite(floor.diff_floor) else
+                        (none.gap_diff - c.gap_diff) / max(none.gap_diff - floor.diff_floor,
+                                                           1e-12))
+    return replace(
+        against_ref, improvement_rel=(none.gap - c.gap) / max(none.gap - floor.gap_floor, 1e-12),
+        improvement_diff_rel=improvement_diff,
+        significant=(against_ref.significant and against_none.significant
+                     and (other is None or c.gap < other.gap)))
