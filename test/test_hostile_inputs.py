@@ -143,6 +143,23 @@ def test_a_stuck_and_a_spiking_sensor_are_named(sample):
     assert "portal" not in problems and sensor_problems(sample) == {}
 
 
+@pytest.mark.parametrize(("amplitude_quanta", "problem"), [(6.0, ""), (2.5, "unresolved")])
+def test_a_coarse_word_read_fast_repeats_samples_without_being_stuck(amplitude_quanta, problem):
+    """A 2 Hz swing through a word of quantum q read at 500 Hz moves under 0.2 q per sample: most
+    samples repeat the last one, yet the value moves on by one quantum each time, and rounding
+    is noise while the swing spans several quanta (std 4.2 q: accepted); at std 1.8 q the word
+    cannot resolve the motion (named so). The held reading above jumps when it moves."""
+    from busdoor_ros.core.quality import sensor_problems
+
+    q, t = 0.0383, np.arange(30_000) / 500.0  # 12 bits at +-8 g
+    y = np.round(amplitude_quanta * np.sin(2 * np.pi * 2.0 * t + 0.3)) * q
+    axes = np.column_stack([y, y, y])
+    rec = Recording(t, {"portal": axes, "left": axes}, "m/s^2")
+    assert np.mean(y[1:] == y[:-1]) > 0.8
+    problems = sensor_problems(rec, ("y",))
+    assert (problems.get("left", "").split(":")[0]) == problem
+
+
 def test_three_500_g_spikes_do_not_hide_the_excitation_or_the_eigenfrequency(sample):
     left, portal = sample.accel["left"].copy(), sample.accel["portal"].copy()
     for k in (1000, 5000, 9000):

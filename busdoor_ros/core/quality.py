@@ -5,7 +5,12 @@ a door's energy; a dead door gives a "perfect" fit): the caller excludes the sen
 
 - dead: an axis whose values do not move (standard deviation below DEAD_STD_MS2, far under
   one LSB of any accelerometer);
-- stuck: more than STUCK_FRACTION of the sample-to-sample steps of an axis are exactly zero;
+- stuck: more than STUCK_FRACTION of the sample-to-sample steps of an axis are exactly zero and
+  the value, when it moves, jumps: a held reading. A coarse word read faster than the signal
+  changes (12 bits behind a 40 Hz low-pass at 500 Hz) also repeats most samples but moves by
+  one quantum at a time (median moving step within SMOOTH_STEPS quanta): no fault while the
+  axis spans RESOLVED_QUANTA quanta (standard deviation; its rounding then adds under 8 % of
+  noise), `unresolved` below (the word cannot resolve the motion);
 - spiking: isolated samples beyond SPIKE_SIGMA robust standard deviations (1.4826 MAD) of the
   axis whose two neighbours are both within NEIGHBOUR_SIGMA: one-sample glitches, which an
   accelerometer behind its anti-alias filter cannot produce. A real shock rings for many
@@ -20,6 +25,8 @@ from busdoor_ros.core.recording import AXES, Recording
 
 DEAD_STD_MS2 = 1e-6
 STUCK_FRACTION = 0.5
+SMOOTH_STEPS = 1.5  # a word's repeats move on by about one quantum (the smallest step)
+RESOLVED_QUANTA = 4.0  # std in quanta above which rounding is noise (q / sqrt(12) < 8 %)
 SPIKE_SIGMA = 30.0
 NEIGHBOUR_SIGMA = 8.0
 
@@ -38,6 +45,25 @@ def spike_mask(values: np.ndarray) -> np.ndarray:
     return out & left & right
 
 
+def held_reason(v: np.ndarray, max_fraction: float = STUCK_FRACTION) -> str:
+    """Why an axis' repeated values are a fault ('stuck: ...', 'unresolved: ...'), or ''
+    (see the module doc): the one rule of the gap's sensor check and the analyzer's window."""
+    repeats = float(np.mean(v[1:] == v[:-1])) if v.size > 1 else 1.0
+    if repeats <= max_fraction:
+        return ""
+    moving = np.abs(np.diff(v))
+    moving = moving[moving > 0]
+    if not moving.size:
+        return "dead: value constant"
+    if float(np.median(moving)) > SMOOTH_STEPS * float(moving.min()):
+        return f"stuck: unchanged in {100 * repeats:.0f} % of steps"
+    quanta = float(np.std(v)) / float(moving.min())
+    if quanta < RESOLVED_QUANTA:
+        return (f"unresolved: {quanta:.1f} quanta (std) of its {float(moving.min()):.3g} m/s^2 "
+                f"word, unchanged in {100 * repeats:.0f} % of steps: too coarse for the motion")
+    return ""
+
+
 def sensor_problems(rec: Recording, axes: tuple[str, ...] = AXES) -> dict[str, str]:
     """sensor -> what is wrong with it (first problem found on `axes`), for the sensors with
     one."""
@@ -49,9 +75,10 @@ def sensor_problems(rec: Recording, axes: tuple[str, ...] = AXES) -> dict[str, s
             if float(np.std(v)) < DEAD_STD_MS2:
                 problems[sensor] = f"dead: {axis} constant at {float(v[0]):.6g} m/s^2"
                 break
-            stuck = float(np.mean(v[1:] == v[:-1])) if v.size > 1 else 1.0
-            if stuck > STUCK_FRACTION:
-                problems[sensor] = f"stuck: {axis} unchanged in {100 * stuck:.0f} % of steps"
+            held = held_reason(v)
+            if held:
+                kind, why = held.split(": ", 1)
+                problems[sensor] = f"{kind}: {axis} {why}"
                 break
             spikes = np.flatnonzero(spike_mask(v))
             if spikes.size:

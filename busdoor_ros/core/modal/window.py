@@ -14,6 +14,7 @@ from busdoor_ros.core.dsp import Spectrum, half_power_band, parabolic_peak, smoo
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal.fit import FitResult, fit_transmissibility, fit_whittle
 from busdoor_ros.core.modal.sdof import TWO_PI, transmissibility
+from busdoor_ros.core.quality import held_reason
 from busdoor_ros.core.recording import G_MS2
 
 # Quality flags, from best to worst. 'suspect': the fitted model fails its goodness-of-fit test
@@ -278,9 +279,9 @@ def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tupl
         pinned, where = full_scale, f"at the full scale {cfg.clip_level_ms2:g} m/s^2"
     if pinned > cfg.max_clip_fraction * n:
         return FAULT, f"saturated: {100 * pinned / n:.2f} % of samples pinned {where}"
-    stuck = np.count_nonzero(raw[1:] == raw[:-1]) / (raw.size - 1) if raw.size > 1 else 1.0
-    if stuck > cfg.max_stuck_fraction:
-        return FAULT, f"sensor dead: value stuck in {100 * stuck:.0f} % of steps"
+    held = held_reason(raw, cfg.max_stuck_fraction)
+    if held:
+        return FAULT, f"sensor {held}"
     return GOOD, ""
 
 
