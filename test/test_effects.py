@@ -11,16 +11,15 @@ import pytest
 from busdoor_ros.cli import main as cli_main
 from busdoor_ros.core.effects import NAMED, REGISTRY, effects_table
 from busdoor_ros.core.errors import ParameterError
-from busdoor_ros.core.gap import EFFECTS
 from busdoor_ros.core.recording import read_csv
-from busdoor_ros.core.sim import EFFECT_NAMES, EFFECT_PARAMS, EFFECT_RANGES, Effect
+from busdoor_ros.core.sim import Effect
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "effects.md"
 
 
-def test_every_reader_sees_the_same_vocabulary():
-    assert EFFECT_NAMES == tuple(REGISTRY) == EFFECTS
-    assert set(EFFECT_PARAMS) == set(EFFECT_RANGES) == set(REGISTRY)
+def test_every_declaration_holds_what_its_readers_call():
+    """The simulator, fitter and docs call these fields per kind: a declaration lacking one
+    would fail only when that effect is first simulated or fitted."""
     for name, spec in REGISTRY.items():
         assert spec.name == name and spec.kind in ("none", "force", "measurement")
         if name == "none":
@@ -60,13 +59,14 @@ def test_docs_table_is_the_registry():
     assert effects_table() in DOCS.read_text()
 
 
-@pytest.mark.parametrize("name,params", [
-    ("sensor_delay", {"delay_s": 0.008}),
-    ("sensor_clipping", {"full_scale_g": 0.07}),
-    ("stiffness_step", {"dk_rel": -0.2, "t_step_s": 2.0}),
-    ("sensor_misalignment", {"tilt_z_rad": 0.2}),
-])
-def test_simulate_cli_takes_every_new_effect(tmp_path, capsys, name, params):
+# every named effect at the weak end of its range: the CLI takes each name and parameter of
+# the registry; within a 4 s record the step comes at 2 s and clipping flattens tops at 0.07 g
+SHORT = {"stiffness_step": {"t_step_s": 2.0}, "sensor_clipping": {"full_scale_g": 0.07}}
+CLI_CASES = [(n, {**REGISTRY[n].weak_params(), **SHORT.get(n, {})}) for n in NAMED]
+
+
+@pytest.mark.parametrize("name,params", CLI_CASES, ids=[n for n, _ in CLI_CASES])
+def test_simulate_cli_takes_every_effect(tmp_path, capsys, name, params):
     out, truth = tmp_path / "sim.csv", tmp_path / "truth.json"
     args = ["simulate", "--seed", "2", "--duration", "4", "--effect", name, "--csv", str(out),
             "--truth", str(truth)]

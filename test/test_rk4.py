@@ -114,21 +114,46 @@ def test_a_diverging_leaf_leaves_the_other_finite():
     assert np.all(np.isfinite(r.z_m["right"]))
 
 
-def _compile_in_a_process(cache: str) -> None:
-    code = "from busdoor_ros.core.sim import rk4; rk4.compiled('P[2] * zl', 'P[3] * zr')"
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=300,
-                   env={**os.environ, "BUSDOOR_CACHE_DIR": cache})
+# In a fresh process: the loop of an undamped leaf (F = k z) from z0 = 1 mm at rest, its largest
+# error against z0 cos(w0 t) over 1 s, and whether numba loaded it from the cache or compiled it.
+_FREE_DECAY = """
+import json, math, sys
+import numpy as np
+from busdoor_ros.core.sim import rk4
+run = rk4.compiled("P[2] * zl", "P[3] * zr")
+m, k, n, n_sub, fs = 80.0, 344531.52, 257, 4, 256.0
+base = np.zeros(2 * n_sub * (n - 1) + 1)
+zl = run(base, base, n, n_sub, 1 / fs / n_sub, 0.0, 1e-3, 0.0, 0.0, 0.0,
+         np.array([1 / m, 1 / m, k, k]))[0]
+t = np.arange(n) / fs
+print(json.dumps({"hits": sum(run.stats.cache_hits.values()),
+                  "misses": sum(run.stats.cache_misses.values()),
+                  "err_m": float(np.max(np.abs(zl - 1e-3 * np.cos(math.sqrt(k / m) * t))))}))
+"""
+
+
+def _compile_in_a_process(cache: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", _FREE_DECAY], check=True, timeout=300,
+                         capture_output=True, text=True,
+                         env={**os.environ, "BUSDOOR_CACHE_DIR": cache})
+    return json.loads(out.stdout)
 
 
 def test_a_damaged_cache_entry_is_compiled_again(tmp_path):
-    """A power cut mid-write leaves empty or truncated files: the loop is built again."""
-    _compile_in_a_process(str(tmp_path))
+    """A power cut mid-write leaves empty or truncated files: the loop is built again, runs
+    right, and its new cache entry is whole (the next process loads it instead of compiling)."""
+    first = _compile_in_a_process(str(tmp_path))
+    assert (first["hits"], first["misses"]) == (0, 1)
     files = list((tmp_path / "rk4").glob("rk4_*.py")) + list(
         (tmp_path / "rk4" / "__pycache__").glob("rk4_*"))
     assert len(files) >= 3  # the source, numba's index and its data
     for f in files:
         f.write_bytes(f.read_bytes()[:5])
-    _compile_in_a_process(str(tmp_path))
+    rebuilt = _compile_in_a_process(str(tmp_path))
+    # RK4's phase error on an oscillator is (w0 h)^5 / 120 per step: 1024 steps of z0 = 1 mm
+    wh = math.sqrt(344531.52 / 80.0) / 1024.0
+    assert rebuilt["misses"] == 1 and rebuilt["err_m"] < 2 * 1e-3 * 1024 * wh**5 / 120
+    assert _compile_in_a_process(str(tmp_path))["hits"] == 1
 
 
 def test_threads_compiling_one_loop_at_once(tmp_path, monkeypatch):

@@ -16,8 +16,6 @@ from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.recording import G_MS2, read_csv
 from busdoor_ros.core.sim import (
-    EFFECT_NAMES,
-    EFFECT_RANGES,
     LEAVES,
     Effect,
     LeafParams,
@@ -412,24 +410,14 @@ def test_each_effect_at_the_weak_end_of_its_range_is_noticeable():
 # ---------------------------------------------------------------- contracts and CLI
 
 
-def test_effect_vocabulary_and_validation():
-    assert set(EFFECT_NAMES) == {
-        "none", "coupled_leaf", "cubic_stiffness", "coulomb_friction", "impacts",
-        "stiffness_drift", "tonal_force", "stiffness_step", "sensor_delay", "sensor_clipping",
-        "sensor_misalignment",
-    }
-    # One declaration, read everywhere: the diagnosis, the CLI and the docs use the same names.
-    from busdoor_ros.cli import build_parser
-    from busdoor_ros.core.gap import EFFECTS
-
-    assert EFFECT_NAMES[0] == "none" and len(set(EFFECT_NAMES)) == len(EFFECT_NAMES)
-    assert tuple(EFFECTS) == tuple(EFFECT_NAMES)
-    sim_parser = build_parser()._subparsers._group_actions[0].choices["simulate"]
-    (effect_option,) = [a for a in sim_parser._actions if a.dest == "effect"]
-    assert tuple(effect_option.choices) == tuple(EFFECT_NAMES)
+def test_sim_docs_describe_every_effect():
+    """docs/sim.md's effect table is written by hand: every registered effect has its row."""
     docs = (Path(__file__).parents[1] / "docs" / "sim.md").read_text()
-    assert all(f"| {name} |" in docs for name in EFFECT_NAMES[1:])  # the effect table
-    assert set(EFFECT_RANGES) == set(EFFECT_NAMES) == set(REGISTRY)
+    missing = [name for name in REGISTRY if name != "none" and f"| {name} |" not in docs]
+    assert not missing
+
+
+def test_effect_validation_names_what_is_wrong():
     with pytest.raises(ParameterError, match="unknown"):
         Effect("friction", {})
     with pytest.raises(ParameterError, match="gap"):
