@@ -164,7 +164,15 @@ def test_analyze_cli_reads_a_foreign_bag_and_reports_the_delay(tmp_path):
     gap = tmp_path / "gap.json"  # the gap diagnosis and the model take the same bag
     assert main(["gap", "diagnose", str(tmp_path / "foreign"), "--topics", topics,
                  "--json", str(gap)]) == 0  # fmt: skip
-    assert json.loads(gap.read_text())["gap_before"] >= 0
+    # the door is linear and its only departure is the leaves' lag behind the portal: the gap
+    # finds that lag from the stamps' grid, takes it out and needs no effect
+    diag = json.loads(gap.read_text())
+    for leaf in ("left", "right"):
+        start = diag["analyzer_start"][leaf]
+        assert start["sensor_delay_taken_out"]
+        assert start["sensor_delay_s"] == pytest.approx(lag_s, abs=5e-4)
+    assert (diag["verdict"], diag["effects"]) == ("adequate", [])
+    assert diag["gap_before"] <= diag["gap_floor"]
     door = tmp_path / "door.csv"
     assert main(["model", "simulate", "--model", "sdof", "--forcing", "base", "--base",
                  str(tmp_path / "foreign"), "--csv", str(door)]) == 2  # fmt: skip  # no portal name

@@ -121,9 +121,9 @@ def test_a_given_scheduler_runs_the_same_tasks_and_gap_fills_its_columns(tmp_pat
     root = tmp_path / "fleet"
     assert main(["simulate", "fleet", str(root), "--buses", "1", "--days", "4", "--per-day", "1",
                  "--wear", "0", "--seed", "1", "--duration", "30", "--jobs", "1"]) == 0
-    one = sorted(root.glob("*/*.csv"))
-    for extra in one[1:]:  # one recording is enough to prove the wiring
-        extra.unlink()
+    one, *extra = sorted(root.glob("*/*.csv"))  # a fleet has 4 days at least; one is enough
+    for path in extra:
+        path.unlink()
     db = tmp_path / "gap.duckdb"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                       dashboard_address=None) as cluster:
@@ -132,5 +132,11 @@ def test_a_given_scheduler_runs_the_same_tasks_and_gap_fills_its_columns(tmp_pat
     with FleetStore(db, read_only=True) as store:
         rows = store.door_rows()
     assert [r["door"] for r in rows] == ["left", "right"]
+    # the simulated doors are linear: the base-excited SDOF is adequate, no effect named
+    assert {(r["gap_verdict"], r["gap_effect"]) for r in rows} == {("adequate", "none")}
+    # and a fleet row is what `busdoor gap diagnose FILE` says of that file (one core, one answer)
+    single = tmp_path / "single.json"
+    assert main(["gap", "diagnose", str(one), "--json", str(single)]) == 0
+    diag = json.loads(single.read_text())
     for r in rows:
-        assert r["gap_effect"] is not None and r["gap_before"] >= r["gap_after"] >= 0
+        assert (r["gap_before"], r["gap_after"]) == (diag["gap_before"], diag["gap_after"])
