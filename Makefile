@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# uv resolves and installs the same packages as pip, in parallel: ~15 s instead of ~100 s here
+UV     := $(VENV)/bin/uv pip --python $(PY)
 
 # DDS discovery stays on this machine unless the caller says otherwise (see README, on the bus).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
@@ -11,15 +13,16 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 INTERFACES := $(wildcard interfaces/busdoor_interfaces/* interfaces/busdoor_interfaces/msg/*.msg)
 
-# The venv, then busdoor_interfaces built into it with colcon (tools/build_interfaces.py: the
-# rosidl wheels, the two fixes of the pip path and a .pth making it importable), then us.
+# The venv (its pip only brings uv), then busdoor_interfaces built into it with colcon
+# (tools/build_interfaces.py: the rosidl wheels, the two fixes of the pip path and a .pth
+# making it importable), then us.
 $(STAMP): requirements.txt requirements-dev.txt requirements-interfaces.txt setup.py package.xml \
 		tools/build_interfaces.py $(INTERFACES)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -r requirements-dev.txt
+	$(PY) -m pip install --quiet 'uv>=0.5'
+	$(UV) install --quiet -r requirements-dev.txt
 	$(PY) tools/build_interfaces.py
-	$(PY) -m pip install --quiet --no-deps --editable .
+	$(UV) install --quiet --no-deps --editable .
 	touch $@
 
 demo: $(STAMP)
@@ -30,7 +33,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q test
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -r bench/requirements.txt
+	$(UV) install --quiet -r bench/requirements.txt
 	$(PY) bench/run_all.py
 
 clean:
