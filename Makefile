@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 # uv resolves and installs the same packages as pip, in parallel: ~15 s instead of ~100 s here
-UV     := $(VENV)/bin/uv pip --python $(PY)
+UV_INSTALL := $(VENV)/bin/uv pip install --python $(PY)
 
 # DDS discovery stays on this machine unless the caller says otherwise (see README, on the bus).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
@@ -20,9 +20,9 @@ $(STAMP): requirements.txt requirements-dev.txt requirements-interfaces.txt setu
 		tools/build_interfaces.py $(INTERFACES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet 'uv>=0.5'
-	$(UV) install --quiet -r requirements-dev.txt
+	$(UV_INSTALL) --quiet -r requirements-dev.txt
 	$(PY) tools/build_interfaces.py
-	$(UV) install --quiet --no-deps --editable .
+	$(UV_INSTALL) --quiet --no-deps --editable .
 	touch $@
 
 demo: $(STAMP)
@@ -33,7 +33,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q test
 
 bench: $(STAMP)
-	$(UV) install --quiet -r bench/requirements.txt
+	$(UV_INSTALL) --quiet -r bench/requirements.txt
 	$(PY) bench/run_all.py
 
 clean:
