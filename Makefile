@@ -30,7 +30,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n 2 --dist loadfile test  # a file's module fixtures stay on one worker
 
 bench: $(STAMP)
 	$(UV_INSTALL) --quiet -r bench/requirements.txt

@@ -18,6 +18,14 @@ import pytest
 
 # DDS discovery stays on this machine unless the caller says otherwise; set before rclpy loads.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# One DDS domain per test process: other suites on this machine (domain 0 by default) and the
+# other xdist worker publish on the same topic names, and a stranger's Imu in a recorder's bag
+# is a failure that is no bug. The run's base (ROS_DOMAIN_ID if given, else one drawn from the
+# pid) is inherited by the xdist workers, which add their index; subprocesses inherit the result.
+_BASE = os.environ.setdefault("BUSDOOR_TEST_DOMAIN_BASE",
+                              os.environ.get("ROS_DOMAIN_ID") or str(1 + os.getpid() % 90))
+os.environ["ROS_DOMAIN_ID"] = str(int(_BASE) + int(os.environ.get("PYTEST_XDIST_WORKER",
+                                                                  "gw0")[2:]))
 
 REPO = Path(__file__).resolve().parents[1]
 _SPIN_SLICE_S = 0.05  # longest single wait, so predicates are re-checked often
@@ -59,7 +67,7 @@ class RosGraph:
 
 @pytest.fixture
 def ros_graph():
-    """A fresh graph per test; domain from ROS_DOMAIN_ID (rclpy's default 0 when unset)."""
+    """A fresh graph per test, on this process' domain (ROS_DOMAIN_ID, set above)."""
     import rclpy
     from rclpy.context import Context
 
