@@ -192,7 +192,9 @@ def test_demo_prints_what_arrived_per_topic(tmp_path, bundled_sample, capsys):
     rec = read_csv(bundled_sample.csv).select(None, 1.0)  # 256 samples: the demo's loop, quickly
     short = tmp_path / "short.csv"
     write_csv(rec, short)
-    assert busdoor(["demo", "--recording", str(short)]) == 0
+    # 1 s holds no analyzer window nor gap diagnosis, whose stages never settle: the demo waits
+    # --settle-s for them (30 s by default); the Imu reporters' counts are what is checked here
+    assert busdoor(["demo", "--recording", str(short), "--settle-s", "5"]) == 0
     out = capsys.readouterr().out
     for s in SENSORS:
         topic = f"/busdoor/{s}/imu"
