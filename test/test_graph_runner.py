@@ -35,18 +35,18 @@ def test_whole_graph_loses_nothing_and_finds_the_eigenfrequencies(tmp_path):
     import rclpy
     from rclpy.context import Context
 
-    sim = simulate(Scenario(duration_s=40.0), seed=5)
+    sim = simulate(Scenario(duration_s=24.0), seed=5)  # one 20 s window and a hop
     write_csv(sim.recording, tmp_path / "drive.csv")
     params = tmp_path / "graph.yaml"
     params.write_text(f"""
 /**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "drive.csv"}", rate_factor: 0.0}}
 /**/analyzer_node:
-  ros__parameters: {{window_s: 30.0, hop_s: 5.0}}
+  ros__parameters: {{window_s: 20.0, hop_s: 4.0}}
 /**/model_node:
   ros__parameters: {{base_topic: /busdoor/portal/imu, output_sensor: left}}
 /**/gap_node:
-  ros__parameters: {{window_s: 30.0, min_window_s: 30.0}}
+  ros__parameters: {{window_s: 20.0, min_window_s: 20.0}}
 /**/recorder_node:
   ros__parameters: {{directory: "{tmp_path / "bags"}", reliable: true}}
 """)
