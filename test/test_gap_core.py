@@ -279,7 +279,10 @@ def test_keeping_simulated_responses_changes_no_result(monkeypatch):
     and gives the same numbers as with none kept."""
     effects = (Effect("impacts", {"k_stop_n_per_m": 2e6, "gap_m": 2.5e-4}),)
     sim = simulate(Scenario(duration_s=20.0, effects=effects), seed=3)
-    settings = Settings(n_blocks=6, discovery=False)
+    # the effects fitted by output error (stops, friction's v_eps, a spring through a clip) and
+    # their pairs: what the memo serves; the other six add fits, not other uses of it
+    settings = Settings(n_blocks=6, discovery=False, candidates=(
+        "impacts", "cubic_stiffness", "coulomb_friction", "sensor_clipping"))
     calls = []
     real = engine_module.simulate_model
     monkeypatch.setattr(engine_module, "simulate_model", lambda *a: calls.append(1) or real(*a))
