@@ -290,12 +290,11 @@ def test_recorder_node_records_a_replay_and_each_split_replays(ros_graph, tmp_pa
 @pytest.mark.parametrize(("sig", "executor"), [("SIGTERM", "events"),
                                                ("SIGTERM", "single_threaded"),
                                                ("SIGINT", "multi_threaded")])
-def test_graph_process_flushes_the_recorder_on_a_signal(tmp_path, sig, executor):
+def test_graph_process_flushes_the_recorder_on_a_signal(ros_graph, tmp_path, sig, executor):
     """`graph` as systemd runs it: stopped by a signal, the open split is closed, nothing lost."""
     import signal
     import subprocess
     import sys
-    import time
 
     n = int(2 * FS_HZ)
     rec = Recording(np.arange(n) / FS_HZ, {s: np.full((n, 3), 0.01) for s in SENSORS}, "g")
@@ -308,20 +307,29 @@ busdoor_graph:
 /**/replay_node:
   ros__parameters: {{recording: "{tmp_path / "in.csv"}", rate_factor: 4.0}}
 /**/recorder_node:
-  ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true}}
+  ros__parameters: {{directory: "{bags}", split_duration_s: 3600.0, reliable: true,
+                     diagnostics_period_s: 0.1}}
 """)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    taken = []  # the recorder's message count, from its /diagnostics
+
+    def on_diagnostics(array) -> None:
+        taken.extend(int(kv.value) for st in array.status if st.name.endswith("recorder_node: bags")
+                     for kv in st.values if kv.key == "messages")
+
+    watcher = ros_graph.add(Node("flush_watcher", context=ros_graph.context))
+    watcher.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     command = [sys.executable, "-m", "busdoor_ros.graph", "--config", str(config)]
     proc = subprocess.Popen(
-        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True
     )
     try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and "done; published" not in proc.stdout.readline():
-            pass
-        # the last messages reach the recorder: 0.5 s lost 5 of 512 while CI shared the cores
-        # with four benchmark processes; what is tested is the flush, not the delivery time
-        time.sleep(2.5)
+        # the signal comes once every message reached the recorder (on a loaded machine the
+        # last ones can take seconds): what is tested is the flush, not the delivery time
+        assert ros_graph.spin_until(lambda: taken and taken[-1] == 3 * n, timeout_s=60), taken[-3:]
         assert list((bags / PARTIAL_DIR).iterdir())  # a split is open
         proc.send_signal(getattr(signal, sig))
         assert proc.wait(timeout=15) == 0
