@@ -396,7 +396,10 @@ def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
                Effect("sensor_clipping", {"full_scale_g": 0.10}))
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1088007735)
-    diag = diagnose(sim.recording, settings=Settings(discovery=False))
+    # the truth, the rivals it has among all ten (a step, a drift) and the clip's kin (a hardening
+    # spring): the other five lie at twice the gap, and the full library gave the same result
+    library = ("impacts", "sensor_clipping", "stiffness_step", "stiffness_drift", "cubic_stiffness")
+    diag = diagnose(sim.recording, settings=Settings(discovery=False, candidates=library))
     assert diag.verdict == "explained" and diag.gap_before > diag.floor.threshold
     rivals = diag.alternatives
     assert len(rivals) >= 2, [c.names for c in rivals]

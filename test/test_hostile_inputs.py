@@ -15,7 +15,7 @@ import pytest
 from busdoor_ros.cli import main
 from busdoor_ros.core.bags import read_recording, write_bag
 from busdoor_ros.core.errors import BagError, RecordingError
-from busdoor_ros.core.gap import diagnose
+from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.recording import G_MS2, Recording, write_csv
 
@@ -114,7 +114,8 @@ def test_a_bag_folder_without_permission_is_one_line(tmp_path, capsys, monkeypat
 
 def test_gap_diagnosis_leaves_a_dead_door_out_and_names_it(sample):
     dead = np.full_like(sample.accel["right"], 0.01)
-    diag = diagnose(_copy(sample, right=dead))
+    # the sensor check comes before any fit: the single effects suffice to show the rest runs
+    diag = diagnose(_copy(sample, right=dead), settings=Settings(combos=False, discovery=False))
     assert "right" in diag.excluded and "dead" in diag.excluded["right"]
     assert diag.signals["data"].doors == ("left",)
     assert all(np.isfinite(v) and v < 10 for v in diag.axes.values())  # not 1.4e302
@@ -157,7 +158,7 @@ def test_gap_diagnose_with_the_portal_and_one_door(sample, tmp_path, capsys):
     two = Recording(sample.time_s, {s: sample.accel[s] for s in ("portal", "left")}, "g")
     write_csv(two, tmp_path / "two.csv")
     assert main(["gap", "diagnose", str(tmp_path / "two.csv"), "--json",
-                 str(tmp_path / "two.json")]) == 0  # fmt: skip
+                 str(tmp_path / "two.json"), "--no-combos", "--no-discovery"]) == 0  # fmt: skip
     out = json.loads((tmp_path / "two.json").read_text())
     coupled = next(c for c in out["ranking"] if c["effect"] == "coupled_leaf")
     assert coupled["feasible"] is False  # needs two leaves: not a candidate
