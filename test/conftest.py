@@ -16,6 +16,10 @@ from typing import NamedTuple
 
 import pytest
 
+# One OpenBLAS thread per test process, set before numpy loads: its default two threads spin
+# on a 2-core machine, and two xdist workers then run 11 gap diagnoses in 71 s instead of 22 s
+# (one process alone: the same 20-24 s wall for twice the CPU).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # DDS discovery stays on this machine unless the caller says otherwise; set before rclpy loads.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 # One DDS domain per test process: other suites on this machine (domain 0 by default) and the
@@ -97,3 +101,4 @@ def bundled_sample() -> BundledSample:
     missing = [str(p) for p in sample if not p.exists()]
     assert not missing, f"bundled sample missing: {missing} (run tools/make_sample.py)"
     return sample
+
