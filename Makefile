@@ -30,7 +30,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q -n 2 --dist loadfile test  # a file's module fixtures stay on one worker
+	# two workers, file by file (a file's module fixtures are built once); the slowest
+	# tests listed, so a CI log shows where the time goes
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=20 test
 
 bench: $(STAMP)
 	$(UV_INSTALL) --quiet -r bench/requirements.txt
