@@ -28,10 +28,10 @@ $(STAMP): requirements.txt requirements-dev.txt requirements-interfaces.txt setu
 demo: $(STAMP)
 	$(VENV)/bin/busdoor demo
 
+# pytest on two workers, file by file (a file's module fixtures are built once), the slowest
+# tests listed so that a CI log shows where the time goes
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	# two workers, file by file (a file's module fixtures are built once); the slowest
-	# tests listed, so a CI log shows where the time goes
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=20 test
 
 bench: $(STAMP)
