@@ -279,7 +279,10 @@ def test_keeping_simulated_responses_changes_no_result(monkeypatch):
     and gives the same numbers as with none kept."""
     effects = (Effect("impacts", {"k_stop_n_per_m": 2e6, "gap_m": 2.5e-4}),)
     sim = simulate(Scenario(duration_s=20.0, effects=effects), seed=3)
-    settings = Settings(n_blocks=6, discovery=False)
+    # the effects fitted by output error (stops, friction's v_eps, a spring through a clip) and
+    # their pairs: what the memo serves; the other six add fits, not other uses of it
+    settings = Settings(n_blocks=6, discovery=False, candidates=(
+        "impacts", "cubic_stiffness", "coulomb_friction", "sensor_clipping"))
     calls = []
     real = engine_module.simulate_model
     monkeypatch.setattr(engine_module, "simulate_model", lambda *a: calls.append(1) or real(*a))
@@ -393,7 +396,10 @@ def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
                Effect("sensor_clipping", {"full_scale_g": 0.10}))
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1088007735)
-    diag = diagnose(sim.recording, settings=Settings(discovery=False))
+    # the truth, the rivals it has among all ten (a step, a drift) and the clip's kin (a hardening
+    # spring): the other five lie at twice the gap, and the full library gave the same result
+    library = ("impacts", "sensor_clipping", "stiffness_step", "stiffness_drift", "cubic_stiffness")
+    diag = diagnose(sim.recording, settings=Settings(discovery=False, candidates=library))
     assert diag.verdict == "explained" and diag.gap_before > diag.floor.threshold
     rivals = diag.alternatives
     assert len(rivals) >= 2, [c.names for c in rivals]
