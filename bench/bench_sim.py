@@ -18,8 +18,8 @@ import numpy as np
 import scipy.integrate
 import scipy.signal
 
+from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.sim import (
-    EFFECT_RANGES,
     LEAVES,
     Effect,
     ForceLaw,
@@ -74,8 +74,8 @@ def main() -> None:
 
     # the first nonlinear law of a process loads numba's compiled RK4 loop (or compiles it)
     _, t_load = cpu(lambda: respond(base[:64], fs, leaves, (Effect("impacts", mid(
-        EFFECT_RANGES["impacts"])),)))
-    for name, ranges in EFFECT_RANGES.items():
+        REGISTRY["impacts"].ranges)),)))
+    for name, ranges in ((n, s.ranges) for n, s in REGISTRY.items()):
         if name in ("none", "tonal_force"):
             continue
         effect = Effect(name, mid(ranges))
@@ -117,7 +117,7 @@ def main() -> None:
         lambda: simulate(
             Scenario(
                 duration_s=args.full,
-                effects=(Effect("impacts", mid(EFFECT_RANGES["impacts"])),),
+                effects=(Effect("impacts", mid(REGISTRY["impacts"].ranges)),),
             ),
             seed=2,
         )

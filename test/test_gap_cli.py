@@ -7,7 +7,7 @@ import json
 import pytest
 
 from busdoor_ros.cli import main
-from busdoor_ros.core.gap import EFFECTS
+from busdoor_ros.core.effects import EFFECT_NAMES
 from busdoor_ros.core.gap.diagnose import VERDICTS
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import Effect, Scenario, simulate
@@ -27,17 +27,17 @@ def test_diagnose_json_contract_and_report(tonal_csv, tmp_path, capsys):
     assert main(["gap", "diagnose", str(tonal_csv), "--json", str(out),
                  "--report", str(report)]) == 0
     d = json.loads(out.read_text())
-    assert d["effect"] == "tonal_force" and d["effect"] in EFFECTS
+    assert d["effect"] == "tonal_force" and d["effect"] in EFFECT_NAMES
     # an 80 N tone is far above the 0.002 g sensor noise: significant, named, brought down
     assert d["verdict"] in VERDICTS and d["verdict"] != "adequate"
-    assert d["effects"][0] == "tonal_force" and set(d["effects"]) <= set(EFFECTS)
+    assert d["effects"][0] == "tonal_force" and set(d["effects"]) <= set(EFFECT_NAMES)
     assert 0 < d["gap_floor"] < d["gap_before"] and 0 <= d["unexplained_share"] <= 1
     assert d["floor"]["threshold"] >= d["gap_floor"] and len(d["floor"]["replicates"]) >= 2
     assert set(d["floor"]["noise_rms_ms2"]) == {"portal", "left", "right"}
     assert isinstance(d["combinations"], list) and isinstance(d["discovered"], list)
     assert isinstance(d["gap_before"], float) and isinstance(d["gap_after"], float)
     assert 0 <= d["gap_after"] < d["gap_before"]
-    assert {c["effect"] for c in d["ranking"]} == set(EFFECTS)
+    assert {c["effect"] for c in d["ranking"]} == set(EFFECT_NAMES)
     assert all(isinstance(c["gap"], float) for c in d["ranking"])
     chosen = next(c for c in [*d["ranking"], *d["combinations"]]
                   if c["effects"] == d["effects"])

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from busdoor_ros.core.effects import NAMED
+from busdoor_ros.core.effects import EFFECT_NAMES, NAMED, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.errors import ParameterError, RecordingError
-from busdoor_ros.core.gap import EFFECTS, Settings, diagnose
+from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap import engine as engine_module
 from busdoor_ros.core.gap.candidates import Fit, Term
 from busdoor_ros.core.gap.engine import Engine
@@ -23,7 +23,6 @@ from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
 from busdoor_ros.core.gap.split import split_blocks
 from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import (
-    EFFECT_RANGES,
     Effect,
     LeafParams,
     Scenario,
@@ -39,7 +38,7 @@ STEP_TIME_S = 13.0
 
 def _clear(name: str) -> dict[str, float]:
     """A clear strength: 70 % of the way up the registry's 'noticeable' range."""
-    p = {k: lo + 0.7 * (hi - lo) for k, (lo, hi) in EFFECT_RANGES[name].items()}
+    p = {k: lo + 0.7 * (hi - lo) for k, (lo, hi) in spec(name).ranges.items()}
     if name == "tonal_force":
         p["freq_hz"] = 23.0
     if name == "stiffness_step":
@@ -50,7 +49,7 @@ def _clear(name: str) -> dict[str, float]:
 @pytest.fixture(scope="module")
 def cases():
     out = {}
-    for i, name in enumerate(EFFECTS):
+    for i, name in enumerate(EFFECT_NAMES):
         params = _clear(name) if name != "none" else {}
         effects = (Effect(name, params),) if name != "none" else ()
         sim = simulate(Scenario(duration_s=DURATION_S, effects=effects), seed=100 + i)
@@ -58,7 +57,7 @@ def cases():
     return out
 
 
-@pytest.mark.parametrize("name", EFFECTS)
+@pytest.mark.parametrize("name", EFFECT_NAMES)
 def test_effect_found_and_gap_shrinks(cases, name):
     sim, diag, _ = cases[name]
     assert diag.effect == name, [(c.name, round(c.gap, 5), c.significant) for c in diag.ranking]

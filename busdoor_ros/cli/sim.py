@@ -12,13 +12,12 @@ import numpy as np
 
 from busdoor_ros.cli.options import count, non_negative, positive
 from busdoor_ros.core.bags import write_bag
+from busdoor_ros.core.effects import EFFECT_NAMES, REGISTRY
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.fleet.simfleet import plan_fleet, render_recording, write_truth
 from busdoor_ros.core.outputs import atomic_output
 from busdoor_ros.core.recording import write_csv
 from busdoor_ros.core.sim import (
-    EFFECT_NAMES,
-    EFFECT_PARAMS,
     LEAVES,
     Effect,
     Scenario,
@@ -34,7 +33,7 @@ def register(subparsers) -> None:
         description="Road (ISO 8608) -> bus body (bounce near 1.7 Hz) -> portal -> door leaves "
         "(base-excited SDOF, thesis defaults, optional unmodelled effect) -> accelerometers. "
         "Effect parameters: "
-        + "; ".join(f"{n}: {', '.join(EFFECT_PARAMS[n]) or '-'}" for n in EFFECT_NAMES),
+        + "; ".join(f"{n}: {', '.join(REGISTRY[n].params) or '-'}" for n in EFFECT_NAMES),
     )
     p.add_argument("--seed", type=count, default=0, help="random seed (same seed, same data)")
     p.add_argument("--duration", type=positive, default=52.836, metavar="S", help="length in s")

@@ -33,6 +33,7 @@ and, deprecated (kept for one release):
 from __future__ import annotations
 
 import multiprocessing
+import os
 import threading
 import time
 from collections import deque
@@ -213,6 +214,9 @@ class GapNode(Node):
 
     def _start_worker(self) -> None:
         increment = int(self.get_parameter("nice").value)
+        # the worker's numpy on one OpenBLAS thread (inherited at spawn): its default threads
+        # spin beside the live nodes on a 2-core computer for no gain in a diagnosis' time
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         self._pool = ProcessPoolExecutor(1, multiprocessing.get_context("spawn"),
                                          initializer=lower_priority, initargs=(increment,))
         self.worker_nice = self._pool.submit(niceness).result()

@@ -3,7 +3,6 @@
 No rclpy here; the CLI (busdoor gap) and the gap node share these functions.
 """
 
-from busdoor_ros.core.gap.candidates import EFFECTS
 from busdoor_ros.core.gap.diagnose import Diagnosis, Settings, diagnose
 
-__all__ = ["EFFECTS", "Diagnosis", "Settings", "diagnose"]
+__all__ = ["Diagnosis", "Settings", "diagnose"]

@@ -19,12 +19,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from busdoor_ros.core.effects import NAMED, REGISTRY, Variant, spec
+from busdoor_ros.core.effects import REGISTRY, Variant, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap.prepare import GapData
 from busdoor_ros.core.sim import Effect, LeafParams
-
-EFFECTS = ("none", *NAMED)  # the contract's vocabulary, owned by the effect registry
 
 
 @dataclass

@@ -28,7 +28,7 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
-from busdoor_ros.core.gap.candidates import EFFECTS, MASS_KG, Fit
+from busdoor_ros.core.gap.candidates import MASS_KG, Fit
 from busdoor_ros.core.gap.discover import discover
 from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
@@ -482,5 +482,5 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     return diag
 
 
-__all__ = ["EFFECTS", "VERDICTS", "Diagnosis", "Settings", "diagnose", "simulate_model",
+__all__ = ["VERDICTS", "Diagnosis", "Settings", "diagnose", "simulate_model",
            "MASS_KG"]

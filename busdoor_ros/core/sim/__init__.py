@@ -2,13 +2,12 @@
 
 Physics in one place per concern: road (ISO 8608), body (bounce mode), door (the force law with
 its named unmodelled effects, exact and RK4 integrators); the sensors (noise, quantisation,
-delay, saturation) are core.sensor_chain, shared with the gap's measurement effects.
+delay, saturation) are core.sensor_chain, shared with the gap's measurement effects. The
+effects' vocabulary, parameters and ranges are the registry's (core.effects: EFFECT_NAMES,
+REGISTRY[name].params / .ranges).
 """
 
 from busdoor_ros.core.sim.door import (
-    EFFECT_NAMES,
-    EFFECT_PARAMS,
-    EFFECT_RANGES,
     LEAVES,
     DoorResponse,
     Effect,
@@ -27,9 +26,6 @@ from busdoor_ros.core.sim.scenario import (
 )
 
 __all__ = [
-    "EFFECT_NAMES",
-    "EFFECT_PARAMS",
-    "EFFECT_RANGES",
     "LEAVES",
     "DoorResponse",
     "Effect",

@@ -31,15 +31,6 @@ UPSAMPLE = 4  # band-limited interpolation of the portal input before integratio
 # input by sinc^2(f / fs_fine); 4 x 30 Hz would take 2.1 % off a 10 Hz door's input and
 # make the sampled transmissibility read zeta 2.4 % high (measured, issue 23)
 MIN_HOLD_HZ = 1024.0
-# The vocabulary, parameters and "noticeable but realistic" ranges are the effect registry's
-# (busdoor_ros.core.effects); these views keep the simulator's historical names.
-EFFECT_NAMES = effects.EFFECT_NAMES
-EFFECT_PARAMS: dict[str, dict[str, float | None]] = {
-    name: s.defaults() for name, s in effects.REGISTRY.items()
-}
-EFFECT_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    name: s.ranges for name, s in effects.REGISTRY.items()
-}
 
 
 @dataclass(frozen=True)
