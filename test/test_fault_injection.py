@@ -201,7 +201,11 @@ def test_sigkill_of_the_recorder_at_10_random_moments_loses_under_chunk_s_each(
                         status = statuses.get(slot)
                     if status and status["current_split"] not in seen:
                         break
-                    assert time.monotonic() < deadline, f"slot {slot} life {life}: no status"
+                    if proc.poll() is not None or time.monotonic() > deadline:
+                        proc.kill()
+                        raise AssertionError(f"slot {slot} life {life}: no status (exit "
+                                             f"{proc.poll()}, last {status}):\n"
+                                             f"{proc.communicate()[0][-3000:]}")
                     time.sleep(0.02)
                 seen.add(status["current_split"])
                 run["reported"].append(status)

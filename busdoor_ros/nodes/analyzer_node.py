@@ -30,6 +30,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from busdoor_ros.core import thesis
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.modal import (
     Analyzer,
@@ -79,7 +80,7 @@ PARAMETERS = {
         (0.0, 1.0),
     ),
     "baseline_f0_hz": (
-        10.44,
+        round(thesis.LEAF_F0_HZ, 2),  # 10.44
         "healthy eigenfrequency [Hz]; 0 = no drift check",
         False,
         (0.0, 1000.0),

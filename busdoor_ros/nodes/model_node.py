@@ -28,7 +28,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
-from busdoor_ros.core import imu_cdr
+from busdoor_ros.core import imu_cdr, thesis
 from busdoor_ros.core.errors import ParameterError
 from busdoor_ros.core.models import Stream, discretize, modal_properties, retune
 from busdoor_ros.core.models.builders import (
@@ -64,9 +64,9 @@ KINDS = (*MODEL_KINDS, "matrix")
 MATRIX_PARAMS = ("mass_matrix", "damping_matrix", "stiffness_matrix", "base_influence")
 # The model of a `matrix` node when none is given: the thesis SDOF.
 _MATRIX_DEFAULT = {
-    "mass_matrix": [80.0],
-    "damping_matrix": [670.0],
-    "stiffness_matrix": [344531.52293809],
+    "mass_matrix": [thesis.LEAF_MASS_KG],
+    "damping_matrix": [thesis.LEAF_DAMPING_NS_PER_M],
+    "stiffness_matrix": [thesis.LEAF_STIFFNESS_N_PER_M],
     "base_influence": [1.0],
 }
 
