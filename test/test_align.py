@@ -233,6 +233,16 @@ def test_simulated_sensor_delay_and_clipping_are_found_by_analyze(tmp_path, caps
         lo, hi = sensors[leaf]["delay_s_ci95"]
         assert lo < 0.0098 < hi and sensors[leaf]["quality"] == "good"
         assert sensors[leaf]["zeta"] == pytest.approx(known["zeta"][leaf], rel=0.1)
+    # on one clock the delay is the gap's to name: its fitted delay inside the analyzer's
+    # interval on the same data (one recording, one answer)
+    gap = tmp_path / "gap.json"
+    assert main(["gap", "diagnose", str(delayed), "--json", str(gap)]) == 0
+    diag = json.loads(gap.read_text())
+    assert diag["effects"] == ["sensor_delay"], diag["effects"]
+    fitted_s = diag["params"]["effects"][0]["params"]["delay_s"]
+    for leaf in ("left", "right"):
+        lo, hi = sensors[leaf]["delay_s_ci95"]
+        assert lo <= fitted_s <= hi, (leaf, fitted_s, lo, hi)
     clipped = tmp_path / "clip.csv"
     assert main(["simulate", "--seed", "3", "--duration", "40", "--effect", "sensor_clipping",
                  "--set", "full_scale_g=0.08", "--csv", str(clipped)]) == 0
