@@ -8,7 +8,9 @@ it). Two fixes make the generated package build and load there (../shared/notes/
 1. The wheels' exported CMake files of rosidl_generator_py name the include folders of the
    interpreter the wheels were built with (`/opt/python/cp3XX-.../include/python3.XX` and its
    numpy); CMake stops on "includes non-existent path". They are rewritten to this venv's
-   (redone on every build: reinstalling a message wheel brings the old paths back).
+   (redone on every build: reinstalling a message wheel brings the old paths back) as new
+   files: uv installs by hard links to its cache, and an edit in place would hand this venv's
+   paths to the next venv built from that cache (another folder's, then gone).
 2. The package is installed under `<venv>/busdoor_interfaces/install`; a .pth file in the venv
    puts its site-packages on sys.path and its lib/ on LD_LIBRARY_PATH before the wheels'
    bootstrapper (ros_wheels_bootstrapper.pth, which re-executes the interpreter once with
@@ -29,7 +31,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "busdoor_interfaces"
 PTH_NAME = "busdoor_interfaces.pth"  # sorts before ros_wheels_bootstrapper.pth: runs first
-_FOREIGN_INCLUDE = re.compile(r"/opt/python/cp3\d+-cp3\d+[^;\"\s]*")
+# a python or numpy include folder of another interpreter: the wheel builder's
+# (/opt/python/cp3XX-...) or another venv's, which an installer's cache shares by hard links
+_FOREIGN_INCLUDE = re.compile(
+    r"/[^;\"\s]*?/(?:include/python3\.\d+|site-packages/numpy/(?:_core|core)/include)(?=[;\"\s]|$)")
 
 
 def fix_exported_includes(prefix: Path) -> list[Path]:
@@ -47,6 +52,7 @@ def fix_exported_includes(prefix: Path) -> list[Path]:
         text = path.read_text()
         new = _FOREIGN_INCLUDE.sub(local, text)
         if new != text:
+            path.unlink()  # a new file: the old one may be a hard link into uv's cache
             path.write_text(new)
             fixed.append(path)
     return fixed
