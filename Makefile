@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-# uv resolves and installs the same packages as pip, in parallel: ~15 s instead of ~100 s here
-UV_INSTALL := $(VENV)/bin/uv pip install --python $(PY)
+# uv resolves and installs the same packages as pip, in parallel: ~20 s instead of ~100 s here;
+# bytecode compiled at install as pip does (else every first import in a test process compiles)
+UV_INSTALL := $(VENV)/bin/uv pip install --python $(PY) --compile-bytecode
 
 # DDS discovery stays on this machine unless the caller says otherwise (see README, on the bus).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
