@@ -273,13 +273,15 @@ def test_a_folder_of_sensor_files_reads_as_the_sensor_options_do(tmp_path):
     rec = _sine_rec(np.arange(3000) / 256.0)
     _per_sensor_folder(tmp_path / "a", rec, {"portal": "portal.csv", "left": "left.csv"})
     (tmp_path / "a" / "notes.txt").write_text("door 3, after the latch repair\n")
+    (tmp_path / "a" / "left.txt").write_text("an older copy\n")  # left.csv comes first
     by_name = read_recording(tmp_path / "a")
     by_option = read_recording(sensor_files={s: str(tmp_path / "a" / f"{s}.csv")
                                              for s in ("portal", "left")})  # fmt: skip
     for s in ("portal", "left"):
         assert np.array_equal(by_name.accel[s], by_option.accel[s])
         assert np.allclose(by_name.accel[s], rec.accel[s], rtol=0, atol=1e-9)  # as written
-    assert list(by_name.ignored_files) == ["notes.txt"]
+    assert by_name.ignored_files["left.txt"] == "sensor left is read from left.csv"
+    assert sorted(by_name.ignored_files) == ["left.txt", "notes.txt"]
     _per_sensor_folder(tmp_path / "b", rec, {"portal": "table.csv", "left": "top.csv"})
     mapped = read_recording(tmp_path / "b", sensor_files={"portal": "table.csv",
                                                           "left": "top.csv"})  # fmt: skip

@@ -45,23 +45,26 @@ def spike_mask(values: np.ndarray) -> np.ndarray:
     return out & left & right
 
 
-def held_reason(v: np.ndarray, max_fraction: float = STUCK_FRACTION) -> str:
-    """Why an axis' repeated values are a fault ('stuck: ...', 'unresolved: ...'), or ''
-    (see the module doc): the one rule of the gap's sensor check and the analyzer's window."""
-    repeats = float(np.mean(v[1:] == v[:-1])) if v.size > 1 else 1.0
+def held_reason(v: np.ndarray, max_fraction: float = STUCK_FRACTION) -> tuple[str, str] | None:
+    """(kind, why) when an axis' repeated values are a fault (kind 'dead', 'stuck' or
+    'unresolved', see the module doc), else None: the one rule of the gap's sensor check and
+    the analyzer's window."""
+    steps = np.abs(np.diff(v))
+    repeats = float(np.mean(steps == 0)) if steps.size else 1.0
     if repeats <= max_fraction:
-        return ""
-    moving = np.abs(np.diff(v))
-    moving = moving[moving > 0]
+        return None
+    moving = steps[steps > 0]
     if not moving.size:
-        return "dead: value constant"
-    if float(np.median(moving)) > SMOOTH_STEPS * float(moving.min()):
-        return f"stuck: unchanged in {100 * repeats:.0f} % of steps"
-    quanta = float(np.std(v)) / float(moving.min())
+        return "dead", "value constant"
+    quantum = float(moving.min())
+    if float(np.median(moving)) > SMOOTH_STEPS * quantum:
+        return "stuck", f"unchanged in {100 * repeats:.0f} % of steps"
+    quanta = float(np.std(v)) / quantum
     if quanta < RESOLVED_QUANTA:
-        return (f"unresolved: {quanta:.1f} quanta (std) of its {float(moving.min()):.3g} m/s^2 "
-                f"word, unchanged in {100 * repeats:.0f} % of steps: too coarse for the motion")
-    return ""
+        return "unresolved", (f"{quanta:.1f} quanta (std) of its {quantum:.3g} m/s^2 word, "
+                              f"unchanged in {100 * repeats:.0f} % of steps: too coarse for the "
+                              "motion")
+    return None
 
 
 def sensor_problems(rec: Recording, axes: tuple[str, ...] = AXES) -> dict[str, str]:
@@ -77,8 +80,7 @@ def sensor_problems(rec: Recording, axes: tuple[str, ...] = AXES) -> dict[str, s
                 break
             held = held_reason(v)
             if held:
-                kind, why = held.split(": ", 1)
-                problems[sensor] = f"{kind}: {axis} {why}"
+                problems[sensor] = f"{held[0]}: {axis} {held[1]}"
                 break
             spikes = np.flatnonzero(spike_mask(v))
             if spikes.size:

@@ -312,7 +312,7 @@ def folder_sensor_files(
         if p.is_file() and p.stem in SENSORS and p.stem not in files:
             files[p.stem] = str(p)
         elif p.is_file() and p.stem in SENSORS:
-            ignored[p.name] = f"sensor {p.stem} given by --sensor"
+            ignored[p.name] = f"sensor {p.stem} is read from {Path(files[p.stem]).name}"
         else:
             ignored[p.name] = "not named after a sensor (portal, left, right) nor given by --sensor"
     if not files:

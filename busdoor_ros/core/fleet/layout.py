@@ -14,9 +14,8 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
-from busdoor_ros.core.bags import is_bag_dir
+from busdoor_ros.core.bags import BAG_SUFFIXES, is_bag_dir
 
-BAG_FILE_SUFFIXES = (".mcap", ".db3", ".bag")
 _START = re.compile(
     r"^(?P<date>\d{4}-\d{2}-\d{2})T(?P<h>\d{2})-(?P<m>\d{2})-(?P<s>\d{2})(?:\.(?P<frac>\d{1,9}))?"
     r"(?P<tz>Z|[+-]\d{2}(?:-?\d{2})?)?$"
@@ -73,7 +72,7 @@ def _recording(path: Path) -> tuple[str, str] | None:
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return path.name[: -len(suffix)], "csv"
-    if suffix in BAG_FILE_SUFFIXES:
+    if suffix in BAG_SUFFIXES:
         return path.name[: -len(suffix)], "bag"
     return None
 

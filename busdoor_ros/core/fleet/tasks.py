@@ -100,7 +100,7 @@ def _rows(entry: FleetEntry, options: TaskOptions) -> list[dict]:
 def _gap(rec) -> dict:
     diag = diagnose(rec)
     return {
-        "gap_verdict": getattr(diag, "verdict", None),  # issue 11's verdict, once it exists
+        "gap_verdict": diag.verdict,
         "gap_effect": diag.effect, "gap_before": diag.gap_before, "gap_after": diag.gap_after,
     }
 

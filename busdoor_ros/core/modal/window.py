@@ -281,7 +281,7 @@ def check_channel(win: ChannelWindow, fs_hz: float, cfg: AnalyzerConfig) -> tupl
         return FAULT, f"saturated: {100 * pinned / n:.2f} % of samples pinned {where}"
     held = held_reason(raw, cfg.max_stuck_fraction)
     if held:
-        return FAULT, f"sensor {held}"
+        return FAULT, f"sensor {held[0]}: {held[1]}"
     return GOOD, ""
 
 
