@@ -22,6 +22,7 @@ import numpy as np
 from busdoor_ros.core.effects import REGISTRY
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap.discover import setup
+from busdoor_ros.core.gap.models import set_up
 from busdoor_ros.core.sim import Effect, Scenario, simulate
 
 CASES = ("cubic_stiffness", "coulomb_friction", "impacts", "stiffness_drift", "none")
@@ -29,11 +30,11 @@ THRESHOLDS = (0.02, 0.05, 0.1)
 MAX_TERMS = 3
 
 
-def stlsq(engine, diag, threshold):
+def stlsq(fitted, diag, threshold):
     import pysindy as ps
 
     chosen = diag.chosen
-    su = setup(engine, chosen)
+    su = setup(*fitted, chosen)
     doors = su.doors
     blocks, ys = [], []
     n_lib = len(su.lib)
@@ -54,7 +55,7 @@ def stlsq(engine, diag, threshold):
     keep = [su.lib[j] for j in np.argsort(-np.abs(coef)) if coef[j] != 0][:MAX_TERMS]
     if not keep:
         return [], diag.gap_before
-    cand, _ = su.evaluate(engine, chosen, keep)
+    cand, _ = su.evaluate(*fitted, chosen, keep)
     return [t.label for t in keep], cand.gap
 
 
@@ -77,11 +78,9 @@ def main() -> int:
             effects = (Effect(name, {k: lo + 0.7 * (hi - lo)
                                      for k, (lo, hi) in spec.ranges.items()}),)
         sim = simulate(Scenario(duration_s=args.duration, effects=effects), seed=args.seed + i)
-        from busdoor_ros.core.gap.engine import Engine
-
-        engine = Engine(sim.recording, settings)
+        fitted = set_up(sim.recording, settings)
         t0 = time.perf_counter()
-        diag = diagnose(sim.recording, settings=settings, engine=engine)
+        diag = diagnose(sim.recording, settings=settings, fitted=fitted)
         t_ours = diag.timing_s.get("discovery_s", 0.0)
         ours = [d["term"] for d in diag.discovered]
         gap_ours = diag.discovered[-1]["gap"] if diag.discovered else diag.gap_before
@@ -90,7 +89,7 @@ def main() -> int:
         if "pysindy" in sys.modules and diag.verdict != "adequate":
             for th in THRESHOLDS:
                 t0 = time.perf_counter()
-                terms, gap = stlsq(engine, diag, th)
+                terms, gap = stlsq(fitted, diag, th)
                 line += f" ({th:g}) {terms}, {gap:.4g}, {time.perf_counter() - t0:.1f} s;"
         print(line, flush=True)
     return 0

@@ -16,10 +16,11 @@ from busdoor_ros.core.effects import EFFECT_NAMES, NAMED, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import Settings, diagnose
-from busdoor_ros.core.gap import engine as engine_module
+from busdoor_ros.core.gap import models as models_module
+from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.candidates import Fit, Term
-from busdoor_ros.core.gap.engine import Engine
 from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
+from busdoor_ros.core.gap.models import combo, evaluate, set_up, single
 from busdoor_ros.core.gap.split import split_blocks
 from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import (
@@ -159,7 +160,7 @@ def test_noise_level_estimate_matches_the_simulated_sensor(noise_g):
     truth = G_MS2 * np.hypot(noise_g, (1 / 1024) / np.sqrt(12))
     fs = sim.recording.fs_hz
     assert psd_rms(noise_psd(sim.recording.axis_ms2("portal", "y"), fs)) > 2 * truth
-    levels = noise_levels(Engine(sim.recording, SETTINGS))
+    levels = noise_levels(set_up(sim.recording, SETTINGS)[0])
     for sensor in ("portal", "left", "right"):
         assert levels[sensor] == pytest.approx(truth, rel=0.06)
 
@@ -178,10 +179,10 @@ def test_a_band_limited_sensor_is_not_a_significant_gap(cutoff_hz):
     filtered = Recording(rec.time_s, {s: sosfiltfilt(sos, rec.accel_ms2(s), axis=0)
                                       for s in rec.sensors}, "m/s^2", "anti-aliased")
     truth = G_MS2 * np.hypot(noise_g, (1 / 1024) / np.sqrt(12)) * np.sqrt(cutoff_hz / 128.0)
-    engine = Engine(filtered, SETTINGS)
-    for sensor, level in noise_levels(engine).items():
+    fitted = set_up(filtered, SETTINGS)
+    for sensor, level in noise_levels(fitted[0]).items():
         assert level == pytest.approx(truth, rel=0.1), sensor
-    assert diagnose(filtered, settings=SETTINGS, engine=engine).verdict == "adequate"
+    assert diagnose(filtered, settings=SETTINGS, fitted=fitted).verdict == "adequate"
 
 
 @pytest.mark.parametrize("layout", ["y_only", "one_door"])
@@ -199,8 +200,8 @@ def test_a_y_only_or_one_door_recording_is_diagnosed(layout):
         del accel["right"]
     rec = Recording(rec.time_s, accel, "m/s^2", layout)
     truth = G_MS2 * np.hypot(Scenario().noise_g, (1 / 1024) / np.sqrt(12))
-    engine = Engine(rec, SETTINGS)
-    for sensor, level in noise_levels(engine).items():
+    fitted = set_up(rec, SETTINGS)
+    for sensor, level in noise_levels(fitted[0]).items():
         assert level == pytest.approx(truth, rel=0.08), sensor
     assert diagnose(rec, settings=SETTINGS).verdict == "adequate"  # its sensors checked
 
@@ -223,7 +224,7 @@ def test_noise_level_is_not_inflated_by_a_lagging_sensor_and_impacts():
                Effect("impacts", {"k_stop_n_per_m": 3e6, "gap_m": 2e-4}))
     sim = simulate(Scenario(duration_s=DURATION_S, noise_g=0.002, effects=effects), seed=5)
     truth = G_MS2 * np.hypot(0.002, (1 / 1024) / np.sqrt(12))
-    levels = noise_levels(Engine(sim.recording, SETTINGS))
+    levels = noise_levels(set_up(sim.recording, SETTINGS)[0])
     for sensor in ("portal", "left", "right"):
         assert levels[sensor] == pytest.approx(truth, rel=0.1)
 
@@ -263,17 +264,17 @@ def test_two_effects_at_once_are_both_named():
                Effect("cubic_stiffness", {"k3_n_per_m3": 1.2e12}))
     sim = simulate(Scenario(duration_s=40.0, road_class="D", effects=effects), seed=2)
     settings = Settings(n_blocks=6, discovery=False)
-    engine = Engine(sim.recording, settings)
-    diag = diagnose(sim.recording, settings=settings, engine=engine)
+    fitted = set_up(sim.recording, settings)
+    diag = diagnose(sim.recording, settings=settings, fitted=fitted)
     assert set(diag.effects) == {"tonal_force", "cubic_stiffness"}, diag.effects
     assert diag.effect == "tonal_force"  # the best single
-    tone_alone = engine.single("tonal_force").gap
+    tone_alone = single(*fitted, "tonal_force").gap
     assert diag.gap_after < 0.5 * tone_alone and not diag.floor.consistent(tone_alone)
     assert diag.verdict in ("explained", "partly_explained")
 
 
 def test_keeping_simulated_responses_changes_no_result(monkeypatch):
-    """The engine's memo of whole-record simulations (SIM_MEMO) is a cache only: the search
+    """The memo of whole-record simulations (SIM_MEMO) is a cache only: the search
     on a door with stops (output-error scans, refits, every pair with them) simulates less
     and gives the same numbers as with none kept."""
     effects = (Effect("impacts", {"k_stop_n_per_m": 2e6, "gap_m": 2.5e-4}),)
@@ -283,11 +284,11 @@ def test_keeping_simulated_responses_changes_no_result(monkeypatch):
     settings = Settings(n_blocks=6, discovery=False, candidates=(
         "impacts", "cubic_stiffness", "coulomb_friction", "sensor_clipping"))
     calls = []
-    real = engine_module.simulate_model
-    monkeypatch.setattr(engine_module, "simulate_model", lambda *a: calls.append(1) or real(*a))
+    real = models_module.simulate_model
+    monkeypatch.setattr(models_module, "simulate_model", lambda *a: calls.append(1) or real(*a))
     runs = []
-    for memo in (engine_module.SIM_MEMO, 0):
-        monkeypatch.setattr(engine_module, "SIM_MEMO", memo)
+    for memo in (models_module.SIM_MEMO, 0):
+        monkeypatch.setattr(models_module, "SIM_MEMO", memo)
         calls.clear()
         d = diagnose(sim.recording, settings=settings).to_json()
         del d["elapsed_s"], d["timing_s"]
@@ -307,8 +308,8 @@ def test_a_tone_beside_impacts_is_read_in_the_impact_models_residual(seed):
     effects = (Effect("impacts", {"k_stop_n_per_m": 3.0e6, "gap_m": 2.0e-4}),
                Effect("tonal_force", {"f_n": 30.0, "freq_hz": 16.55, "phase_rad": 1.0}))
     sim = simulate(Scenario(duration_s=DURATION_S, effects=effects), seed=seed)
-    pair = Engine(sim.recording, Settings(n_blocks=6, discovery=False)).combo(
-        ("impacts", "tonal_force"))
+    pair = combo(*set_up(sim.recording, Settings(n_blocks=6, discovery=False)),
+                 ("impacts", "tonal_force"))
     tone = pair.fit.term("tonal_force").params
     assert tone["freq_hz"] == pytest.approx(16.55, abs=0.01)
     assert tone["f_n"] == pytest.approx(30.0, rel=0.15)
@@ -324,13 +325,13 @@ def test_the_true_model_predicts_the_held_out_blocks():
     effects = (Effect("impacts", {"k_stop_n_per_m": 3.5e6, "gap_m": 2.0e-4}),)
     sim = simulate(Scenario(duration_s=DURATION_S, effects=effects, base_accel_ms2=road,
                             noise_g=0.0, quantum_g=0.0), seed=3)
-    engine = Engine(sim.recording, SETTINGS)
-    doors = engine.data.doors
+    fitted = set_up(sim.recording, SETTINGS)
+    doors = fitted[0].data.doors
     truth = Fit({d: sim.truth.leaves[d].k_n_per_m / MASS_KG for d in doors},
                 {d: sim.truth.leaves[d].c_ns_per_m / MASS_KG for d in doors},
                 (Term("impacts", doors, dict(effects[0].params), True, 2),))
-    assert engine.none.gap > 0.3  # the stops matter
-    assert engine.evaluate(("truth",), truth, (), engine.data).gap < 1e-6
+    assert fitted[1].none.gap > 0.3  # the stops matter
+    assert evaluate(*fitted, ("truth",), truth, (), fitted[0].data).gap < 1e-6
 
 
 # relative to the checkout (a clone beside shared/, or a worktree): CI has no /work
@@ -352,8 +353,8 @@ def test_stops_on_bursty_bus_floor_outfit_a_hardening_spring():
     effects = (Effect("impacts", {"k_stop_n_per_m": 3.006e6, "gap_m": 2.429e-4}),)
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1610517709)
-    engine = Engine(sim.recording, Settings(discovery=False))
-    stops, spring = engine.single("impacts"), engine.single("cubic_stiffness")
+    fitted = set_up(sim.recording, Settings(discovery=False))
+    stops, spring = single(*fitted, "impacts"), single(*fitted, "cubic_stiffness")
     assert stops.gap < 0.8 * spring.gap, (stops.gap, spring.gap)
 
 
@@ -372,9 +373,9 @@ def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
                Effect("impacts", {"k_stop_n_per_m": 2.094e6, "gap_m": 2.149e-4}))
     sim = simulate(Scenario(leaves=leaves, effects=effects,
                             base_accel_ms2=base - base.mean(axis=0)), seed=1915959456)
-    engine = Engine(sim.recording, Settings(discovery=False))
-    stops = engine.single("impacts")
-    pair = engine.combo(("impacts", "cubic_stiffness"))
+    fitted = set_up(sim.recording, Settings(discovery=False))
+    stops = single(*fitted, "impacts")
+    pair = combo(*fitted, ("impacts", "cubic_stiffness"))
     assert pair.feasible and pair.gap < 0.3 * stops.gap, (pair.gap, stops.gap)
     assert pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] == pytest.approx(k3, rel=0.5)
 
@@ -425,17 +426,16 @@ def test_a_hardening_seal_beside_a_clip_is_fitted_through_the_clip():
     effects = (Effect("cubic_stiffness", {"k3_n_per_m3": 1.0e12}),
                Effect("sensor_clipping", {"full_scale_g": 0.07}))
     sim = simulate(Scenario(duration_s=40.0, road_class="D", effects=effects), seed=2)
-    engine = Engine(sim.recording, Settings(n_blocks=6, discovery=False))
-    pair = engine.combo(("sensor_clipping", "cubic_stiffness"))
+    fitted = set_up(sim.recording, Settings(n_blocks=6, discovery=False))
+    pair = combo(*fitted, ("sensor_clipping", "cubic_stiffness"))
     assert 0.4e12 < pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] < 2e12
-    assert pair.gap < 0.67 * engine.single("sensor_clipping").gap
+    assert pair.gap < 0.67 * single(*fitted, "sensor_clipping").gap
 
 
 def test_a_block_an_effect_leaves_unchanged_is_a_tie_not_a_loss():
     """The block rule: an effect acting in bursts (a clip, a stop) changes nothing in the blocks
     without them; a change there below a tenth of the block's noise floor is a tie. Two real
     losses still veto it."""
-    from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
     from busdoor_ros.core.gap.search import BlockNoise, judge
 
@@ -461,9 +461,9 @@ def test_heavy_clipping_is_fitted_through_the_clip():
         if tilt_z:
             effects.append(Effect("sensor_misalignment", {"tilt_z_rad": tilt_z}))
         sim = simulate(Scenario(duration_s=DURATION_S, effects=tuple(effects)), seed=8)
-        engine = Engine(sim.recording, SETTINGS)
-        clip = engine.single("sensor_clipping")
-        assert clip.feasible and clip.gap < 0.1 * engine.none.gap
+        fitted = set_up(sim.recording, SETTINGS)
+        clip = single(*fitted, "sensor_clipping")
+        assert clip.feasible and clip.gap < 0.1 * fitted[1].none.gap
         for leaf, truth in sim.truth.leaves.items():
             fitted = clip.fit.baseline_json()[leaf]
             assert fitted["f0_hz"] == pytest.approx(truth.f0_hz, rel=0.01 if not tilt_z else 0.03)
@@ -479,10 +479,10 @@ def test_a_weak_coupling_is_found_beside_a_strong_nonlinearity():
                Effect("coupled_leaf", {"k_c_n_per_m": 1.2e5, "c_c_ns_per_m": 40.0}))
     sim = simulate(Scenario(duration_s=52.836, effects=effects), seed=17)
     settings = Settings(discovery=False)
-    engine = Engine(sim.recording, settings)
-    diag = diagnose(sim.recording, settings=settings, engine=engine)
+    fitted = set_up(sim.recording, settings)
+    diag = diagnose(sim.recording, settings=settings, fitted=fitted)
     assert set(diag.effects) == {"cubic_stiffness", "coupled_leaf"}, diag.effects
-    assert diag.gap_after < 0.5 * engine.single("cubic_stiffness").gap
+    assert diag.gap_after < 0.5 * single(*fitted, "cubic_stiffness").gap
     k_c = diag.chosen.fit.term("coupled_leaf").params["k_c_n_per_m"]
     assert k_c == pytest.approx(1.2e5, rel=0.5)  # the output-error grid's resolution
 
@@ -645,7 +645,6 @@ def test_the_difference_mode_decides_the_verdict_where_the_gap_is_there_alone():
     is the total's (a small difference mode shows a 1 % misfit of either leaf); where the
     difference mode alone holds the gap, it must come into its floor too."""
     from busdoor_ros.core.gap.diagnose import verdict_of
-    from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
 
     floor = Floor(0.01, 0.001, 0.013, [0.01], {}, diff_floor=0.3, diff_sd=0.01,
@@ -669,7 +668,6 @@ def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
     """While the total gap is significant the leaves' misfits fill the small difference mode
     and a coupling takes them up: a candidate that lowers only the difference mode is then not
     significant. Once the total is within its floor, the same change names it."""
-    from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
     from busdoor_ros.core.gap.search import BlockNoise, judge
 
@@ -701,7 +699,6 @@ def test_a_combination_ties_where_its_new_member_does_not_act():
     share of itself (floor pair 45: friction then a clip, 0.257 -> 0.079, two quiet blocks up
     6 %, far above a tenth of their noise-floor energy). Below TIE_REL of that residual it is a
     tie; above it, or judged against the baseline, it is a loss."""
-    from busdoor_ros.core.gap.engine import Candidate
     from busdoor_ros.core.gap.floor import Floor
     from busdoor_ros.core.gap.search import TIE_REL, BlockNoise, judge
 
@@ -734,9 +731,9 @@ def test_a_door_sensor_noisier_than_the_others_is_no_gap():
     accel["right"] += np.random.default_rng(99).standard_normal(accel["right"].shape) * (
         extra_g * G_MS2)
     noisy = Recording(rec.time_s, accel, "m/s^2", "one noisy door sensor")
-    engine = Engine(noisy, SETTINGS)
+    fitted = set_up(noisy, SETTINGS)
     quiet = G_MS2 * np.hypot(Scenario().noise_g, (1 / 1024) / np.sqrt(12))
-    levels = noise_levels(engine)
+    levels = noise_levels(fitted[0])
     assert levels["left"] == pytest.approx(quiet, rel=0.1)
     assert levels["right"] == pytest.approx(np.hypot(quiet, extra_g * G_MS2), rel=0.1)
-    assert diagnose(noisy, settings=SETTINGS, engine=engine).verdict == "adequate"
+    assert diagnose(noisy, settings=SETTINGS, fitted=fitted).verdict == "adequate"

@@ -212,18 +212,13 @@ class ModelNode(Node):
         coord = values.get("output_coordinate")
         if coord is not None and coord not in model.coords:
             raise ParameterError(f"output_coordinate {coord!r} is not one of {list(model.coords)}")
-        if values.get("forcing", "periodic") not in FORCINGS:
-            raise ParameterError(f"forcing {values['forcing']!r} is not one of {FORCINGS}")
+        Forcing(values.get("forcing", "periodic"), float(values.get("F", 0.0)),
+                float(values.get("omega", 0.0)))  # the core's checks (ParameterError)
         if values.get("hold", "foh") not in HOLDS:
             raise ParameterError(f"hold {values['hold']!r} is not one of {HOLDS}")
-        for name in ("F", "omega"):
-            if name in values and not math.isfinite(values[name]):
-                raise ParameterError(f"{name} must be finite, got {values[name]}")
         tol = values.get("twin_tolerance", 0.0)
         if not (math.isfinite(tol) and tol >= 0):
             raise ParameterError(f"twin_tolerance must be >= 0, got {tol}")
-        if values.get("omega", 0.0) < 0:
-            raise ParameterError(f"omega must be >= 0 rad/s, got {values['omega']}")
         return model
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:

@@ -40,7 +40,7 @@ import numpy as np
 from busdoor_ros.core.effects import NAMED, REGISTRY
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap.diagnose import Settings, diagnose, exclude_bad_sensors
-from busdoor_ros.core.gap.engine import Engine
+from busdoor_ros.core.gap.models import set_up
 from busdoor_ros.core.recording import Recording
 from busdoor_ros.core.sim import (
     LEAVES,
@@ -405,15 +405,15 @@ def run_benchmark(
                     if t in tables:
                         emit(_refused(t, i, truth, scenario, source, str(err)))
                 continue
-            engine = Engine(rec, settings)
-            diag = diagnose(rec, settings=settings, engine=engine)
+            fitted = set_up(rec, settings)
+            diag = diagnose(rec, settings=settings, fitted=fitted)
             if table in tables:
                 emit(_case(table, i, truth if truth != ("none",) else (), scenario, diag, source,
                            redrawn=redrawn))
             if table == "single" and "loo" in tables:
                 loo = dataclasses.replace(
                     settings, candidates=tuple(c for c in settings.candidates if c != truth[0]))
-                d2 = diagnose(rec, settings=loo, engine=engine, floor=diag.floor)
+                d2 = diagnose(rec, settings=loo, fitted=fitted, floor=diag.floor)
                 emit(_case("loo", i, truth, scenario, d2, source, truth[0], redrawn))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"
     if real:

@@ -5,7 +5,7 @@
    input, only its phase fitted), simulated on the held-out blocks: gap_before.
 2. Noise floor (floor.py): a parametric bootstrap of the fitted baseline with the noise levels
    measured in the recording; its threshold is the significance test of every gap below.
-3. Each named effect of the registry is fitted and judged on the held-out blocks (engine.py);
+3. Each named effect of the registry is fitted and judged on the held-out blocks (models.py);
    then every pair of the effects that lowered the gap at all (the best `top_k`), then greedily
    one more effect at a time, with the same held-out discipline (search.py).
 4. Verdict: `adequate` (baseline gap within the floor), `explained` (the chosen effects bring it
@@ -28,13 +28,15 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
+from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.candidates import MASS_KG, Fit
 from busdoor_ros.core.gap.discover import discover
-from busdoor_ros.core.gap.engine import Candidate, Engine, simulate_model
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
 from busdoor_ros.core.gap.search import TIE_REL, Search, search
 from busdoor_ros.core.gap.signature import signature
+from busdoor_ros.core.gap.simulate import simulate_model
 from busdoor_ros.core.gap.split import BlockSplit
 from busdoor_ros.core.modal import AnalyzerConfig, analyze_whole
 from busdoor_ros.core.quality import sensor_problems
@@ -420,9 +422,14 @@ def hidden_in_difference(gap: float, gap_diff: float, floor: Floor) -> bool:
 
 
 def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None = None,
-             engine: Engine | None = None, floor: Floor | None = None) -> Diagnosis:
-    """engine / floor: reuse those of an earlier diagnosis of the same recording (the benchmark
-    diagnoses it again with an effect withheld; fits are cached per effect)."""
+             fitted: tuple[Problem, Baseline, Memo] | None = None,
+             floor: Floor | None = None) -> Diagnosis:
+    """The pipeline: sensors checked, blocks for the record's length, the analyzer's start
+    (models.set_up: prepared once, the baseline fitted), the floor, the search, the verdict,
+    and for a gap not explained its signature and discovered terms.
+
+    fitted / floor: those of an earlier diagnosis of the same recording, its memo with them
+    (the benchmark diagnoses it again with an effect withheld: fits are memoised per effect)."""
     started = time.perf_counter()
     settings = settings or Settings()
     settings.validate()
@@ -430,24 +437,26 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         raise ParameterError(f"baseline must be one of {BASELINES}, got {baseline!r}")
     excluded: dict[str, str] = {}
     blocks_note = ""
-    if engine is None:  # a reused engine has its sensors checked already
+    start: dict = {}
+    if fitted is None:  # a recording set up before has its sensors checked already
         rec, excluded = exclude_bad_sensors(rec)
         settings, blocks_note = blocks_for(rec, settings)
+        prior = None
+        if baseline == "base":
+            rec, prior, start = analyzer_start(rec, settings)
+        fitted = set_up(rec, settings, prior)
+    p, b, memo = fitted
     timing = {}
-    prior, start = None, {}
-    if engine is None and baseline == "base":
-        rec, prior, start = analyzer_start(rec, settings)
-    engine = engine or Engine(rec, settings, prior)
-    floor = floor or estimate_floor(engine, settings.n_boot)
+    floor = floor or estimate_floor(p, b, memo, settings)
     timing["floor_s"] = time.perf_counter() - started
-    found: Search = search(engine, floor, settings, min_wins(engine.split))
+    found: Search = search(p, b, memo, floor, settings, min_wins(p.split))
     timing.update(found.timing_s)
-    none, chosen = engine.none, found.chosen
+    none, chosen = b.none, found.chosen
     verdict = verdict_of(none, chosen, floor)
     if verdict == "adequate":
         chosen = none
     effect = found.best_single.name if verdict != "adequate" and found.best_single else "none"
-    data, split = engine.data, engine.split
+    data, split = p.data, p.split
     after_res = chosen.residual or none.residual
     thesis_phase = None
     if baseline == "thesis":
@@ -462,7 +471,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         gap_before=before_res.gap(), gap_after=chosen.gap, floor=floor, baseline=baseline,
         gap_base=none.gap, ranking=found.singles, combinations=found.combos, chosen=chosen,
         where=metrics.where(parts, floor_gaps=floor.part_gaps), splits=parts,
-        splits_after=parts_after, base=engine.base,
+        splits_after=parts_after, base=b.fit,
         split=split, axes=metrics.unmodelled_axes(data, split), settings=settings,
         source=rec.source, thesis_phase_rad=thesis_phase,
         signals=Signals(data, before_res, after_res),
@@ -471,11 +480,11 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     )
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()
-        diag.signature = signature(engine, chosen, floor)
+        diag.signature = signature(p, b, memo, chosen, floor)
         timing["signature_s"] = time.perf_counter() - t0
         if settings.discovery:
             t0 = time.perf_counter()
-            diag.discovered = discover(engine, chosen, floor, settings)
+            diag.discovered = discover(p, b, memo, chosen, floor, settings)
             timing["discovery_s"] = time.perf_counter() - t0
     diag.timing_s = timing
     diag.elapsed_s = time.perf_counter() - started

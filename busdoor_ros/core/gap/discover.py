@@ -22,6 +22,7 @@ import numpy as np
 
 from busdoor_ros.core.effects import Variant
 from busdoor_ros.core.effects.force import MASS_KG
+from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.candidates import (
     DiscoveredTerm,
     Term,
@@ -29,8 +30,9 @@ from busdoor_ros.core.gap.candidates import (
     fit_joint,
     nonlinear_states,
 )
-from busdoor_ros.core.gap.engine import Candidate, simulate_model
+from busdoor_ros.core.gap.models import data_for, evaluate
 from busdoor_ros.core.gap.search import block_noise, judge
+from busdoor_ros.core.gap.simulate import simulate_model
 
 TOP_K = 2
 MAX_TERMS = 2
@@ -125,20 +127,20 @@ class Setup:
     def term(self, term: LibraryTerm) -> DiscoveredTerm:
         return _term(term, self.columns[term.label], self.doors)
 
-    def evaluate(self, engine, chosen: Candidate, terms: list[LibraryTerm]):
+    def evaluate(self, p, b, memo, chosen: Candidate, terms: list[LibraryTerm]):
         """The chosen model plus `terms`, fitted jointly on the training rows, simulated."""
         fit = fit_joint((*self.free, *(self.term(t) for t in terms)), self.data, self.mask,
                         chosen.fit, None, self.fixed)
         _set_laws(fit)
-        return engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit, chosen.meas,
-                               self.data), fit
+        return evaluate(p, b, memo, ("discovered", *[t.name for t in fit.terms]), fit,
+                        chosen.meas, self.data), fit
 
 
-def setup(engine, chosen: Candidate) -> Setup:
-    data = engine.data_for(chosen.meas)
-    mask = engine.train
+def setup(p, b, memo, chosen: Candidate) -> Setup:
+    data = data_for(p, b, memo, chosen.meas)
+    mask = p.train
     doors = data.doors
-    states = engine.states if data is engine.data else None
+    states = b.states if data is p.data else None
     if states is None:
         sim = simulate_model(fit_baseline(data, mask), data)
         states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
@@ -151,15 +153,15 @@ def setup(engine, chosen: Candidate) -> Setup:
     return Setup(data, mask, doors, lib, columns, free, fixed)
 
 
-def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
+def discover(p, b, memo, chosen: Candidate, floor, settings=None) -> list[dict]:
     margin = getattr(settings, "combo_margin_rel", 0.2)
-    su = setup(engine, chosen)
+    su = setup(p, b, memo, chosen)
     data, mask, doors, lib, columns = su.data, su.mask, su.doors, su.lib, su.columns
     free, fixed = su.free, su.fixed
     current, found, ref = free, [], chosen
     base = chosen.fit
-    noise = block_noise(engine, floor)
-    wins_needed = max(1, len(engine.split.held_out) - 1)
+    noise = block_noise(p, b, floor)
+    wins_needed = max(1, len(p.split.held_out) - 1)
     for _ in range(MAX_TERMS):
         scored = []
         for term in lib:
@@ -172,8 +174,8 @@ def discover(engine, chosen: Candidate, floor, settings=None) -> list[dict]:
         best = None
         for _, label, term, fit in scored[:TOP_K]:
             _set_laws(fit)
-            cand = engine.evaluate(("discovered", *[t.name for t in fit.terms]), fit,
-                                   chosen.meas, data)
+            cand = evaluate(p, b, memo, ("discovered", *[t.name for t in fit.terms]), fit,
+                            chosen.meas, data)
             cand = judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
             ok, wins = cand.significant, cand.block_wins
             row = {"term": label, "expression": _expression(fit, label, term),

@@ -55,8 +55,9 @@ import numpy as np
 
 from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.candidates import fit_baseline
-from busdoor_ros.core.gap.engine import held_out_only, simulate_model
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, states_of
 from busdoor_ros.core.gap.prepare import prepare
+from busdoor_ros.core.gap.simulate import held_out_only, simulate_model
 from busdoor_ros.core.recording import Recording
 
 NOISE_SEGMENT_S = 1.0
@@ -158,17 +159,17 @@ def psd_rms(psd: np.ndarray) -> float:
     return float(np.sqrt(np.sum(psd) / NOISE_SEGMENT_S))
 
 
-def noise_spectra(engine) -> dict[str, np.ndarray]:
+def noise_spectra(p: Problem) -> dict[str, np.ndarray]:
     """Per sensor its noise PSD (see the module doc)."""
-    fs = engine.data.fs_hz
-    raw = engine.raw
-    doors = engine.data.doors
-    n_segments = int(engine.data.n_samples // round(NOISE_SEGMENT_S * fs))
+    fs = p.data.fs_hz
+    raw = p.raw
+    doors = p.data.doors
+    n_segments = int(p.data.n_samples // round(NOISE_SEGMENT_S * fs))
     f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
     high = f_hz >= Y_NOISE_FROM_REL * fs
     out, leaves_diff = {}, None
     for d in doors:
-        y = noise_psd(engine.data.accel_ms2[d], fs)
+        y = noise_psd(p.data.accel_ms2[d], fs)
         est = []
         for other in ("portal", *(o for o in doors if o != d)):
             diffs = [raw[d][:, i] - raw[other][:, i] for i in (0, 2)
@@ -185,7 +186,7 @@ def noise_spectra(engine) -> dict[str, np.ndarray]:
     if leaves_diff is not None:
         _share_the_leaves_difference(out, doors, leaves_diff)
     doors_mean = np.mean([out[d] for d in doors], axis=0)
-    out["portal"] = _smallest([noise_psd(engine.data.portal_ms2, fs), doors_mean],
+    out["portal"] = _smallest([noise_psd(p.data.portal_ms2, fs), doors_mean],
                               n_segments)
     return out
 
@@ -223,19 +224,18 @@ class FloorSpectra:
     parts: dict[str, dict]
 
 
-def floor_spectra(engine) -> FloorSpectra:
+def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
     """The sensors' noise (noise_spectra) and, per door, the unmeasured force: what no model of
     the input predicts (disturbance.py), as the door's law leaves it, less what the sensors'
     noise puts there; a force is smooth in frequency where its response is not, so its PSD is
     estimated as a force and the replicates pass it through the door (module doc)."""
-    data, fs = engine.data, engine.data.fs_hz
-    sensor = noise_spectra(engine)
-    raw = engine.raw
+    data, fs = p.data, p.data.fs_hz
+    sensor = noise_spectra(p)
+    raw = p.raw
     axes = {d: {f"{s}_{ax}": raw[s][:, i] for s in (d, "portal") for i, ax in ((0, "x"), (2, "z"))}
             for d in data.doors}
-    _, measured, simulated = engine.states_of(engine.none)
-    left = disturbance.unpredictable(data, measured, simulated, engine.base.b_z,
-                                     engine.base.b_zd, axes)
+    _, measured, simulated = states_of(p, b, memo, b.none)
+    left = disturbance.unpredictable(data, measured, simulated, b.fit.b_z, b.fit.b_zd, axes)
     f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs)), 1.0 / fs)
     s = 2j * np.pi * np.maximum(f_hz, 1e-3)  # the fit band's |H|^2 is 0 at 0 Hz
     band = (1.0 + (data.f_lo_hz / np.maximum(f_hz, 1e-9)) ** 4) ** -6  # |H|^2 of the fit band
@@ -244,10 +244,10 @@ def floor_spectra(engine) -> FloorSpectra:
         sensor = dict(sensor)
         sensor["portal"] = _common_portal_noise(
             [left[d].residual[start:] for d in data.doors], fs,
-            [(engine.base.b_z[d], engine.base.b_zd[d]) for d in data.doors], sensor["portal"])
+            [(b.fit.b_z[d], b.fit.b_zd[d]) for d in data.doors], sensor["portal"])
     force, modal, parts = {}, {}, {}
     for d in data.doors:
-        unpredictable, b_z, b_zd = left[d], engine.base.b_z[d], engine.base.b_zd[d]
+        unpredictable, b_z, b_zd = left[d], b.fit.b_z[d], b.fit.b_zd[d]
         modal[d] = (b_z, b_zd)
         # the sensors' noise as the door's law leaves it: n_d D / s^2 - n_p (c s + k) / s^2,
         # smoothed as its estimate is (steep: f^-4 below the resonance)
@@ -344,9 +344,9 @@ def forced_response(rng: np.random.Generator, n: int, fs_hz: float, force_psd: n
     return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
-def noise_levels(engine) -> dict[str, float]:
+def noise_levels(p: Problem) -> dict[str, float]:
     """RMS of each sensor's noise spectrum, m/s^2."""
-    return {s: psd_rms(p) for s, p in noise_spectra(engine).items()}
+    return {s: psd_rms(psd) for s, psd in noise_spectra(p).items()}
 
 
 def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray) -> np.ndarray:
@@ -356,43 +356,44 @@ def shaped_noise(rng: np.random.Generator, n: int, fs_hz: float, psd: np.ndarray
     return np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * gain, n)
 
 
-def estimate_floor(engine, n_boot: int = 8, seed: int = 0) -> Floor:
-    """The bootstrap above on the engine's recording (fixed seed: the same data give the same
-    floor). A floor the unmeasured force makes unusable (MAX_FLOOR: half the door's energy
-    unpredictable) is no disturbance of a working door but a model error the flexible models
-    miss: then the floor of the sensors' noise alone, said in `parts`."""
-    spectra = floor_spectra(engine)
-    floor = _bootstrap(engine, spectra, n_boot, seed)
+def estimate_floor(p: Problem, b: Baseline, memo: Memo, settings, seed: int = 0) -> Floor:
+    """The bootstrap above on the recording: settings.n_boot replicates, a fixed seed (the same
+    data give the same floor). A floor the unmeasured force makes unusable (MAX_FLOOR: half the
+    door's energy unpredictable) is no disturbance of a working door but a model error the
+    flexible models miss: then the floor of the sensors' noise alone, said in `parts`."""
+    spectra = floor_spectra(p, b, memo)
+    floor = _bootstrap(p, b, settings, spectra, seed)
     if not floor.usable and any(np.any(f > 0) for f in spectra.force.values()):
         quiet = {d: np.zeros_like(f) for d, f in spectra.force.items()}
-        parts = {d: {**p, "unmeasured_forcing_counted": False} for d, p in spectra.parts.items()}
-        floor = _bootstrap(engine, dataclasses.replace(spectra, force=quiet, parts=parts),
-                           n_boot, seed)
+        parts = {d: {**part, "unmeasured_forcing_counted": False}
+                 for d, part in spectra.parts.items()}
+        floor = _bootstrap(p, b, settings, dataclasses.replace(spectra, force=quiet,
+                                                               parts=parts), seed)
     return floor
 
 
-def _bootstrap(engine, spectra: FloorSpectra, n_boot: int, seed: int) -> Floor:
+def _bootstrap(p: Problem, b: Baseline, settings, spectra: FloorSpectra, seed: int) -> Floor:
     rng = np.random.default_rng(seed)
-    data, split = engine.data, engine.split
-    clean = engine.base_sim.accel_ms2
+    data, split = p.data, p.split
+    clean = b.sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
     gaps, diffs, part_gaps = [], [], {kind: [] for kind in WHERE_KINDS}
-    for _ in range(n_boot):
+    for _ in range(settings.n_boot):
         portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra.sensor["portal"])
         accel = {"portal": _y_only(portal)}
         for d in data.doors:
             forced = forced_response(rng, n, fs, spectra.force[d], *spectra.modal[d])
             accel[d] = _y_only(clean[d] + forced + shaped_noise(rng, n, fs, spectra.sensor[d]))
-        rec = Recording(engine.rec.time_s, accel, "m/s^2", "bootstrap")
+        rec = Recording(p.rec.time_s, accel, "m/s^2", "bootstrap")
         rep = prepare(rec, data.f_lo_hz, other_axes=False)
-        fit = fit_baseline(rep, engine.train)
+        fit = fit_baseline(rep, p.train)
         pred = held_out_only(simulate_model(fit, rep).accel_ms2, split, fs)
         # over the recording's own door energy: a replicate's baseline leaves a clean leaves'
         # difference of their own (the difference mode's energy, not its noise, differs)
-        res = metrics.residual(rep, pred, split, ref=engine.base_res.ref)
+        res = metrics.residual(rep, pred, split, ref=b.none.residual.ref)
         gaps.append(res.gap())
         diffs.append(res.diff_gap())
-        parts = metrics.splits(rep, res, split, engine.settings.band_hz, engine.settings.window_s)
+        parts = metrics.splits(rep, res, split, settings.band_hz, settings.window_s)
         for kind in WHERE_KINDS:
             part_gaps[kind].append([p["gap"] for p in parts[kind]])
     mean, sd, threshold, gaps = _test(gaps)

@@ -29,8 +29,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from busdoor_ros.core.gap.engine import Candidate, Engine
+from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.floor import Floor
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, combo, single
 
 TIE_REL = 0.1
 
@@ -56,7 +57,7 @@ class BlockNoise:
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
           noise: BlockNoise, nested: bool = False) -> Candidate:
     """c judged against ref: a copy with its improvement, blocks won / lost and significance
-    (the engine's cached candidate stays as fitted).
+    (the memo's candidate stays as fitted).
 
     TIE_REL of a block's noise-floor energy is a tie: an effect that acts in bursts, a clip
     or a stop, changes nothing in the blocks without. Nested (one more effect against the
@@ -93,21 +94,22 @@ def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, tie):
             int(np.sum(change > TIE_REL * tie)))
 
 
-def block_noise(engine: Engine, floor: Floor) -> BlockNoise:
-    res, split = engine.base_res, engine.split
+def block_noise(p: Problem, b: Baseline, floor: Floor) -> BlockNoise:
+    res, split = b.none.residual, p.split
     diff = res.diff_block_energies(split, ref=True)
     return BlockNoise(floor.gap_floor * res.ref_block_energies(split),
                       None if diff is None or not np.isfinite(floor.diff_floor)
                       else floor.diff_floor * diff)
 
 
-def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
+def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
+           wins_needed: int) -> Search:
     t0 = time.perf_counter()
-    none = engine.none
-    noise = block_noise(engine, floor)
+    none = b.none
+    noise = block_noise(p, b, floor)
     singles = []
     for name in settings.candidates:
-        singles.append(judge(engine.single(name), none, floor, settings.margin_rel,
+        singles.append(judge(single(p, b, memo, name), none, floor, settings.margin_rel,
                              wins_needed, noise))
     t_single = time.perf_counter() - t0
     sig = [c for c in singles if c.significant]
@@ -127,7 +129,7 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
         best_combo = None
         judged = {c.names[0]: c for c in singles}
         for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
-            c = _combo(engine, pair, none, floor, settings, wins_needed, judged[pair[0]],
+            c = _combo(p, b, memo, pair, none, floor, settings, wins_needed, judged[pair[0]],
                        noise, judged[pair[1]])
             combos.append(c)
             if c.significant and (best_combo is None or c.gap < best_combo.gap):
@@ -137,7 +139,7 @@ def search(engine: Engine, floor: Floor, settings, wins_needed: int) -> Search:
             for x in pool:
                 if x.names[0] in best_combo.names:
                     continue
-                c = _combo(engine, (*best_combo.names, x.names[0]), none, floor, settings,
+                c = _combo(p, b, memo, (*best_combo.names, x.names[0]), none, floor, settings,
                            wins_needed, best_combo, noise)
                 combos.append(c)
                 if c.significant and (grown is None or c.gap < grown.gap):
@@ -170,13 +172,13 @@ def by_blocks(best: Candidate, tried: list[Candidate], floor: Floor) -> Candidat
     return max(rivals, key=lambda c: (wins(c), -c.gap))
 
 
-def _combo(engine, names, none, floor, settings, wins_needed, ref, noise,
+def _combo(p, b, memo, names, none, floor, settings, wins_needed, ref, noise,
            other=None) -> Candidate:
     """names: the best single first; ref: the combination without the last member (for a pair
     the first one); other: a pair's second member alone, which it must also beat. Significant
     against the baseline and against ref (nested); the improvements reported are against the
     baseline."""
-    c = engine.combo(names)
+    c = combo(p, b, memo, names)
     against_none = judge(c, none, floor, settings.margin_rel, wins_needed, noise)
     against_ref = judge(c, ref, floor, settings.combo_margin_rel, wins_needed, noise,
                         nested=True)

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.signal import welch
 
 from busdoor_ros.core.gap import metrics
+from busdoor_ros.core.gap.models import data_for
 from busdoor_ros.core.gap.prepare import highpass
 
 NULL_SHIFT_S = 7.31
@@ -55,10 +56,12 @@ def _null(r: np.ndarray, cols: np.ndarray, shift: int) -> float:
     return _share(r, np.roll(cols, shift, axis=0))[0]
 
 
-def signature(engine, chosen, floor) -> list[dict]:
-    data = engine.data_for(chosen.meas)
-    res = chosen.residual or engine.none.residual
-    held = engine.held
+def signature(p, b, memo, chosen, floor) -> list[dict]:
+    """What the chosen model's held-out residual goes with (module doc), on the data its
+    sensors' corrections make (p, b, memo: core.gap.models)."""
+    data = data_for(p, b, memo, chosen.meas)
+    res = chosen.residual or b.none.residual
+    held = p.held
     fs = data.fs_hz
     doors = data.doors
     shift = int(round(NULL_SHIFT_S * fs))
@@ -91,7 +94,7 @@ def signature(engine, chosen, floor) -> list[dict]:
         t_stat = (pos.mean() - neg.mean()) / (np.std(r) * np.sqrt(1 / pos.size + 1 / neg.size))
         add(kind, np.column_stack([np.sign(x), np.maximum(x, 0), np.tanh(x / (0.1 * s))]),
             {"mean_difference_t": float(t_stat)})
-    add("time", *_time_family(r, z, v, t, res, engine, doors))
+    add("time", *_time_family(r, z, v, t, res, p))
     def fir(kind, sig):
         sig = np.concatenate([sig[d][held] for d in doors])
         lags = [np.roll(sig, FIR_STEP * k) for k in range(-(FIR_TAPS // 2), FIR_TAPS // 2 + 1)]
@@ -100,7 +103,7 @@ def signature(engine, chosen, floor) -> list[dict]:
         add(kind, cols, {"fir_gain": float(np.sum(theta) * np.std(cols[:, 0])
                                            / (np.std(r) + 1e-300))})
 
-    for name, sig in _channels(engine, chosen, data, doors).items():
+    for name, sig in _channels(p, data, doors).items():
         fir(f"channel:{name}", sig)
     line = _line(r, fs)
     if line is not None:
@@ -113,12 +116,12 @@ def signature(engine, chosen, floor) -> list[dict]:
     add("delay", da[:, None], {"tau_s": float(-theta[0])})
     items.sort(key=lambda it: (it["significant"], it["share"] - it["null_share"]), reverse=True)
     if len(doors) == 2:
-        res_r = (chosen.residual or engine.none.residual).r
+        res_r = res.r
         fir("both_leaves", {d: res_r[doors[1 - i]] for i, d in enumerate(doors)})
     return items
 
 
-def _time_family(r, z, v, t, res, engine, doors):
+def _time_family(r, z, v, t, res, p):
     """Drift terms and the best stiffness step over the held-out span; trend of the windowed
     residual energy."""
     best, best_ts = -1.0, None
@@ -127,16 +130,16 @@ def _time_family(r, z, v, t, res, engine, doors):
         if share > best:
             best, best_ts = share, float(ts)
     cols = np.column_stack([t * z, t * v, (t >= best_ts) * z])
-    win = metrics.splits(engine.data, res, engine.split)["window"]
+    win = metrics.splits(p.data, res, p.split)["window"]
     mid = np.array([(p["range"][0] + p["range"][1]) / 2 for p in win])
     energy = np.array([p["share"] for p in win])
     trend = float(np.corrcoef(mid, energy)[0, 1]) if energy.size > 2 else 0.0
-    return cols, {"trend_corr": trend, "change_time_s": best_ts * engine.data.duration_s}
+    return cols, {"trend_corr": trend, "change_time_s": best_ts * p.data.duration_s}
 
 
-def _channels(engine, chosen, data, doors) -> dict:
+def _channels(p, data, doors) -> dict:
     fs = data.fs_hz
-    raw = engine.raw
+    raw = p.raw
     hp = lambda x: highpass(x - x.mean(), fs, metrics.BAND_LO_HZ)  # noqa: E731
     out = {
         "portal_x": {d: hp(raw["portal"][:, 0]) for d in doors},
