@@ -18,7 +18,7 @@ from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap import models as models_module
 from busdoor_ros.core.gap.candidate import Candidate
-from busdoor_ros.core.gap.candidates import Fit, Term
+from busdoor_ros.core.gap.fits import Fit, Term
 from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
 from busdoor_ros.core.gap.models import combo, evaluate, set_up, single
 from busdoor_ros.core.gap.split import split_blocks

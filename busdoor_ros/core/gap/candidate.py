@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from busdoor_ros.core.gap import metrics
-from busdoor_ros.core.gap.candidates import Fit, Term
+from busdoor_ros.core.gap.fits import Fit, Term
 from busdoor_ros.core.gap.prepare import GapData
 
 

@@ -29,8 +29,8 @@ from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidate import Candidate
-from busdoor_ros.core.gap.candidates import MASS_KG, Fit
 from busdoor_ros.core.gap.discover import discover
+from busdoor_ros.core.gap.fits import MASS_KG, Fit
 from busdoor_ros.core.gap.floor import Floor, estimate_floor
 from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up
 from busdoor_ros.core.gap.prepare import PORTAL, GapData

@@ -23,7 +23,7 @@ import numpy as np
 from busdoor_ros.core.effects import Variant
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap.candidate import Candidate
-from busdoor_ros.core.gap.candidates import (
+from busdoor_ros.core.gap.fits import (
     DiscoveredTerm,
     Term,
     fit_baseline,

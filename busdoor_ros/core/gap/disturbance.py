@@ -66,7 +66,7 @@ class Unpredictable:
 def unpredictable(data: GapData, measured: dict, simulated: dict, b_z: dict, b_zd: dict,
                   axes: dict[str, dict[str, np.ndarray]]) -> dict[str, Unpredictable]:
     """Per door. measured / simulated: door -> (z, z', door y) full band (measured: the
-    model's below the fit band, gap.candidates.nonlinear_states); b_z, b_zd: the baseline's
+    model's below the fit band, gap.fits.nonlinear_states); b_z, b_zd: the baseline's
     k/m, c/m; axes: per door its own and the portal's x / z readings (m/s^2)."""
     fs, n, doors = data.fs_hz, data.n_samples, data.doors
     start = min(n - 1, int(round(WARM_S * fs)))

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from busdoor_ros.core.gap import disturbance, metrics
-from busdoor_ros.core.gap.candidates import fit_baseline
+from busdoor_ros.core.gap.fits import fit_baseline
 from busdoor_ros.core.gap.models import Baseline, Memo, Problem, states_of
 from busdoor_ros.core.gap.prepare import prepare
 from busdoor_ros.core.gap.simulate import held_out_only, simulate_model

@@ -5,7 +5,7 @@ its block split), fits the baseline on the training blocks (a frozen `Baseline`)
 `Memo` that fits of the same recording share; `single` and `combo` then fit and judge named
 effects, each a plain function of those three:
 
-- force effects add their registry regressors to the equation-error fit (candidates.py); the
+- force effects add their registry regressors to the equation-error fit (fits.py); the
   nonlinear ones are refitted once on their own simulated states; coupled leaves by output
   error over a k_c grid (narrow-band excitation makes equation error confuse them with k, c);
 - measurement effects are estimated from the training blocks (`EffectSpec.estimate`), then
@@ -35,7 +35,7 @@ from busdoor_ros.core.effects import REGISTRY, spec
 from busdoor_ros.core.effects.force import MASS_KG
 from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidate import Candidate, infeasible, score
-from busdoor_ros.core.gap.candidates import (
+from busdoor_ros.core.gap.fits import (
     Fit,
     Term,
     fit_baseline,

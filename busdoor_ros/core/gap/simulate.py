@@ -16,7 +16,7 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 
 from busdoor_ros.core.effects import REGISTRY
-from busdoor_ros.core.gap.candidates import Fit
+from busdoor_ros.core.gap.fits import Fit
 from busdoor_ros.core.gap.prepare import GapData
 from busdoor_ros.core.sim import LEAVES, respond
 
