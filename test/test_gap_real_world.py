@@ -76,6 +76,21 @@ def test_the_same_door_with_a_cubic_spring_is_still_explained_cubic(linear):
         assert forced < 1.5 * plain, (forced, plain)
 
 
+def test_a_spring_hidden_under_the_floor_is_named_by_the_paired_held_out_test(linear):
+    """A weaker spring on the same door: the baseline's gap stays within the floor the force
+    makes, yet the spring's fit, judged on the same held-out samples as the baseline, removes
+    more of their residual than chance does there: `explained` cubic, not `adequate`."""
+    sim = simulate(Scenario(**REAL, effects=(Effect("cubic_stiffness", {"k3_n_per_m3": 5e11}),)),
+                   seed=11)
+    diag = diagnose(sim.recording, settings=SETTINGS)
+    assert diag.floor.consistent(diag.gap_before, diag.gap_diff_base)  # the case in question
+    assert diag.verdict == "explained" and diag.effects == ("cubic_stiffness",), (
+        diag.verdict, diag.effects, diag.gap_before, diag.gap_after, diag.floor.threshold)
+    k3 = diag.chosen.fit.term("cubic_stiffness").params["k3_n_per_m3"]
+    assert k3 == pytest.approx(5e11, rel=0.5)
+    assert linear.verdict == "adequate" and not linear.effects  # the same door without it
+
+
 def test_a_clip_behind_the_sensor_filter_is_found_with_its_rails():
     """Saturation before the sensor's own low-pass: no flat tops, the clipped tops ring; the
     amplitude distribution still piles up at +- full scale with a sharp edge."""

@@ -31,10 +31,10 @@ from busdoor_ros.core.gap import metrics
 from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.discover import discover
 from busdoor_ros.core.gap.fits import MASS_KG, Fit
-from busdoor_ros.core.gap.floor import Floor, estimate_floor
+from busdoor_ros.core.gap.floor import Z_SIGMA, Floor, estimate_floor
 from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
-from busdoor_ros.core.gap.search import TIE_REL, Search, search
+from busdoor_ros.core.gap.search import BELOW_FLOOR_REL, TIE_REL, Search, search
 from busdoor_ros.core.gap.signature import signature
 from busdoor_ros.core.gap.simulate import simulate_model
 from busdoor_ros.core.gap.split import BlockSplit
@@ -373,6 +373,10 @@ def decision_rule(settings: Settings, split: BlockSplit) -> dict:
                   "floor), raises the residual energy in at most one held-out block (a change "
                   f"below {TIE_REL:g} of a block's noise-floor energy is a tie) and lowers it "
                   "in one at least",
+        "within_floor": f"a gap within the floor: an effect lowers it by >= "
+                        f"{BELOW_FLOOR_REL:g} of itself, in all held-out blocks but one, "
+                        f"saving >= {Z_SIGMA:g} sd of what the shared held-out noise gives "
+                        "by chance (paired on the same samples)",
         "combination": f"one more effect lowers the held-out gap of the combination without it "
                        f"by >= {settings.combo_margin_rel:g} of its gap above the floor, on "
                        f"the same block rule (a rise below {TIE_REL:g} of the residual the "
@@ -403,15 +407,14 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
 
 def verdict_of(none: Candidate, chosen: Candidate, floor: Floor) -> str:
     """Adequate: both gaps (the total and, with two leaves, the difference mode's) within their
-    floors. Explained: the total within its floor, and the difference mode too when the gap was
+    floors and no named effect significant (within the floor: search.judge's paired test).
+    Explained: the total within its floor, and the difference mode too when the gap was
     in it alone (a gap the total hides). Where the total gap is significant, the difference
     mode of the right model is often not in its floor: a small signal, it shows a 1 % error of
     either leaf's fit (a tone's or a delay's): a fifth of the right single answers of the
     benchmark read `partly_explained` for that alone."""
-    if floor.consistent(none.gap, none.gap_diff):
-        return "adequate"
     if not chosen.names:
-        return "unexplained"
+        return "adequate" if floor.consistent(none.gap, none.gap_diff) else "unexplained"
     diff = chosen.gap_diff if hidden_in_difference(none.gap, none.gap_diff, floor) else math.nan
     return "explained" if floor.consistent(chosen.gap, diff) else "partly_explained"
 

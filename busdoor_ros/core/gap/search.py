@@ -6,7 +6,12 @@ the residual energy in at most one held-out block (a change below TIE_REL of a b
 noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves and the
 reference's or the candidate's total gap within its floor, the same of the difference mode's
 gap (a significant one, against its own floor and blocks), the total residual energy raised in
-no more blocks: a coupling of in-phase leaves shows there only. Not while both totals are
+no more blocks: a coupling of in-phase leaves shows there only. Or, the reference's gap within
+the floor (no margin over it to measure), when it removes BELOW_FLOOR_REL of the reference's
+held-out residual, wins all held-out blocks but one and saves Z_SIGMA sd of what chance gives on the
+same samples (paired_z): the floor's noise is common to both models, so a paired comparison
+sees an effect under the floor's level (a weak coupling or cubic spring beside an unmeasured
+force: the doors were called adequate). Not while both totals are
 significant: the two leaves' misfits then differ a little and fill the small difference mode,
 and a coupling takes them up (a door-sensor delay withheld: coupling cut the difference mode's
 gap by 80-96 % and was named, the total gap falling 1-4 %).
@@ -30,10 +35,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from busdoor_ros.core.gap.candidate import Candidate
-from busdoor_ros.core.gap.floor import Floor
+from busdoor_ros.core.gap.floor import NOISE_SEGMENT_S, Z_SIGMA, Floor
 from busdoor_ros.core.gap.models import Baseline, Memo, Problem, combo, single
 
 TIE_REL = 0.1
+# Within the floor an effect must remove this share of the held-out residual it is judged
+# against (the floor's noise included): on 70 linear doors under unmeasured forcing the best
+# of the ten effects removed at most 4.2 % (a spurious tone fits the bus floor's lines by 1 %
+# at 5 sd), so smaller savings, however consistent, are no evidence of a named effect.
+BELOW_FLOOR_REL = 0.1
 
 
 @dataclass
@@ -52,6 +62,8 @@ class BlockNoise:
 
     total: np.ndarray
     diff: np.ndarray | None = None
+    held_out: tuple[tuple[int, int], ...] = ()  # the held-out blocks' sample ranges
+    lag: int = 0  # the noise's correlation span, samples (the floor's 1 s grid)
 
 
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
@@ -70,6 +82,9 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     allowed = c.block_energy.size - wins_needed
     total = (ref.gap > floor.threshold and improvement >= margin and block_wins >= 1
              and block_losses <= allowed)
+    if not total and ref.gap <= floor.threshold:  # no margin over the floor to measure
+        total = (c.gap <= (1 - BELOW_FLOOR_REL) * ref.gap and block_wins >= wins_needed
+                 and block_losses <= allowed and paired_z(c, ref, noise) >= Z_SIGMA)
     diff, improvement_diff = False, c.improvement_diff_rel
     # the difference mode only with a total in its floor (see the module doc)
     if (noise.diff is not None and floor.consistent(min(ref.gap, c.gap))
@@ -99,7 +114,40 @@ def block_noise(p: Problem, b: Baseline, floor: Floor) -> BlockNoise:
     diff = res.diff_block_energies(split, ref=True)
     return BlockNoise(floor.gap_floor * res.ref_block_energies(split),
                       None if diff is None or not np.isfinite(floor.diff_floor)
-                      else floor.diff_floor * diff)
+                      else floor.diff_floor * diff, split.held_out,
+                      int(round(NOISE_SEGMENT_S * split.fs_hz)))
+
+
+def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise) -> float:
+    """How many sd of chance the held-out residual energy c saves over ref is, on the same
+    held-out samples, whose noise (sensors, unmeasured force) both leave. With d = r_ref - r_c
+    the saving is E_ref - E_c = <r_ref + r_c, d>; were ref's residual noise n alone (d fitted
+    on training data, independent of the held-out noise) it would be 2 <n, d> - |d|^2, of
+    variance 4 sum_tau R_n(tau) R_d(tau): R_n the autocovariance of the noise (taken from c's
+    residual, both leaves and their cross terms, Bartlett-tapered over `lag`), R_d the
+    autocorrelation of d, per held-out block (independent) and summed."""
+    if c.residual is None or ref.residual is None or not noise.held_out:
+        return 0.0
+    leaves = list(c.residual.r)
+    saving, var = 0.0, 0.0
+    for i0, i1 in noise.held_out:
+        rc = np.array([c.residual.r[k][i0:i1] for k in leaves])
+        rr = np.array([ref.residual.r[k][i0:i1] for k in leaves])
+        d = rr - rc
+        saving += float(np.sum((rr + rc) * d))
+        n = rc.shape[1]
+        lag = min(noise.lag, n - 1)
+        m = 1 << int(np.ceil(np.log2(2 * n)))
+        fr, fd = np.fft.rfft(rc, m, axis=1), np.fft.rfft(d, m, axis=1)
+        taper = np.zeros(m)
+        taper[: lag + 1] = 1.0 - np.arange(lag + 1) / (lag + 1)
+        taper[m - lag:] = taper[1: lag + 1][::-1]
+        for a in range(len(leaves)):
+            for b in range(len(leaves)):
+                r_n = np.fft.irfft(fr[a] * np.conj(fr[b]), m) / n
+                r_d = np.fft.irfft(fd[a] * np.conj(fd[b]), m)
+                var += float(np.sum(taper * r_n * r_d))
+    return saving / (2.0 * np.sqrt(var)) if var > 0 else 0.0
 
 
 def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
