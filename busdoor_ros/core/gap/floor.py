@@ -260,11 +260,14 @@ def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
         clear = inside & (eq > (1.0 + FORCE_CLEAR_REL) * noise)
         force[d] = np.where(clear, (eq - noise) / np.maximum(band, 1e-12), 0.0)
         # its response at most FORCE_MAX_REL x what the door y holds unpredicted beside the
-        # sensors' noise (a resonance with little damping, zeta 0.004 on a shake table,
-        # amplifies any error of the force's estimate there 100-fold)
-        left_ms2 = (psd_rms(noise_psd(unpredictable.residual[start:], fs)) ** 2
-                    - psd_rms(sensor[d]) ** 2
-                    - _response_power(sensor["portal"], fs, _transmissibility(b_z, b_zd)))
+        # sensors' noise where the force is (a resonance with little damping, zeta 0.004 on a
+        # shake table, amplifies any error of the force's estimate there 100-fold); in its
+        # bins only: over the whole band a white sensor noise a few % off its estimate took
+        # the whole force away (a force 11 % of a door's response read 0)
+        y_noise = smoothed(sensor[d] + sensor["portal"]
+                           * np.abs(_transmissibility(b_z, b_zd)(f_hz)) ** 2)
+        excess = np.maximum(noise_psd(unpredictable.residual[start:], fs) - y_noise, 0.0)
+        left_ms2 = psd_rms(np.where(clear, excess, 0.0)) ** 2
         forced = _response_power(force[d], fs, _door_gain(b_z, b_zd))
         if forced > FORCE_MAX_REL * max(left_ms2, 0.0):
             force[d] = force[d] * FORCE_MAX_REL * max(left_ms2, 0.0) / forced
