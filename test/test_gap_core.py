@@ -19,8 +19,10 @@ from busdoor_ros.core.gap import Settings, diagnose
 from busdoor_ros.core.gap import models as models_module
 from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.fits import Fit, Term
-from busdoor_ros.core.gap.floor import noise_levels, noise_psd, psd_rms
+from busdoor_ros.core.gap.floor import Floor, noise_levels, noise_psd, psd_rms
+from busdoor_ros.core.gap.metrics import Residual
 from busdoor_ros.core.gap.models import combo, evaluate, set_up, single
+from busdoor_ros.core.gap.search import BlockNoise, judge, paired_z
 from busdoor_ros.core.gap.split import split_blocks
 from busdoor_ros.core.recording import G_MS2, Recording
 from busdoor_ros.core.sim import (
@@ -737,3 +739,76 @@ def test_a_door_sensor_noisier_than_the_others_is_no_gap():
     assert levels["left"] == pytest.approx(quiet, rel=0.1)
     assert levels["right"] == pytest.approx(np.hypot(quiet, extra_g * G_MS2), rel=0.1)
     assert diagnose(noisy, settings=SETTINGS, fitted=fitted).verdict == "adequate"
+
+
+def test_a_second_effect_below_the_floor_is_judged_on_the_same_samples():
+    """Where the first effect brings the gap within the floor, the second's saving has no
+    margin over the floor to be measured by, but both models are judged on the same held-out
+    samples, whose noise (here a door's response to a force nobody measures) both leave: a
+    deterministic imprint a fifth of that noise's energy is found by the paired test; a
+    second effect that fitted training noise (independent of the held-out noise) is not."""
+    fs, n_block = 256.0, 1536
+    split = split_blocks(8 * n_block + 256, fs, n_blocks=8)
+    held = split.mask("held_out")
+    rng = np.random.default_rng(3)
+    t = np.arange(split.n_samples) / fs
+
+    def door_response(x):  # a lightly damped door (10 Hz, zeta 0.05) driven by x
+        w, z = 2 * np.pi * 10.0, 0.05
+        f = np.fft.rfftfreq(x.size, 1 / fs)
+        s = 2j * np.pi * f
+        return np.fft.irfft(np.fft.rfft(x) * s * s / (s * s + 2 * z * w * s + w * w), x.size)
+
+    leaves = ("left", "right")
+    noise = {k: door_response(rng.standard_normal(t.size)) for k in leaves}
+    level = np.sqrt(np.mean(noise["left"] ** 2))
+    imprint = {k: np.sqrt(2 * 0.2) * level * np.sin(2 * np.pi * 23.0 * t + p)
+               for k, p in zip(leaves, (0.3, 1.1), strict=True)}  # a fifth of the noise
+    motion = {k: 10 * level * np.sin(2 * np.pi * 1.3 * t) for k in leaves}  # door energy
+
+    def cand(names, r):
+        res = Residual({k: np.where(held, r[k], 0.0) for k in leaves},
+                       {k: np.where(held, motion[k], 0.0) for k in leaves}, held)
+        return Candidate(names, None, (), res.gap(), res.block_energies(split), res)
+
+    ref = cand(("first",), {k: noise[k] + imprint[k] for k in leaves})
+    floor_gap = float(np.sum([np.sum(noise[k][held] ** 2) for k in leaves])
+                      / np.sum([np.sum(motion[k][held] ** 2) for k in leaves]))
+    floor = Floor(floor_gap, 0.1 * floor_gap, 1.3 * floor_gap, [floor_gap], {})
+    assert floor.consistent(ref.gap)  # the first effect alone is within the floor
+    blocks = BlockNoise(floor_gap * ref.residual.ref_block_energies(split),
+                        held_out=split.held_out, lag=int(fs))
+    both = cand(("first", "second"), {k: noise[k] + 0.1 * imprint[k] for k in leaves})
+    assert paired_z(both, ref, blocks) > 10
+    assert judge(both, ref, floor, 0.2, 3, blocks, nested=True).significant
+    assert not judge(both, ref, floor, 0.2, 3, BlockNoise(blocks.total), nested=True).significant
+    fitted_noise = {k: 0.1 * door_response(rng.standard_normal(t.size)) for k in leaves}
+    spurious = cand(("first", "other"), {k: noise[k] + imprint[k] - fitted_noise[k]
+                                         for k in leaves})
+    assert paired_z(spurious, ref, blocks) < 3
+    assert not judge(spurious, ref, floor, 0.2, 3, blocks, nested=True).significant
+
+
+def test_a_coupling_below_the_floor_beside_a_tone_is_named():
+    """Floor pair 33 on road excitation (unmeasured force 8 %, a 500 Hz logger, low-pass
+    66 Hz): the tone alone is within the floor (0.0065 against a threshold of 0.010), so the
+    coupling's saving had no margin over the floor and only the tone was named. Judged against
+    the tone on the same held-out blocks, whose noise and force both leave, the coupling's
+    saving is there in every block and far beyond chance: both named. The same door without
+    the coupling is the tone alone."""
+    leaves = {"left": LeafParams(80.0, 305511.68, 655.12),
+              "right": LeafParams(80.0, 323334.17, 673.96)}
+    coupling = Effect("coupled_leaf", {"k_c_n_per_m": 103169.65, "c_c_ns_per_m": 134.99})
+    tone = Effect("tonal_force", {"f_n": 36.82, "freq_hz": 33.28, "phase_rad": 3.78})
+    real = dict(disturbance_rel=0.079, noise_g=0.00124, noise_axes_rel=(1.55, 0.78, 0.91),
+                quantum_g=2.0 * 8.0 / 2 ** 12, fs_hz=500.0, lowpass_hz=66.4)
+    settings = Settings(discovery=False)
+    for effects, named in (((coupling, tone), {"coupled_leaf", "tonal_force"}),
+                           ((tone,), {"tonal_force"})):
+        sim = simulate(Scenario(duration_s=52.836, leaves=leaves, effects=effects,
+                                road_class="C", speed_kmh=39.4, **real), seed=1)
+        fitted = set_up(sim.recording, settings)
+        diag = diagnose(sim.recording, settings=settings, fitted=fitted)
+        assert set(diag.effects) == named, (effects, diag.effects)
+        assert diag.effect == "tonal_force" and diag.verdict == "explained"
+        assert diag.floor.consistent(single(*fitted, "tonal_force").gap)
