@@ -6,15 +6,18 @@ the residual energy in at most one held-out block (a change below TIE_REL of a b
 noise-floor energy is a tie) while lowering it in one at least. Or, with two leaves and the
 reference's or the candidate's total gap within its floor, the same of the difference mode's
 gap (a significant one, against its own floor and blocks), the total residual energy raised in
-no more blocks: a coupling of in-phase leaves shows there only. Or, the reference's gap within
-the floor (no margin over it to measure), when it removes BELOW_FLOOR_REL of the reference's
-held-out residual, wins all held-out blocks but one and saves Z_SIGMA sd of what chance gives on the
-same samples (paired_z): the floor's noise is common to both models, so a paired comparison
-sees an effect under the floor's level (a weak coupling or cubic spring beside an unmeasured
-force: the doors were called adequate). Not while both totals are
+no more blocks: a coupling of in-phase leaves shows there only. Not while both totals are
 significant: the two leaves' misfits then differ a little and fill the small difference mode,
 and a coupling takes them up (a door-sensor delay withheld: coupling cut the difference mode's
 gap by 80-96 % and was named, the total gap falling 1-4 %).
+
+Within the floor (the reference's gap within its threshold: no margin over it to measure) an
+effect is significant when it removes BELOW_FLOOR_REL of the reference's held-out residual,
+wins all held-out blocks but one and saves Z_SIGMA sd of what chance gives on the same samples
+(paired_z): the floor's noise is common to both models, so a paired comparison sees an effect
+under the floor's level (a weak coupling or cubic spring beside an unmeasured force: the doors
+were called adequate). With both of the reference's gaps within their floors the difference
+mode is judged the same way, paired (a coupling beside a clip).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and every significant single with each other effect, then greedily one more
@@ -95,6 +98,12 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
             ref.diff_block_energy, tie_diff)
         diff = (improvement_diff >= margin and wins >= 1 and losses <= allowed
                 and block_losses <= allowed)
+    elif (noise.diff is not None and c.diff_block_energy is not None
+          and floor.consistent(ref.gap, ref.gap_diff)):  # both of ref's gaps within the floor
+        wins = int(np.sum(c.diff_block_energy < ref.diff_block_energy))
+        diff = (c.gap_diff <= (1 - BELOW_FLOOR_REL) * ref.gap_diff and wins >= wins_needed
+                and block_losses <= allowed
+                and paired_z(c, ref, noise, difference=True) >= Z_SIGMA)
     return replace(c, improvement_rel=improvement, block_wins=block_wins,
                    block_losses=block_losses, improvement_diff_rel=improvement_diff,
                    significant=bool(c.feasible and (total or diff) and floor.usable))
@@ -118,21 +127,26 @@ def block_noise(p: Problem, b: Baseline, floor: Floor) -> BlockNoise:
                       int(round(NOISE_SEGMENT_S * split.fs_hz)))
 
 
-def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise) -> float:
+def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool = False
+             ) -> float:
     """How many sd of chance the held-out residual energy c saves over ref is, on the same
     held-out samples, whose noise (sensors, unmeasured force) both leave. With d = r_ref - r_c
     the saving is E_ref - E_c = <r_ref + r_c, d>; were ref's residual noise n alone (d fitted
     on training data, independent of the held-out noise) it would be 2 <n, d> - |d|^2, of
     variance 4 sum_tau R_n(tau) R_d(tau): R_n the autocovariance of the noise (taken from c's
     residual, both leaves and their cross terms, Bartlett-tapered over `lag`), R_d the
-    autocorrelation of d, per held-out block (independent) and summed."""
+    autocorrelation of d, per held-out block (independent) and summed. difference: of the
+    leaves' difference mode (left - right)."""
     if c.residual is None or ref.residual is None or not noise.held_out:
         return 0.0
-    leaves = list(c.residual.r)
+
+    def rows(r: dict, i0: int, i1: int) -> np.ndarray:
+        x = np.array([v[i0:i1] for v in r.values()])
+        return x[:1] - x[1:2] if difference else x
+
     saving, var = 0.0, 0.0
     for i0, i1 in noise.held_out:
-        rc = np.array([c.residual.r[k][i0:i1] for k in leaves])
-        rr = np.array([ref.residual.r[k][i0:i1] for k in leaves])
+        rc, rr = rows(c.residual.r, i0, i1), rows(ref.residual.r, i0, i1)
         d = rr - rc
         saving += float(np.sum((rr + rc) * d))
         n = rc.shape[1]
@@ -142,8 +156,8 @@ def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise) -> float:
         taper = np.zeros(m)
         taper[: lag + 1] = 1.0 - np.arange(lag + 1) / (lag + 1)
         taper[m - lag:] = taper[1: lag + 1][::-1]
-        for a in range(len(leaves)):
-            for b in range(len(leaves)):
+        for a in range(rc.shape[0]):
+            for b in range(rc.shape[0]):
                 r_n = np.fft.irfft(fr[a] * np.conj(fr[b]), m) / n
                 r_d = np.fft.irfft(fd[a] * np.conj(fd[b]), m)
                 var += float(np.sum(taper * r_n * r_d))
