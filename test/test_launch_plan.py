@@ -4,6 +4,7 @@ checked here against the Graph built from the same YAML, without launch (not on 
 from __future__ import annotations
 
 import ast
+import contextlib
 import os
 from pathlib import Path
 
@@ -17,6 +18,25 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "graph.yaml"
 
 
+@contextlib.contextmanager
+def _graph_of(config: Path, name: str):
+    """The Graph `graph` builds of this YAML, in a Context of its own, closed afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(args=[name, "--ros-args", "--params-file", str(config)], context=context,
+               domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    try:
+        graph = Graph(load_plan(config), context)
+        try:
+            yield graph
+        finally:
+            graph.close()
+    finally:
+        context.try_shutdown()
+
+
 def _setup_py_executables() -> set[str]:
     tree = ast.parse((ROOT / "setup.py").read_text())
     assign = next(n for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "NODES")
@@ -24,25 +44,13 @@ def _setup_py_executables() -> set[str]:
 
 
 def test_launch_plan_is_the_graph_of_the_same_yaml(tmp_path):
-    import rclpy
-    from rclpy.context import Context
-
     config = tmp_path / "graph.yaml"
     text = CONFIG.read_text().replace("~/busdoor_bags", str(tmp_path / "bags"))
     assert str(tmp_path) in text  # the recorder writes below tmp_path, not in $HOME
     config.write_text(text)
     entries = node_entries(config)
-    context = Context()
-    rclpy.init(args=["graph", "--ros-args", "--params-file", str(config)], context=context,
-               domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
-    try:
-        graph = Graph(load_plan(config), context)
-        try:
-            built = [(n.get_name(), n.get_namespace()) for n in graph.nodes]
-        finally:
-            graph.close()
-    finally:
-        context.try_shutdown()
+    with _graph_of(config, "graph") as graph:
+        built = [(n.get_name(), n.get_namespace()) for n in graph.nodes]
     assert [(e["name"], e["namespace"]) for e in entries] == built
     assert {e["executable"] for e in entries} <= _setup_py_executables()
     assert all(e["parameters"] == [str(config)] for e in entries)
@@ -51,31 +59,19 @@ def test_launch_plan_is_the_graph_of_the_same_yaml(tmp_path):
 def test_the_demo_runs_its_plan_two_models_under_their_own_names(tmp_path):
     """config/demo.yaml (busdoor demo's graph): a second node of a kind as kind:name, with its
     own parameter section, in the launch plan and in the Graph alike."""
-    import rclpy
-    from rclpy.context import Context
-
     config = ROOT / "config" / "demo.yaml"
     entries = node_entries(config)
     assert [(e["executable"], e["name"]) for e in entries] == [
         ("replay_node", "replay_node"), ("model_node", "model_left"),
         ("model_node", "model_right"), ("analyzer_node", "analyzer_node"),
         ("gap_node", "gap_node")]
-    context = Context()
-    rclpy.init(args=["demo", "--ros-args", "--params-file", str(config)], context=context,
-               domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
-    try:
-        graph = Graph(load_plan(config), context)
-        try:
-            models = {n.get_name(): n for n in graph.nodes if n.get_name().startswith("model")}
-            assert {name: m.sensor for name, m in models.items()} == {
-                "model_left": "left", "model_right": "right"}
-            assert {m.get_parameter("base_topic").value for m in models.values()} == {
-                "portal/imu"}
-            assert graph.node("gap_node").get_parameter("update_period_s").value == 1.0
-        finally:
-            graph.close()
-    finally:
-        context.try_shutdown()
+    with _graph_of(config, "demo") as graph:
+        models = {n.get_name(): n for n in graph.nodes if n.get_name().startswith("model")}
+        assert {name: m.sensor for name, m in models.items()} == {
+            "model_left": "left", "model_right": "right"}
+        assert {m.get_parameter("base_topic").value for m in models.values()} == {
+            "portal/imu"}
+        assert graph.node("gap_node").get_parameter("update_period_s").value == 1.0
     bad = tmp_path / "bad.yaml"
     bad.write_text("busdoor_graph:\n  ros__parameters:\n    nodes: ['model_node:2nd']\n")
     with pytest.raises(ParameterError, match="not a ROS node name"):

@@ -114,9 +114,7 @@ def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline
         base = base_prior(base, data, p.train)
     sim = simulated(memo, base, data)
     states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
-    res = metrics.residual(data, sim.accel_ms2, split)
-    none = Candidate((), base, (), res.gap(), res.block_energies(split), res,
-                     gap_diff=res.diff_gap(), diff_block_energy=res.diff_block_energies(split))
+    none = score((), base, (), sim.accel_ms2, data, split)  # its reference: every model's
     memo.candidates[()] = none
     return p, Baseline(base, sim, states, none), memo
 
