@@ -74,7 +74,7 @@ def main() -> int:
         else:
             print(f"(skipping bus floor excitation: {args.base_data} not found)")
     out = {}
-    settings = Settings(discovery=False)  # discovery stands beside the verdict: not scored
+    settings = Settings()  # what a user runs: discovery checks an `explained` verdict
 
     def progress(c, label):
         if args.jsonl:

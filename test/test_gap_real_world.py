@@ -109,6 +109,25 @@ def test_a_clip_behind_the_sensor_filter_is_found_with_its_rails():
     assert found["full_scale_g"] == pytest.approx(full_scale_g, rel=0.05)
 
 
+def test_a_few_noisy_samples_past_the_ringing_do_not_unmake_a_rail():
+    """The sensor's noise rides on the ringing tops and carries a few samples further than
+    any ringing (a clip at 0.071 g read up to 0.092 g on the bus floor): the rail stands; a
+    sign whose tail runs on well past the level has none."""
+    full_scale_g = 0.07
+    sim = simulate(Scenario(**{**REAL, "lowpass_hz": 40.0, "disturbance_rel": 0.1},
+                            effects=(Effect("sensor_clipping", {"full_scale_g": full_scale_g}),)),
+                   seed=12)
+    y, quantum = sim.recording.axis_ms2("left", "y").copy(), 8.0 / 4096 * G_MS2
+    spikes = np.random.default_rng(0).choice(y.size, 6, replace=False)
+    y[spikes] = 1.4 * full_scale_g * G_MS2 * np.sign(y[spikes])
+    level = soft_rails(y, quantum)
+    assert level and level[0] / G_MS2 == pytest.approx(full_scale_g, rel=0.05)
+    rng = np.random.default_rng(1)
+    past = rng.choice(y.size, y.size // 20, replace=False)  # a tail that runs on: no rail
+    y[past] = rng.uniform(1.35, 2.0, past.size) * full_scale_g * G_MS2 * np.sign(y[past])
+    assert soft_rails(y, quantum) == []
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_no_rail_in_a_smooth_random_signal(seed):
     """A narrow-band Gaussian door response, filtered and quantised, has no pile-up at its
@@ -116,3 +135,51 @@ def test_no_rail_in_a_smooth_random_signal(seed):
     sim = simulate(Scenario(**REAL), seed=seed)
     for leaf in LEAVES:
         assert soft_rails(sim.recording.axis_ms2(leaf, "y"), 8.0 / 4096 * G_MS2) == []
+
+
+def test_the_force_hidden_under_the_portal_noise_at_resonance_is_read_from_the_leaves_difference():
+    """Near the door's resonance each door's residual holds the portal's noise passed through
+    the door, several times the unmeasured force there; the leaves' difference does not (the
+    portal's noise cancels in it): the force the floor adds there is the simulator's."""
+    from busdoor_ros.core.gap import floor as gap_floor
+    from busdoor_ros.core.gap.models import set_up
+
+    scenario = Scenario(duration_s=40.0, disturbance_rel=0.1, noise_g=0.004, road_class="C",
+                        speed_kmh=30.0)
+    for seed in (1, 2):
+        sim = simulate(scenario, seed=seed)
+        quiet = simulate(dataclasses.replace(scenario, disturbance_rel=0.0), seed=seed)
+        p, b, memo = set_up(sim.recording, Settings(n_blocks=6))
+        spectra = gap_floor.floor_spectra(p, b, memo)
+        fs = p.data.fs_hz
+        f_hz = np.fft.rfftfreq(int(round(fs)), 1 / fs)
+        for leaf in LEAVES:
+            b_z, b_zd = spectra.modal[leaf]
+            # the true force per unit mass: its response through the door's law
+            response = (sim.recording.axis_ms2(leaf, "y") - quiet.recording.axis_ms2(leaf, "y"))
+            s = 2j * np.pi * np.maximum(np.fft.rfftfreq(response.size, 1 / fs), 1e-3)
+            force = np.fft.irfft(np.fft.rfft(response) * (s * s + b_zd * s + b_z) / (s * s),
+                                 response.size)
+            true = gap_floor.noise_psd(force[int(2 * fs):], fs, median=False)
+            near = np.abs(f_hz - np.sqrt(b_z) / (2 * np.pi)) <= 2.0
+            ratio = spectra.force[leaf][near].sum() / true[near].sum()
+            assert 0.7 < ratio < 1.4, (seed, leaf, ratio)
+
+
+def test_a_sibling_that_brings_the_gap_into_the_floor_is_not_explained_when_a_term_is_left():
+    """A stiffness that drifts, diagnosed without the drift in the library: a step brings the
+    held-out gap into the floor, but a term of the discovery's library (a second step) still
+    lowers the held-out residual on the paired test: `partly_explained`, the term said. With
+    the drift in the library: `explained`, nothing left."""
+    from busdoor_ros.core.effects import NAMED
+
+    sim = simulate(Scenario(**{**REAL, "disturbance_rel": 0.1},
+                            effects=(Effect("stiffness_drift", {"dk_rel": -0.12}),)), seed=3)
+    without = Settings(n_blocks=6, candidates=tuple(n for n in NAMED if n != "stiffness_drift"))
+    diag = diagnose(sim.recording, settings=without)
+    assert diag.effects == ("stiffness_step",)
+    assert diag.floor.consistent(diag.gap_after)  # the case in question
+    assert diag.verdict == "partly_explained" and diag.discovered, (diag.verdict, diag.discovered)
+    right = diagnose(sim.recording, settings=Settings(n_blocks=6))
+    assert right.verdict == "explained" and right.effects == ("stiffness_drift",)
+    assert not right.discovered

@@ -31,6 +31,9 @@ SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edg
 SOFT_EDGE = 0.08  # of the level above it: where the density has fallen
 SOFT_EDGE_FALL = 2.0  # the density above the pile-up at most half of it
 SOFT_RING = 0.3  # a sensor's low-pass rings past its rail by up to ~25 % on clipped tops
+# ... and its noise carries a few samples further (a clip at 0.071 g read 0.092 g at most,
+# 30.5 % past): no rail only when more samples than this share of the pile-up's pass
+SOFT_PAST_REL = 0.1
 TILT_MAX_RAD = 0.5
 TILT_MIN_RAD = 0.01  # 0.6 deg: below a mounting tolerance
 
@@ -131,8 +134,9 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     the span below it (no smooth signal's density rises towards its extreme) and the density
     has fallen to 1 / SOFT_EDGE_FALL of it SOFT_EDGE above the level. A rail: one sign's
     pile-up holding >= CLIP_MIN_SHARE of the samples, and neither sign passing that level by
-    more than a filter's ringing (SOFT_RING): a saturating element stops both ways at the
-    same level (a door moves less far one way, so the other sign's pile-up may be weak).
+    more than a filter's ringing (SOFT_RING) in more than a few samples (SOFT_PAST_REL of the
+    pile-up's: the sensor's noise rides on the ringing tops): a saturating element stops both
+    ways at the same level (a door moves less far one way, so the other sign's pile-up may be weak).
     Returns the rail level, or nothing."""
     y = np.asarray(y_ms2, dtype=np.float64)
     y = y[np.isfinite(y)]
@@ -144,8 +148,8 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     strong = [sd for sd in sides if sd[1] >= SOFT_PILE and sd[2] >= CLIP_MIN_SHARE * y.size]
     if not strong:
         return []
-    level = max(strong, key=lambda sd: sd[1])[0]
-    if max(np.max(y), -np.min(y)) > (1 + SOFT_RING) * level:
+    level, _, count = max(strong, key=lambda sd: sd[1])
+    if np.sum(np.abs(y) > (1 + SOFT_RING) * level) > SOFT_PAST_REL * count:
         return []  # a sign passes the level by more than a filter's ringing: no rail
     return [level]
 

@@ -9,12 +9,14 @@ Tables (each `n` recordings):
   never `explained` by a wrong effect;
 - pairs: two distinct named effects at once (pairs drawn uniformly); `effects` should hold both.
 
-An effect must be in the recording to be found: every drawn effect must leave an imprint on the
-door y readings (the readings with it minus the same draw without it, same noise) of at least
-the sensor noise's energy there, SNR >= 0 dB. A clip level above the door's peak, stops the door
-never reaches on a quiet floor excerpt, a coupling whose difference mode stays below the noise
-hold no effect that any diagnosis could see; such a case is drawn again from its own generator
-(the other cases keep their draws) and counted (`redrawn`).
+An effect must be in the recording to be found: every drawn effect must leave an imprint on
+the door y readings (the readings with it minus the same draw without it, same noise and
+unmeasured force) of at least the energy of what no model of the measured input can predict
+there (the sensor noise and the unmeasured force's response), SNR >= 0 dB. A clip
+level above the door's peak, stops the door never reaches on a quiet floor excerpt, a coupling
+whose difference mode stays below the noise hold no effect that any diagnosis could see; such a
+case is drawn again from its own generator (the other cases keep their draws) and counted
+(`redrawn`).
 
 Every recording: random doors (f0 9.5-11.5 Hz, leaves detuned 0.5-2 %, zeta 0.04-0.09), road
 class C or D at 30-50 km/h, 52.836 s at 256 Hz; with base_dir the portal motion is a random
@@ -54,7 +56,7 @@ from busdoor_ros.core.sim import (
 
 DURATION_S = 52.836  # the thesis' record length
 MIN_FLOOR_S = 60.0  # floor recordings shorter than this are not used
-MIN_IMPRINT_SNR = 1.0  # an effect's imprint on the door y readings / their noise energy
+MIN_IMPRINT_SNR = 1.0  # an effect's imprint / the energy of the noise and the force
 MAX_REDRAWS = 20
 TABLES = ("linear", "single", "loo", "pairs")
 HONEST = ("unexplained", "partly_explained")
@@ -76,7 +78,7 @@ class Case:
     elapsed_s: float
     source: str
     withheld: str = ""
-    redrawn: int = 0  # draws rejected first: an effect's imprint below the sensor noise
+    redrawn: int = 0  # draws rejected first: an effect's imprint below the floor's energy
 
     @property
     def shrink(self) -> float:
@@ -209,7 +211,8 @@ class BenchmarkResult:
                      f"n = {s['n']['loo']}")
         lines.append(f"pairs: both named {_pc(s['pairs']['both_named'])} (>= 80 %), "
                      f"n = {s['n']['pairs']}")
-        lines.append(f"drawn again (an effect's imprint below the sensor noise): {s['redrawn']}")
+        lines.append(f"drawn again (an effect's imprint below the noise and force): "
+                     f"{s['redrawn']}")
         lines.append(f"median gap_after / gap_before of right answers "
                      f"{s['median_shrink_right']:.3f} (<= 0.3); median diagnosis "
                      f"{s['median_diagnosis_s']:.1f} s")
@@ -303,25 +306,32 @@ def draw_scenario(names, rng: np.random.Generator, pool: _FloorPool | None = Non
 
 def imprint_snr(scenario: Scenario, seed: int, rec: Recording | None = None) -> dict[str, float]:
     """Per effect: the energy its presence puts on the door y readings (the recording minus the
-    same draw without it; the noise is drawn alike) over the door y noise energy."""
+    same draw without it; the noise and the unmeasured force drawn alike) over the energy of
+    what no model of the measured input predicts there: the door y noise and the force's
+    response on the readings."""
     def door_y(r: Recording) -> np.ndarray:
         return np.concatenate([r.accel[leaf][:, 1] for leaf in LEAVES])
 
     full = door_y(rec if rec is not None else simulate(scenario, seed=seed).recording)
     passed = min(1.0, (scenario.lowpass_hz or scenario.fs_hz) / (scenario.fs_hz / 2))
     noise_y_g = scenario.noise_g * scenario.noise_axes_rel[1]
-    noise_g2 = full.size * (noise_y_g**2 * passed + scenario.quantum_g**2 / 12)
+    unpredictable_g2 = full.size * (noise_y_g**2 * passed + scenario.quantum_g**2 / 12)
+    if scenario.disturbance_rel > 0:
+        quiet = dataclasses.replace(scenario, disturbance_rel=0.0)
+        unpredictable_g2 += float(np.sum((full - door_y(simulate(quiet, seed=seed).recording))
+                                         ** 2))
     out = {}
     for effect in scenario.effects:
         rest = tuple(e for e in scenario.effects if e is not effect)
         without = door_y(simulate(dataclasses.replace(scenario, effects=rest), seed=seed).recording)
-        out[effect.name] = float(np.sum((full - without) ** 2) / noise_g2)
+        out[effect.name] = float(np.sum((full - without) ** 2) / unpredictable_g2)
     return out
 
 
 def _visible_draw(truth, scenario, source, sim_seed, pool, case_seed, real=False):
     """The drawn case, or one drawn again from its own generator while an effect's imprint is
-    below the noise: (scenario, source, sim_seed, recording, redraws)."""
+    below what no model predicts (imprint_snr): (scenario, source, sim_seed, recording,
+    redraws)."""
     rng = np.random.default_rng(case_seed)
     for redraws in range(MAX_REDRAWS + 1):
         rec = simulate(scenario, seed=sim_seed).recording

@@ -11,8 +11,14 @@
 4. Verdict: `adequate` (baseline gap within the floor), `explained` (the chosen effects bring it
    into the floor), `partly_explained` (they lower it significantly, a significant gap
    remains), `unexplained` (significant gap, no named effect lowers it significantly).
-5. For a gap that is not explained: the residual's signature (signature.py) and terms found by
-   sparse regression over a broad library (discover.py), beside the verdict.
+5. Terms found by sparse regression over a broad library (discover.py) on top of the chosen
+   effects, judged on the held-out blocks as the effects are (within the floor: the paired
+   test). A term found beside an `explained` verdict makes it `partly_explained`: the
+   effects brought the gap into the floor, yet the held-out residual still holds what the
+   measured motion predicts (the residual analysis' model error). A stiffness step fitted to
+   a drift, or a spring to a withheld stop, was called `explained` (a sibling, named with
+   confidence); the time-modulated and one-sided terms of the library still fit what it left.
+   For a gap that is not explained, also the residual's signature (signature.py).
 """
 
 from __future__ import annotations
@@ -458,6 +464,13 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     verdict = verdict_of(none, chosen, floor)
     if verdict == "adequate":
         chosen = none
+    discovered: list[dict] = []
+    if verdict != "adequate" and settings.discovery:
+        t0 = time.perf_counter()
+        discovered = discover(p, b, memo, chosen, floor, settings)
+        timing["discovery_s"] = time.perf_counter() - t0
+        if verdict == "explained" and discovered:  # held-out evidence of more (module doc)
+            verdict = "partly_explained"
     effect = found.best_single.name if verdict != "adequate" and found.best_single else "none"
     data, split = p.data, p.split
     after_res = chosen.residual or none.residual
@@ -481,14 +494,11 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         excluded=excluded, gap_diff_base=none.gap_diff, blocks_note=blocks_note,
         analyzer_start=start,
     )
+    diag.discovered = discovered
     if verdict in ("unexplained", "partly_explained"):
         t0 = time.perf_counter()
         diag.signature = signature(p, b, memo, chosen, floor)
         timing["signature_s"] = time.perf_counter() - t0
-        if settings.discovery:
-            t0 = time.perf_counter()
-            diag.discovered = discover(p, b, memo, chosen, floor, settings)
-            timing["discovery_s"] = time.perf_counter() - t0
     diag.timing_s = timing
     diag.elapsed_s = time.perf_counter() - started
     return diag

@@ -245,6 +245,12 @@ def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
         sensor["portal"] = _common_portal_noise(
             [left[d].residual[start:] for d in data.doors], fs,
             [(b.fit.b_z[d], b.fit.b_zd[d]) for d in data.doors], sensor["portal"])
+    from_difference = None
+    if len(data.doors) == 2:  # what each door's residual hides near the resonance
+        from_difference = _difference_force(
+            [left[d].equation_residual[start:] for d in data.doors], fs,
+            [(b.fit.b_z[d], b.fit.b_zd[d]) for d in data.doors],
+            [sensor[d] for d in data.doors], band)
     force, modal, parts = {}, {}, {}
     for d in data.doors:
         unpredictable, b_z, b_zd = left[d], b.fit.b_z[d], b.fit.b_zd[d]
@@ -259,6 +265,8 @@ def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
         # baseline's own misfit of a noisy record, which the replicates make anew, is not)
         clear = inside & (eq > (1.0 + FORCE_CLEAR_REL) * noise)
         force[d] = np.where(clear, (eq - noise) / np.maximum(band, 1e-12), 0.0)
+        if from_difference is not None:
+            force[d] = np.maximum(force[d], from_difference)
         # its response at most FORCE_MAX_REL x what the door y holds unpredicted beside the
         # sensors' noise where the force is (a resonance with little damping, zeta 0.004 on a
         # shake table, amplifies any error of the force's estimate there 100-fold); in its
@@ -284,6 +292,35 @@ def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
             "lines_hz": list(unpredictable.lines_hz),
         }
     return FloorSpectra(sensor, force, modal, parts)
+
+
+def _difference_force(eq_residuals, fs_hz: float, modal, door_noise, band) -> np.ndarray:
+    """An unmeasured force per unit mass on each leaf, the same PSD on both, from the leaves'
+    difference of what the door's law leaves. eq_d = F_d + n_d D_d / s^2 - n_p N_d / s^2
+    (N = (c/m) s + k/m, D = s^2 + N): scaled by s^2 / N_d the portal's noise is -n_p in both
+    and cancels in their difference, whose PSD is S_F sum |s^2 / N_d|^2 + sum S_nd |D_d / N_d|^2.
+    Near the resonance each door's own residual holds the portal's noise passed through the
+    door, several times the force (the force gated out there: a linear door's difference mode
+    then read 1.3-1.7 x its floor on the bus floor); the difference does not. Per 1 s Hann
+    segment, smoothed and the median over time as noise_psd."""
+    m = int(round(NOISE_SEGMENT_S * fs_hz))
+    f_hz = np.fft.rfftfreq(m, 1.0 / fs_hz)
+    k = min(r.size for r in eq_residuals) // m
+    if k < 2:
+        return np.zeros_like(f_hz)
+    s = 2j * np.pi * np.maximum(f_hz, 1e-3)
+    gains = [s * s / (b_zd * s + b_z) for b_z, b_zd in modal]
+    win = np.hanning(m)
+    segments = [r[: k * m].reshape(k, m) for r in eq_residuals]
+    x = [np.fft.rfft((g - g.mean(axis=1, keepdims=True)) * win, axis=1) for g in segments]
+    diff = np.abs(x[0] * gains[0] - x[1] * gains[1]) ** 2 * 2.0 / (fs_hz * np.sum(win ** 2))
+    dof = 2 * max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
+    s_diff = np.quantile(smoothed(diff), NOISE_TIME_QUANTILE, axis=0) / (1 - 2 / (9 * dof)) ** 3
+    own = smoothed(band * sum(n_d * np.abs((s * s + b_zd * s + b_z) / (b_zd * s + b_z)) ** 2
+                              for n_d, (b_z, b_zd) in zip(door_noise, modal, strict=True)))
+    weight = band * sum(np.abs(g) ** 2 for g in gains)
+    clear = (band >= 0.5) & (s_diff > (1.0 + FORCE_CLEAR_REL) * own)
+    return np.where(clear, (s_diff - own) / np.maximum(weight, 1e-30), 0.0)
 
 
 def _common_portal_noise(residuals, fs_hz: float, modal, fallback: np.ndarray) -> np.ndarray:
