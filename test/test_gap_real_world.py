@@ -183,3 +183,24 @@ def test_a_sibling_that_brings_the_gap_into_the_floor_is_not_explained_when_a_te
     right = diagnose(sim.recording, settings=Settings(n_blocks=6))
     assert right.verdict == "explained" and right.effects == ("stiffness_drift",)
     assert not right.discovered
+
+
+def test_a_coupling_under_the_floor_with_no_named_effect_for_it_is_unexplained_not_adequate():
+    """The leaves coupled by a spring, under a force 15 % of their response, coupled_leaf
+    withheld from the library: both gaps stay within their floors and no named effect is
+    significant, yet the discovery's other-leaf term lowers the held-out residual on the
+    paired test: `unexplained`, the term said (the gap is real and goes with the other leaf).
+    The same door without the spring: `adequate`, nothing discovered."""
+    from busdoor_ros.core.effects import NAMED
+
+    chain = {**REAL, "disturbance_rel": 0.15}
+    coupled = (Effect("coupled_leaf", {"k_c_n_per_m": 1e5, "c_c_ns_per_m": 50.0}),)
+    without = Settings(n_blocks=6, candidates=tuple(n for n in NAMED if n != "coupled_leaf"))
+    diag = diagnose(simulate(Scenario(**chain, effects=coupled), seed=3).recording,
+                    settings=without)
+    assert diag.floor.consistent(diag.gap_before, diag.gap_diff_base)  # the case in question
+    assert diag.verdict == "unexplained" and not diag.effects, (diag.verdict, diag.effects)
+    assert {t["term"] for t in diag.discovered} & {"z_other", "z'_other"}, diag.discovered
+    assert diag.unexplained_share == 1.0
+    linear = diagnose(simulate(Scenario(**chain), seed=3).recording, settings=without)
+    assert linear.verdict == "adequate" and not linear.discovered, linear.discovered

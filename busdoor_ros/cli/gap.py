@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -50,7 +49,8 @@ def register(subparsers) -> None:
                    "(default: the dominant resonance in 1 Hz - 0.4 fs)")
     d.add_argument("--no-combos", action="store_true", help="single effects only (faster)")
     d.add_argument("--no-discovery", action="store_true",
-                   help="no sparse-regression term discovery for unexplained gaps")
+                   help="no sparse-regression term discovery (it also checks a verdict "
+                   "within the floor)")
     d.add_argument("--without", default="", metavar="A,B",
                    help="effects left out of the library (comma list)")
     d.set_defaults(run=run_diagnose, inputs=("recording",), outputs=("json", "report"),
@@ -67,14 +67,8 @@ def register(subparsers) -> None:
     b.add_argument("--jsonl", metavar="OUT.jsonl", help="append every case here as it finishes")
     b.add_argument("--tables", default="linear,single,loo,pairs",
                    help="which tables: linear, single, loo (leave one effect out), pairs")
-    b.add_argument("--no-discovery", action="store_true", default=True,
-                   help=argparse_suppress())
     b.add_argument("--quiet", action="store_true", help="no line per recording")
     b.set_defaults(run=run_benchmark, inputs=("base_data",), outputs=("json",))
-
-
-def argparse_suppress():
-    return argparse.SUPPRESS
 
 
 def run_diagnose(args) -> int:

@@ -12,13 +12,14 @@
    into the floor), `partly_explained` (they lower it significantly, a significant gap
    remains), `unexplained` (significant gap, no named effect lowers it significantly).
 5. Terms found by sparse regression over a broad library (discover.py) on top of the chosen
-   effects, judged on the held-out blocks as the effects are (within the floor: the paired
-   test). A term found beside an `explained` verdict makes it `partly_explained`: the
-   effects brought the gap into the floor, yet the held-out residual still holds what the
-   measured motion predicts (the residual analysis' model error). A stiffness step fitted to
-   a drift, or a spring to a withheld stop, was called `explained` (a sibling, named with
-   confidence); the time-modulated and one-sided terms of the library still fit what it left.
-   For a gap that is not explained, also the residual's signature (signature.py).
+   effects (or the baseline), judged on the held-out blocks as the effects are (within the
+   floor: the paired test). A verdict within the floor is checked by them (RECHECKED): the
+   held-out residual still holds what the measured motion predicts (the residual analysis'
+   model error), so `explained` is `partly_explained` and `adequate` is `unexplained`, the
+   term said. A stiffness step fitted to a drift was called `explained` (a sibling, named
+   with confidence), a coupling under the floor with no named effect for it `adequate`; the
+   time-modulated and other-leaf terms of the library still fit what they left. For a gap that
+   is not explained, also the residual's signature (signature.py).
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ THESIS_LEAF = dict(m_kg=thesis.LEAF_MASS_KG, k_n_per_m=thesis.LEAF_STIFFNESS_N_P
                    c_ns_per_m=thesis.LEAF_DAMPING_NS_PER_M)
 BASELINES = ("base", "thesis")
 VERDICTS = ("adequate", "explained", "partly_explained", "unexplained")
+# a verdict within the floor, and what a term discovery keeps beside it makes of it
+RECHECKED = {"adequate": "unexplained", "explained": "partly_explained"}
 
 
 @dataclass
@@ -146,8 +149,8 @@ class Diagnosis:
     def unexplained_share(self) -> float:
         """Part of the baseline's gap above the floor left after the chosen effects: of the
         difference mode's when the gap is there alone (the verdict's rule)."""
-        if self.verdict == "adequate":
-            return 0.0
+        if self.verdict in ("adequate", "unexplained"):
+            return 0.0 if self.verdict == "adequate" else 1.0
         f = self.floor
         if hidden_in_difference(self.gap_base, self.gap_diff_base, f):
             return _share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor)
@@ -465,12 +468,12 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     if verdict == "adequate":
         chosen = none
     discovered: list[dict] = []
-    if verdict != "adequate" and settings.discovery:
+    if settings.discovery:
         t0 = time.perf_counter()
         discovered = discover(p, b, memo, chosen, floor, settings)
         timing["discovery_s"] = time.perf_counter() - t0
-        if verdict == "explained" and discovered:  # held-out evidence of more (module doc)
-            verdict = "partly_explained"
+        if discovered and verdict in RECHECKED:  # held-out evidence of more (module doc)
+            verdict = RECHECKED[verdict]
     effect = found.best_single.name if verdict != "adequate" and found.best_single else "none"
     data, split = p.data, p.split
     after_res = chosen.residual or none.residual
