@@ -36,7 +36,6 @@ from busdoor_ros.core.gap.simulate import simulate_model
 
 TOP_K = 2
 MAX_TERMS = 2
-STEP_AT = tuple(np.arange(1, 8) / 8)  # of the record: a stiffness that changes once (T / 8 apart)
 
 
 @dataclass(frozen=True)
@@ -69,8 +68,8 @@ def library(z_abs_q: dict[float, float], duration_s: float) -> list[LibraryTerm]
                                f"0.5 * (({{z}} - {q!r}) + abs({{z}} - {q!r}))"))
         lib.append(LibraryTerm(f"min(z + {name}, 0) ({name} = {1e3 * q:.3g} mm)", "N/m",
                                f"0.5 * (({{z}} + {q!r}) - abs({{z}} + {q!r}))"))
-    for frac in STEP_AT:
-        ts = float(frac * duration_s)
+    for frac in (0.25, 0.5, 0.75):
+        ts = frac * duration_s
         lib.append(LibraryTerm(f"[t >= {ts:.3g} s] z", "N/m", f"(t >= {ts!r}) * {{z}}"))
     return lib
 
