@@ -114,7 +114,8 @@ def run_diagnose(args) -> int:
         print(f"  difference mode (left - right): gap {diag.gap_diff_base:.3g} -> "
               f"{diag.chosen.gap_diff:.3g}, floor {diag.floor.diff_floor:.3g}")
     for term in diag.discovered[:3]:
-        print(f"  discovered: {term['expression']} (held-out gap {term['gap']:.4g})")
+        print(f"  discovered: {term['expression']} (held-out gap {term['gap_without']:.4g} "
+              f"-> {term['gap']:.4g})")
     return 0
 
 

@@ -391,6 +391,8 @@ def decision_rule(settings: Settings, split: BlockSplit) -> dict:
                        f"the same block rule (a rise below {TIE_REL:g} of the residual the "
                        "combination without it leaves in the block is a tie too)",
         "explained": "the chosen effects' gap is within the floor's threshold",
+        "rechecked": "a verdict within the floor meets discovery: a term kept on the same "
+                     "rules makes adequate unexplained and explained partly_explained",
         "margin_rel": settings.margin_rel, "combo_margin_rel": settings.combo_margin_rel,
         "max_block_losses": len(split.held_out) - min_wins(split),
     }
