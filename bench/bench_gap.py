@@ -74,7 +74,7 @@ def main() -> int:
         else:
             print(f"(skipping bus floor excitation: {args.base_data} not found)")
     out = {}
-    settings = Settings()  # what a user runs: discovery checks an `explained` verdict
+    settings = Settings()  # what a user runs: discovery checks a verdict within the floor
 
     def progress(c, label):
         if args.jsonl:

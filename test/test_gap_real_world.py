@@ -9,8 +9,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.measurement import soft_rails
+from busdoor_ros.core.gap import floor as gap_floor
 from busdoor_ros.core.gap.diagnose import Settings, diagnose
+from busdoor_ros.core.gap.models import set_up
 from busdoor_ros.core.recording import G_MS2
 from busdoor_ros.core.sim import LEAVES, Effect, Scenario, simulate
 from busdoor_ros.core.sim.scenario import DISTURBANCE_BAND_HZ
@@ -141,9 +144,6 @@ def test_the_force_hidden_under_the_portal_noise_at_resonance_is_read_from_the_l
     """Near the door's resonance each door's residual holds the portal's noise passed through
     the door, several times the unmeasured force there; the leaves' difference does not (the
     portal's noise cancels in it): the force the floor adds there is the simulator's."""
-    from busdoor_ros.core.gap import floor as gap_floor
-    from busdoor_ros.core.gap.models import set_up
-
     scenario = Scenario(duration_s=40.0, disturbance_rel=0.1, noise_g=0.004, road_class="C",
                         speed_kmh=30.0)
     for seed in (1, 2):
@@ -171,8 +171,6 @@ def test_a_sibling_that_brings_the_gap_into_the_floor_is_not_explained_when_a_te
     held-out gap into the floor, but a term of the discovery's library (a second step) still
     lowers the held-out residual on the paired test: `partly_explained`, the term said. With
     the drift in the library: `explained`, nothing left."""
-    from busdoor_ros.core.effects import NAMED
-
     sim = simulate(Scenario(**{**REAL, "disturbance_rel": 0.1},
                             effects=(Effect("stiffness_drift", {"dk_rel": -0.12}),)), seed=3)
     without = Settings(n_blocks=6, candidates=tuple(n for n in NAMED if n != "stiffness_drift"))
@@ -191,8 +189,6 @@ def test_a_coupling_under_the_floor_with_no_named_effect_for_it_is_unexplained_n
     significant, yet the discovery's other-leaf term lowers the held-out residual on the
     paired test: `unexplained`, the term said (the gap is real and goes with the other leaf).
     The same door without the spring: `adequate`, nothing discovered."""
-    from busdoor_ros.core.effects import NAMED
-
     chain = {**REAL, "disturbance_rel": 0.15}
     coupled = (Effect("coupled_leaf", {"k_c_n_per_m": 1e5, "c_c_ns_per_m": 50.0}),)
     without = Settings(n_blocks=6, candidates=tuple(n for n in NAMED if n != "coupled_leaf"))

@@ -134,7 +134,7 @@ def run_benchmark(args) -> int:
     if args.base_data and not Path(args.base_data).is_dir():
         raise ParameterError(f"--base-data {args.base_data}: not a directory")
     tables = tuple(t.strip() for t in args.tables.split(",") if t.strip())
-    settings = Settings()  # what a user runs: discovery checks an `explained` verdict
+    settings = Settings()  # what a user runs: discovery checks a verdict within the floor
     result = bench(args.n, args.seed, args.base_data, settings=settings, progress=progress,
                    tables=tables)
     print(result.text())

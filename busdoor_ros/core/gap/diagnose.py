@@ -149,8 +149,10 @@ class Diagnosis:
     def unexplained_share(self) -> float:
         """Part of the baseline's gap above the floor left after the chosen effects: of the
         difference mode's when the gap is there alone (the verdict's rule)."""
-        if self.verdict in ("adequate", "unexplained"):
-            return 0.0 if self.verdict == "adequate" else 1.0
+        if self.verdict == "adequate":
+            return 0.0
+        if self.verdict == "unexplained":  # no named effect took any of it (within the floor too)
+            return 1.0
         f = self.floor
         if hidden_in_difference(self.gap_base, self.gap_diff_base, f):
             return _share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor)

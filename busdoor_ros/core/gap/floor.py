@@ -297,28 +297,25 @@ def floor_spectra(p: Problem, b: Baseline, memo: Memo) -> FloorSpectra:
 def _difference_force(eq_residuals, fs_hz: float, modal, door_noise, band) -> np.ndarray:
     """An unmeasured force per unit mass on each leaf, the same PSD on both, from the leaves'
     difference of what the door's law leaves. eq_d = F_d + n_d D_d / s^2 - n_p N_d / s^2
-    (N = (c/m) s + k/m, D = s^2 + N): scaled by s^2 / N_d the portal's noise is -n_p in both
-    and cancels in their difference, whose PSD is S_F sum |s^2 / N_d|^2 + sum S_nd |D_d / N_d|^2.
-    Near the resonance each door's own residual holds the portal's noise passed through the
-    door, several times the force (the force gated out there: a linear door's difference mode
-    then read 1.3-1.7 x its floor on the bus floor); the difference does not. Per 1 s Hann
-    segment, smoothed and the median over time as noise_psd."""
-    m = int(round(NOISE_SEGMENT_S * fs_hz))
-    f_hz = np.fft.rfftfreq(m, 1.0 / fs_hz)
-    k = min(r.size for r in eq_residuals) // m
-    if k < 2:
-        return np.zeros_like(f_hz)
+    (N = (c/m) s + k/m, D = s^2 + N): scaled by s^2 / N_d (smooth: no resonance in it) the
+    portal's noise is -n_p in both and cancels in their difference, whose PSD (noise_psd) is
+    S_F sum |s^2 / N_d|^2 + sum S_nd |D_d / N_d|^2. Near the resonance each door's own
+    residual holds the portal's noise passed through the door, several times the force (the
+    force gated out there: a linear door's difference mode then read 1.3-1.7 x its floor on
+    the bus floor); the difference does not."""
+    n = min(r.size for r in eq_residuals)
+    s_n = 2j * np.pi * np.maximum(np.fft.rfftfreq(n, 1.0 / fs_hz), 1e-3)
+    u = np.fft.irfft(sum(sign * np.fft.rfft(r[:n]) * s_n * s_n / (b_zd * s_n + b_z)
+                         for sign, r, (b_z, b_zd) in zip((1, -1), eq_residuals, modal,
+                                                          strict=True)), n)
+    s_diff = noise_psd(u, fs_hz)
+    f_hz = np.fft.rfftfreq(int(round(NOISE_SEGMENT_S * fs_hz)), 1.0 / fs_hz)
     s = 2j * np.pi * np.maximum(f_hz, 1e-3)
-    gains = [s * s / (b_zd * s + b_z) for b_z, b_zd in modal]
-    win = np.hanning(m)
-    segments = [r[: k * m].reshape(k, m) for r in eq_residuals]
-    x = [np.fft.rfft((g - g.mean(axis=1, keepdims=True)) * win, axis=1) for g in segments]
-    diff = np.abs(x[0] * gains[0] - x[1] * gains[1]) ** 2 * 2.0 / (fs_hz * np.sum(win ** 2))
-    dof = 2 * max(1, int(round(NOISE_SMOOTH_HZ * NOISE_SEGMENT_S)))
-    s_diff = np.quantile(smoothed(diff), NOISE_TIME_QUANTILE, axis=0) / (1 - 2 / (9 * dof)) ** 3
-    own = smoothed(band * sum(n_d * np.abs((s * s + b_zd * s + b_z) / (b_zd * s + b_z)) ** 2
-                              for n_d, (b_z, b_zd) in zip(door_noise, modal, strict=True)))
-    weight = band * sum(np.abs(g) ** 2 for g in gains)
+    gain2 = [np.abs(s * s / (b_zd * s + b_z)) ** 2 for b_z, b_zd in modal]
+    own = smoothed(band * sum(n_d * g * np.abs((s * s + b_zd * s + b_z) / (s * s)) ** 2
+                              for n_d, g, (b_z, b_zd) in zip(door_noise, gain2, modal,
+                                                             strict=True)))
+    weight = band * sum(gain2)
     clear = (band >= 0.5) & (s_diff > (1.0 + FORCE_CLEAR_REL) * own)
     return np.where(clear, (s_diff - own) / np.maximum(weight, 1e-30), 0.0)
 
