@@ -706,7 +706,7 @@ def test_a_combination_ties_where_its_new_member_does_not_act():
 
     floor = Floor(0.01, 0.001, 0.013, [0.01], {})
     noise = BlockNoise(np.full(4, 1.0))
-    left = np.array([50.0, 50.0, 300.0, 200.0])  # what the sub-combination leaves
+    left = np.array([50.0, 50.0, 60.0, 55.0])  # what the sub-combination leaves
     ref = Candidate(("coulomb_friction",), None, (), 0.26, left)
     rise = 1 + 0.6 * TIE_REL
     clip = Candidate(("coulomb_friction", "sensor_clipping"), None, (), 0.08,
@@ -719,6 +719,42 @@ def test_a_combination_ties_where_its_new_member_does_not_act():
     worse = Candidate(clip.names, None, (), 0.08, np.array([60.0, 60.0, 20.0, 20.0]))
     worse = judge(worse, ref, floor, 0.2, 3, noise, nested=True)
     assert not worse.significant and worse.block_losses == 2
+
+
+def test_effects_that_fit_different_blocks_are_tried_as_a_pair():
+    """Friction fits the quiet held-out blocks, a clip the loud ones; each raises the blocks the
+    other fits, so neither lowers the total gap alone. The pair that leaves least when each block
+    takes the better member is the complementary one, not the two best singles by gap."""
+    from busdoor_ros.core.gap.search import complementary
+
+    none = Candidate((), None, (), 0.3, np.array([10.0, 10.0, 100.0, 100.0]))
+    friction = Candidate(("coulomb_friction",), None, (), 0.31, np.array([1.0, 1.0, 120.0, 120.0]))
+    clip = Candidate(("sensor_clipping",), None, (), 0.32, np.array([20.0, 20.0, 5.0, 5.0]))
+    tone = Candidate(("tonal_force",), None, (), 0.29, np.array([9.0, 9.0, 95.0, 95.0]))
+    step = Candidate(("stiffness_step",), None, (), 0.28, np.array([11.0, 11.0, 90.0, 90.0]))
+    useless = Candidate(("impacts",), None, (), 0.5, np.array([30.0, 30.0, 300.0, 300.0]))
+    pairs = complementary([tone, step, friction, clip, useless], none, 2)
+    assert {c.names[0] for c in pairs[0]} == {"coulomb_friction", "sensor_clipping"}
+    assert all(useless not in pair for pair in pairs) and len(pairs) == 2
+
+def test_a_block_spent_at_a_rail_ties_at_the_typical_blocks_scale():
+    """A block the door sensor spent pinned at a rail holds almost no residual (0.06 against 28
+    in the others): a tenth of its own energy would make any refit there a loss. A block's tie
+    is at least the median block's, so a partner that changes it by a tenth of a typical block's
+    residual ties, and one that changes it by more still loses."""
+    from busdoor_ros.core.gap.floor import Floor
+    from busdoor_ros.core.gap.search import TIE_REL, BlockNoise, judge
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {})
+    noise = BlockNoise(np.full(4, 0.01))
+    left = np.array([0.06, 28.0, 28.0, 28.0])
+    ref = Candidate(("sensor_clipping",), None, (), 0.2, left)
+    typical = float(np.median(left))
+    for rise, loses in ((0.5 * TIE_REL * typical, False), (2.0 * TIE_REL * typical, True)):
+        pair = Candidate(("sensor_clipping", "coupled_leaf"), None, (), 0.1,
+                         np.array([0.06 + rise, 20.0, 20.0, 20.0]))
+        pair = judge(pair, ref, floor, 0.2, 4, noise, nested=True)  # no loss allowed
+        assert pair.block_losses == int(loses) and pair.significant is not loses
 
 
 def test_a_door_sensor_noisier_than_the_others_is_no_gap():

@@ -20,13 +20,16 @@ were called adequate). With both of the reference's gaps within their floors the
 mode is judged the same way, paired (a coupling beside a clip).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
-the baseline's) and every significant single with each other effect, then greedily one more
+the baseline's), every significant single with each other effect and the COMPLEMENTARY_PAIRS
+pairs whose members fit different held-out blocks (complementary), then greedily one more
 effect to the best combination until max_effects; among the rivals of the final one within the
 noise of its gap, the one that fits more held-out blocks better is chosen (by_blocks). A
 combination is significant when it is significant against the baseline AND lowers the gap of
 its best sub-combination (the better member, for a pair) by at least combo_margin_rel of that
 one's gap above the floor, raising no more than one block's energy (a rise below TIE_REL of the
-residual the sub-combination leaves in the block is a tie): every member is needed.
+residual the sub-combination leaves in the block is a tie): every member is needed. A tie is
+never less than the median block's (_at_least_typical: a block spent at a sensor's rail holds
+no energy).
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ TIE_REL = 0.1
 # of the ten effects removed at most 4.2 % (a spurious tone fits the bus floor's lines by 1 %
 # at 5 sd), so smaller savings, however consistent, are no evidence of a named effect.
 BELOW_FLOOR_REL = 0.1
+COMPLEMENTARY_PAIRS = 2  # pairs tried for fitting different held-out blocks (complementary)
 
 
 @dataclass
@@ -79,7 +83,7 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     combination without it): TIE_REL of the residual that one leaves in the block, if more;
     the shared members are refitted with the new one, and where the new one does not act that
     moves the residual by a share of what is left there, not of the noise."""
-    tie = np.maximum(noise.total, ref.block_energy) if nested else noise.total
+    tie = _at_least_typical(np.maximum(noise.total, ref.block_energy) if nested else noise.total)
     improvement, block_wins, block_losses = _blocks(
         c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, tie)
     allowed = c.block_energy.size - wins_needed
@@ -92,7 +96,8 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     # the difference mode only with a total in its floor (see the module doc)
     if (noise.diff is not None and floor.consistent(min(ref.gap, c.gap))
             and floor.diff_significant(ref.gap_diff)):
-        tie_diff = np.maximum(noise.diff, ref.diff_block_energy) if nested else noise.diff
+        tie_diff = _at_least_typical(np.maximum(noise.diff, ref.diff_block_energy) if nested
+                                     else noise.diff)
         improvement_diff, wins, losses = _blocks(
             c.gap_diff, ref.gap_diff, floor.diff_floor, c.diff_block_energy,
             ref.diff_block_energy, tie_diff)
@@ -107,6 +112,13 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     return replace(c, improvement_rel=improvement, block_wins=block_wins,
                    block_losses=block_losses, improvement_diff_rel=improvement_diff,
                    significant=bool(c.feasible and (total or diff) and floor.usable))
+
+
+def _at_least_typical(tie: np.ndarray) -> np.ndarray:
+    """Each block's tie energy, at least the median block's: a block the door sensor spent
+    pinned at a rail holds no energy and no noise (0.06 against 28 in the others counted as a
+    loss, and a clip's partner lost two blocks it changed by nothing)."""
+    return np.maximum(tie, float(np.median(tie)))
 
 
 def _blocks(gap, ref_gap, floor_gap, energy, ref_energy, tie):
@@ -188,6 +200,8 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
         # impacts fits worse than none alone, and the best single need not be the true one)
         pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
                   for a in sig for c in singles if c is not a}
+        pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
+                  for a, c in complementary(singles, none, COMPLEMENTARY_PAIRS)}
         best_combo = None
         judged = {c.names[0]: c for c in singles}
         for pair in sorted(pairs, key=lambda p: (rank[p[0]], rank[p[1]])):
@@ -214,6 +228,19 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
     ranking = sorted([none, *singles], key=lambda c: c.gap)
     timing = {"singles_s": t_single, "combinations_s": time.perf_counter() - t0 - t_single}
     return Search(ranking, sorted(combos, key=lambda c: c.gap), chosen, best_single, timing)
+
+
+def complementary(singles: list[Candidate], none: Candidate, k: int):
+    """The k pairs of singles that each lower some held-out block below the baseline's and
+    together, block by block the better of the two, leave the least residual energy: effects
+    that act in different blocks (friction in the quiet ones, a clip in the loud ones) each
+    raise the blocks the other fits, so neither lowers the total gap alone nor is tried in a
+    pair by it (a friction and a clip: each won two blocks of four, the clip 0.23 -> 0.08)."""
+    helps = [c for c in singles if c.feasible and c.names
+             and np.any(c.block_energy < none.block_energy)]
+    scored = sorted(((float(np.sum(np.minimum(a.block_energy, c.block_energy))), i, j)
+                     for i, a in enumerate(helps) for j, c in enumerate(helps) if i < j))
+    return [(helps[i], helps[j]) for _, i, j in scored[:k]]
 
 
 def by_blocks(best: Candidate, tried: list[Candidate], floor: Floor) -> Candidate:
