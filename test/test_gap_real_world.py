@@ -200,3 +200,42 @@ def test_a_coupling_under_the_floor_with_no_named_effect_for_it_is_unexplained_n
     assert diag.unexplained_share == 1.0
     linear = diagnose(simulate(Scenario(**chain), seed=3).recording, settings=without)
     assert linear.verdict == "adequate" and not linear.discovered, linear.discovered
+
+
+def test_a_tilted_door_sensor_with_no_named_effect_for_it_is_unexplained_with_the_reading_term():
+    """The door sensors' y axes tilted 0.03 rad towards z, under a force 15 % of the door
+    response, sensor_misalignment withheld from the library: the gap stays within the floor
+    and no other named effect reads the door's own axes, yet the held-out residual goes with
+    them. The discovery's reading term (the door y as read, regressed on its own x / z
+    readings) lowers the held-out gap on the paired test: `unexplained`, the term said, not
+    `adequate`. The same door untilted: `adequate`, nothing discovered."""
+    chain = {**REAL, "disturbance_rel": 0.15}
+    tilt = (Effect("sensor_misalignment", {"tilt_z_rad": 0.03, "tilt_x_rad": 0.0}),)
+    without = Settings(n_blocks=6, candidates=tuple(n for n in NAMED
+                                                    if n != "sensor_misalignment"))
+    diag = diagnose(simulate(Scenario(**chain, effects=tilt), seed=5).recording,
+                    settings=without)
+    assert diag.floor.consistent(diag.gap_before, diag.gap_diff_base)  # the case in question
+    assert diag.verdict == "unexplained" and not diag.effects, (diag.verdict, diag.effects)
+    reading = [t for t in diag.discovered if t["term"] == "door y reads its x / z"]
+    assert reading and reading[0]["gap"] < 0.9 * reading[0]["gap_without"], diag.discovered
+    linear = diagnose(simulate(Scenario(**chain), seed=5).recording, settings=without)
+    assert linear.verdict == "adequate" and not linear.discovered, linear.discovered
+
+
+def test_a_clip_and_a_tilt_together_are_named_with_the_tilt_read_against_the_clipped_model():
+    """Door sensors tilted 0.15 rad towards z that also saturate at 0.18 g: the pair is named,
+    and the tilt is estimated against what the sensors would read of the clip's model (its
+    rails on it), not against the baseline, whose misfit of the clipped tops went with the
+    door's x: the code before read 0.35 rad towards x, where the simulator has none."""
+    effects = (Effect("sensor_clipping", {"full_scale_g": 0.18}),
+               Effect("sensor_misalignment", {"tilt_z_rad": 0.15, "tilt_x_rad": 0.0}))
+    sim = simulate(Scenario(**{**REAL, "disturbance_rel": 0.1}, effects=effects), seed=1)
+    settings = Settings(n_blocks=6, discovery=False, candidates=(
+        "sensor_clipping", "sensor_misalignment", "tonal_force", "impacts"))
+    diag = diagnose(sim.recording, settings=settings)
+    assert set(diag.effects) == {"sensor_clipping", "sensor_misalignment"}, diag.effects
+    tilt = diag.chosen.terms[list(diag.chosen.names).index("sensor_misalignment")].params
+    for leaf in LEAVES:
+        assert abs(tilt[f"{leaf}_tilt_x_rad"]) < 0.06, tilt
+        assert 0.07 < tilt[f"{leaf}_tilt_z_rad"] < 0.2, tilt

@@ -8,14 +8,17 @@ time-modulated stiffness, the other leaf's motion. Sparse regression by forward 
 training residual most are each simulated (the simulator's force law with the term added, RK4)
 on the held-out blocks; the best is kept only when it lowers the held-out gap of the model
 without it by combo_margin_rel of its gap above the floor on the search's block rule
-(search.judge); then one more term the same way (MAX_TERMS). Each kept term is reported with a
-readable expression, its coefficient with units (m = 80 kg assumed, as for the named effects)
-and the held-out gap with it. PySINDy's STLSQ on the same library is compared in
+(search.judge); then one more term the same way (MAX_TERMS). Beside the force terms, in the
+first round, the reading term (READING: the door y as read holds shares of its x / z, what the
+floor's flexible model counts as model error), judged by the same rule. Each kept term is
+reported with a readable expression, its coefficient with units (m = 80 kg assumed, as for the
+named effects) and the held-out gap with it. PySINDy's STLSQ on the same library is compared in
 bench/bench_discovery.py.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,12 +33,22 @@ from busdoor_ros.core.gap.fits import (
     fit_joint,
     nonlinear_states,
 )
-from busdoor_ros.core.gap.models import data_for, evaluate
+from busdoor_ros.core.gap.models import combo, data_for, evaluate, single, train_output_error
 from busdoor_ros.core.gap.search import block_noise, judge
 from busdoor_ros.core.gap.simulate import simulate_model
 
 TOP_K = 2
+# a term's equation-error coefficient scaled by these, the simulated training residual picks:
+# measured states carry the sensors' noise and the unmeasured force's response, which bias a
+# nonlinear term's equation-error fit (a hardening seal's z^3, fitted so, raised the held-out
+# gap it lowers when fitted by output error, as the named effects are)
+OE_SCALES = (0.5, 1.0, 1.5, 2.0)
 MAX_TERMS = 2
+# the reading's own error: the door y as read holds a share of its x and z readings (the
+# measured signals the floor's flexible model already counts as model error, disturbance.py),
+# estimated and undone as that effect does; tried beside the force terms in the first round
+READING = "sensor_misalignment"
+READING_LABEL = "door y reads its x / z"
 
 
 @dataclass(frozen=True)
@@ -162,20 +175,22 @@ def discover(p, b, memo, chosen: Candidate, floor, settings=None) -> list[dict]:
     base = chosen.fit
     noise = block_noise(p, b, floor)
     wins_needed = max(1, len(p.split.held_out) - 1)
-    for _ in range(MAX_TERMS):
+    for round_ in range(MAX_TERMS):
         scored = []
         for term in lib:
             if any(isinstance(t, DiscoveredTerm) and t.label == term.label for t in current):
                 continue
             t_new = _term(term, columns[term.label], doors)
             fit = fit_joint((*current, t_new), data, mask, base, None, fixed)
-            scored.append((fit.train_rss, term.label, term, fit))
+            if fit.feasible:  # a term the chosen model's own makes degenerate is no candidate
+                scored.append((fit.train_rss, term.label, term, fit))
         scored.sort(key=lambda s: s[0])
         best = None
         for _, label, term, fit in scored[:TOP_K]:
             _set_laws(fit)
+            fit = _by_output_error(p, b, memo, fit, f"discovered:{label}", ref.meas)
             cand = evaluate(p, b, memo, ("discovered", *[t.name for t in fit.terms]), fit,
-                            chosen.meas, data)
+                            ref.meas, data)
             cand = judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
             ok, wins = cand.significant, cand.block_wins
             row = {"term": label, "expression": _expression(fit, label, term),
@@ -184,13 +199,57 @@ def discover(p, b, memo, chosen: Candidate, floor, settings=None) -> list[dict]:
                    "block_wins": wins, "kept": bool(ok)}
             if ok and (best is None or cand.gap < best[0].gap):
                 best = (cand, row, fit)
+        reading = _reading(p, b, memo, ref, floor, margin, wins_needed, noise) \
+            if round_ == 0 else None
+        if reading is not None and (best is None or reading[0].gap < best[0].gap):
+            best = reading
         if best is None:
             break
         cand, row, fit = best
         found.append(row)
+        if row["term"] == READING_LABEL:  # the corrected reading's data and terms from here
+            su = setup(p, b, memo, cand)
+            data, mask, lib, columns, fixed = su.data, su.mask, su.lib, su.columns, su.fixed
         current = tuple(t for t in fit.terms if t.variant is not None)
         ref, base = cand, fit
     return found
+
+
+def _reading(p, b, memo, ref: Candidate, floor, margin, wins_needed, noise):
+    """The reading term on top of ref, judged by the same rule: (candidate, row, fit) when
+    kept, else None (ref has it already, or a y-only file: no other axes)."""
+    if READING in ref.names or any(t.name.startswith("discovered:") for t in ref.fit.terms):
+        return None
+    cand = combo(p, b, memo, (*ref.names, READING)) if ref.names else single(p, b, memo, READING)
+    if not cand.feasible:
+        return None
+    cand = judge(cand, ref, floor, margin, wins_needed, noise)
+    if not cand.significant:
+        return None
+    shares = {k: float(np.sin(v)) for t in cand.meas if t.name == READING
+              for k, v in t.params.items()}
+    big = max(shares, key=lambda k: abs(shares[k]))
+    text = ", ".join(f"{k.replace('_tilt_', ' ').replace('_rad', '')} {v:+.3f}"
+                     for k, v in shares.items())
+    row = {"term": READING_LABEL, "expression": f"a_y,read += s a_x,z ({text})",
+           "coefficient": shares[big], "unit": "1", "gap": cand.gap, "gap_without": ref.gap,
+           "block_wins": cand.block_wins, "kept": True}
+    return cand, row, cand.fit
+
+
+def _by_output_error(p, b, memo, fit, name: str, meas):
+    """fit with term `name`'s coefficient scaled by the OE_SCALES factor whose simulated
+    training residual is least (the other terms as fitted jointly)."""
+    term = fit.term(name)
+    (param, value), = term.params.items()
+    options = []
+    for scale in OE_SCALES:
+        scaled = dataclasses.replace(fit, terms=tuple(
+            dataclasses.replace(t, params={param: scale * value}) if t is term else t
+            for t in fit.terms))
+        _set_laws(scaled)
+        options.append((train_output_error(p, b, memo, scaled, meas), scale, scaled))
+    return min(options, key=lambda o: (o[0], abs(o[1] - 1.0)))[2]
 
 
 def _expression(fit, label: str, term: LibraryTerm) -> str:

@@ -229,12 +229,14 @@ def combo(p: Problem, b: Baseline, memo: Memo, names: tuple[str, ...]) -> Candid
     meas = prev.meas + (new.meas if s.kind == "measurement" else ())
     if not (prev.feasible and (new.feasible or s.kind == "force")):
         cand = infeasible(key, b.none)
+    elif s.kind == "measurement" and not prev.fit.terms:  # measurement members only
+        cand = _measurement_combo(p, b, memo, key, prev, new)
     else:
         fit, screened = _combo_fit(p, b, memo, key, prev, meas)
         if screened:  # the added term gains nothing on training data
             cand = infeasible(key, b.none, screened=True)
         else:
-            if meas and fit.terms:
+            if meas:  # beside force terms, or a second measurement member
                 fit, meas = _realign(p, b, memo, fit, meas)
             cand = evaluate(p, b, memo, key, fit, meas, data_for(p, b, memo, meas))
     memo.candidates[key] = cand
@@ -360,7 +362,7 @@ def _knob_by_output_error(p, b, memo, name, grid, fit, data, base, states) -> Fi
     a sharp law, and equation error preferred the smoother one (v_eps 0.5 for 0.2 mm/s)."""
     options = [fit_single(name, data, p.train, base, states, knobs=(k,)) for k in grid]
     best = min((f for f in options if f.feasible),
-               key=lambda f: _train_output_error(p, b, memo, f), default=fit)
+               key=lambda f: train_output_error(p, b, memo, f), default=fit)
     memo.knob[name] = best.term(name).variant.knob  # the equation-error fit is one of them
     return best
 
@@ -377,7 +379,7 @@ def _by_output_error(p, b, memo, fit: Fit, name: str, param: str, values, meas) 
             for t in fit.terms))
 
     def error(f: Fit) -> float:
-        return _train_output_error(p, b, memo, f, meas)
+        return train_output_error(p, b, memo, f, meas)
 
     own = term.params[param]
     values = sorted({float(v) for v in values if v > 0} | ({own} if own > 0 else set()))
@@ -431,7 +433,9 @@ def _realign(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ..
     falls (training blocks only: the held-out blocks stay the judge)."""
     if not any(spec(t.name).against_model for t in meas):
         return fit, meas
-    model_ms2 = simulated(memo, fit, data_for(p, b, memo, meas)).accel_ms2
+    # as the sensors would read the model (a clip's rails on it): a tilt read against the
+    # unclipped model took the clipped tops' misfit for the door's x / z
+    model_ms2 = read(p, memo, fit, data_for(p, b, memo, meas), meas)
     ctx = MeasurementContext(p, b, memo, model_ms2)
     new_meas = []
     for t in meas:
@@ -452,9 +456,26 @@ def _realign(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ..
         new_fit = fit_joint(free, data, mask, base, None, fixed)
     if not new_fit.feasible:
         return fit, meas
-    old_err = _train_output_error(p, b, memo, fit, meas)
-    new_err = _train_output_error(p, b, memo, new_fit, new_meas)
+    old_err = train_output_error(p, b, memo, fit, meas)
+    new_err = train_output_error(p, b, memo, new_fit, new_meas)
     return (new_fit, new_meas) if new_err < old_err else (fit, meas)
+
+
+def _measurement_combo(p: Problem, b: Baseline, memo: Memo, key, prev: Candidate,
+                       new: Candidate) -> Candidate:
+    """Measurement members only: the added one estimated again against what the sensors would
+    read of the others' model (a tilt estimated against the baseline beside a clip took the
+    clipped tops' misfit: 0.025 rad for 0.14), then all of them as one measurement model (a
+    clip's forward baseline with them: fitted on the filled data alone the pair was worse than
+    the clip, 1.29 against 0.48)."""
+    added = []
+    for t in new.meas:
+        if spec(t.name).against_model:
+            model_ms2 = read(p, memo, prev.fit, data_for(p, b, memo, prev.meas), prev.meas)
+            params, ok = spec(t.name).estimate(MeasurementContext(p, b, memo, model_ms2))
+            t = Term(t.name, t.leaves_on, params, bool(ok), len(params))
+        added.append(t)
+    return _measurement_model(p, b, memo, prev.meas + tuple(added), key)
 
 
 def _measurement_model(p: Problem, b: Baseline, memo: Memo, meas, key) -> Candidate:
@@ -518,7 +539,7 @@ def _refined_states(memo: Memo, fit: Fit, data: GapData):
     return nonlinear_states(data, resp.z_m, resp.v_m_per_s)
 
 
-def _train_output_error(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas=()) -> float:
+def train_output_error(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas=()) -> float:
     """Simulated training residual energy (0.5 Hz high-passed over each block and the WARM_S
     before it) through the forward maps, against what the sensors read."""
     data = data_for(p, b, memo, meas)
@@ -550,7 +571,7 @@ def _coupled_by_output_error(p, b, memo, fit0: Fit, name: str, grid_rel, data, b
         params = spec(name).coupling.params(MASS_KG * rel * k_m)
         term = Term(name, tuple(doors), params, True, len(params), None)
         options.append(fit_joint(extra, data, p.train, base, states, (*fixed, term)))
-    scored = [(_train_output_error(p, b, memo, f, meas), i, f) for i, f in enumerate(options)
+    scored = [(train_output_error(p, b, memo, f, meas), i, f) for i, f in enumerate(options)
               if f.feasible]
     return min(scored)[2] if scored else fit0
 
