@@ -666,6 +666,30 @@ def test_the_difference_mode_decides_the_verdict_where_the_gap_is_there_alone():
     assert verdict_of(hidden, cand(("coupled_leaf",), 0.011, 0.35), floor) == "explained"
 
 
+def test_explained_needs_every_held_out_block_within_its_floor():
+    """A named effect whose total gap is within the floor is `explained` only when no held-out
+    block's gap stands above that block's threshold; adequate is the total's alone."""
+    from busdoor_ros.core.gap.diagnose import verdict_of
+    from busdoor_ros.core.gap.floor import Floor
+
+    floor = Floor(0.01, 0.001, 0.013, [0.01], {}, block_floor=[0.01] * 4,
+                  block_threshold=[0.013, 0.013, 0.02, 0.013])
+    door = np.full(4, 100.0)
+    loud = Candidate((), None, (), 0.5, np.full(4, 50.0))
+
+    def drift(block_gaps):
+        gaps = np.asarray(block_gaps, dtype=float)
+        return Candidate(("stiffness_drift",), None, (), float(gaps.mean()), gaps * door)
+
+    assert verdict_of(loud, drift([0.01, 0.012, 0.019, 0.009]), floor, door) == "explained"
+    one_block = drift([0.008, 0.016, 0.01, 0.008])  # the total (0.0105) within its floor
+    assert floor.consistent(one_block.gap)
+    assert verdict_of(loud, one_block, floor, door) == "partly_explained"
+    assert verdict_of(loud, one_block, floor) == "explained"  # without the blocks: the total's
+    quiet = Candidate((), None, (), 0.011, np.array([1.0, 1.6, 1.0, 0.8]))
+    assert verdict_of(quiet, quiet, floor, door) == "adequate"
+
+
 def test_the_difference_mode_is_judged_only_once_the_total_is_in_its_floor():
     """While the total gap is significant the leaves' misfits fill the small difference mode
     and a coupling takes them up: a candidate that lowers only the difference mode is then not

@@ -183,6 +183,31 @@ def test_a_sibling_that_brings_the_gap_into_the_floor_is_not_explained_when_a_te
     assert not right.discovered
 
 
+def test_a_sibling_within_the_floor_that_misses_one_block_is_not_explained():
+    """A stiffness step at 17 s on a drive quiet from 7.5 to 27 s, diagnosed without the step in
+    the library (and no discovery): a drift brings the total held-out gap within its floor, the
+    quiet blocks weighing little in it, but the last block, where the ramp has gone on past the
+    step's level, stands above its own threshold: `partly_explained`. With the step in the
+    library: `explained`, every block within its threshold."""
+    road = simulate(Scenario(noise_g=0.0, quantum_g=0.0), seed=6).recording
+    quiet = np.where((road.time_s > 7.5) & (road.time_s < 27.0), 0.5, 1.0)
+    chain = {**REAL, "disturbance_rel": 0.1}  # the drive sets the length (52.8 s)
+    step = (Effect("stiffness_step", {"dk_rel": -0.08, "t_step_s": 17.0}),)
+    rec = simulate(Scenario(**chain, base_accel_ms2=road.accel["portal"][:, 1] * G_MS2 * quiet,
+                            effects=step), seed=6).recording
+    without = Settings(candidates=tuple(n for n in NAMED if n != "stiffness_step"),
+                       discovery=False)
+    diag = diagnose(rec, settings=without)
+    assert diag.effects == ("stiffness_drift",)
+    assert diag.floor.consistent(diag.gap_after)  # the case in question
+    over = [b for b in diag.blocks if b["gap_after"] > b["threshold"]]
+    assert diag.verdict == "partly_explained" and over, (diag.verdict, diag.blocks)
+    assert over[-1]["span_s"][1] == pytest.approx(rec.time_s[-1], abs=0.1)
+    right = diagnose(rec, settings=Settings(discovery=False))
+    assert right.verdict == "explained" and right.effects == ("stiffness_step",)
+    assert all(b["gap_after"] <= b["threshold"] for b in right.blocks)
+
+
 def test_a_coupling_under_the_floor_with_no_named_effect_for_it_is_unexplained_not_adequate():
     """The leaves coupled by a spring, under a force 15 % of their response, coupled_leaf
     withheld from the library: both gaps stay within their floors and no named effect is

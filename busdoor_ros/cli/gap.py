@@ -113,6 +113,11 @@ def run_diagnose(args) -> int:
     if diag.floor.diff_significant(diag.gap_diff_base):  # a gap the total may hide
         print(f"  difference mode (left - right): gap {diag.gap_diff_base:.3g} -> "
               f"{diag.chosen.gap_diff:.3g}, floor {diag.floor.diff_floor:.3g}")
+    if diag.effects:  # a stretch the named effects miss (the verdict's block rule)
+        for b in diag.blocks:
+            if b["gap_after"] > b["threshold"]:
+                print(f"  held-out block {b['span_s'][0]:.1f}-{b['span_s'][1]:.1f} s: gap "
+                      f"{b['gap_after']:.3g} above its threshold {b['threshold']:.3g}")
     for term in diag.discovered[:3]:
         print(f"  discovered: {term['expression']} (held-out gap {term['gap_without']:.4g} "
               f"-> {term['gap']:.4g})")

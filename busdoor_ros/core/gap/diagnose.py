@@ -131,6 +131,7 @@ class Diagnosis:
     blocks_note: str = ""  # why fewer blocks than Settings.n_blocks (a short record)
     analyzer_start: dict = field(default_factory=dict)  # door -> analyzer_start()'s report
     gap_diff_base: float = math.nan  # the baseline's difference-mode gap (two leaves)
+    blocks: list[dict] = field(default_factory=list)  # each held-out block's gaps, threshold
 
     def __getstate__(self) -> dict:
         """Across processes (gap_node's worker) the verdict and its figures go, not the plots'
@@ -212,6 +213,7 @@ class Diagnosis:
             "units": {"gap": "held-out residual energy / door y energy (0.5 Hz - Nyquist)",
                       "params": "SI, names carry units; mass assumed"},
             "held_out_s": [list(b) for b in self.split.held_out_s()],
+            "blocks": self.blocks,
             "train_s": [[i0 / self.split.fs_hz, i1 / self.split.fs_hz]
                         for i0, i1 in self.split.train],
             "unmodelled_axes": self.axes,
@@ -418,18 +420,37 @@ def thesis_prediction(data: GapData, split: BlockSplit) -> tuple[dict[str, np.nd
     return {d: pred for d in data.doors}, phase
 
 
-def verdict_of(none: Candidate, chosen: Candidate, floor: Floor) -> str:
+def verdict_of(none: Candidate, chosen: Candidate, floor: Floor,
+               door_blocks: np.ndarray | None = None) -> str:
     """Adequate: both gaps (the total and, with two leaves, the difference mode's) within their
     floors and no named effect significant (within the floor: search.judge's paired test).
     Explained: the total within its floor, and the difference mode too when the gap was
-    in it alone (a gap the total hides). Where the total gap is significant, the difference
-    mode of the right model is often not in its floor: a small signal, it shows a 1 % error of
-    either leaf's fit (a tone's or a delay's): a fifth of the right single answers of the
-    benchmark read `partly_explained` for that alone."""
+    in it alone (a gap the total hides), and, given the door's energy in each held-out block
+    (door_blocks), every block's gap within its own: a named effect claims the whole record
+    (a drift fitted to a withheld step met the total's threshold while the blocks around the
+    step stood 4-10 sd above theirs). Not for adequate: a force nobody measures is rarely
+    steady (gusts, passengers), and a healthy door is not called for one loud block. Where the
+    total gap is significant, the difference mode of the right model is often not in its
+    floor: a small signal, it shows a 1 % error of either leaf's fit (a tone's or a delay's):
+    a fifth of the right single answers of the benchmark read `partly_explained` for that."""
     if not chosen.names:
         return "adequate" if floor.consistent(none.gap, none.gap_diff) else "unexplained"
     diff = chosen.gap_diff if hidden_in_difference(none.gap, none.gap_diff, floor) else math.nan
-    return "explained" if floor.consistent(chosen.gap, diff) else "partly_explained"
+    blocks_ok = door_blocks is None or floor.blocks_consistent(chosen.block_energy / door_blocks)
+    return "explained" if floor.consistent(chosen.gap, diff) and blocks_ok else "partly_explained"
+
+
+def held_out_blocks(split: BlockSplit, none: Candidate, chosen: Candidate, floor: Floor,
+                    door_blocks: np.ndarray) -> list[dict]:
+    """Per held-out block: its span, the baseline's and the chosen model's gap, the floor's."""
+    n = len(split.held_out)
+    floor_gap = floor.block_floor if len(floor.block_floor) == n else [math.nan] * n
+    threshold = floor.block_threshold if len(floor.block_threshold) == n else [math.nan] * n
+    return [{"span_s": list(span), "gap_before": float(b / e), "gap_after": float(a / e),
+             "gap_floor": float(f), "threshold": float(t)}
+            for span, b, a, e, f, t in zip(split.held_out_s(), none.block_energy,
+                                           chosen.block_energy, door_blocks, floor_gap,
+                                           threshold, strict=True)]
 
 
 def hidden_in_difference(gap: float, gap_diff: float, floor: Floor) -> bool:
@@ -468,7 +489,8 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
     found: Search = search(p, b, memo, floor, settings, min_wins(p.split))
     timing.update(found.timing_s)
     none, chosen = b.none, found.chosen
-    verdict = verdict_of(none, chosen, floor)
+    door_blocks = none.residual.ref_block_energies(p.split)
+    verdict = verdict_of(none, chosen, floor, door_blocks)
     if verdict == "adequate":
         chosen = none
     discovered: list[dict] = []
@@ -499,7 +521,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         source=rec.source, thesis_phase_rad=thesis_phase,
         signals=Signals(data, before_res, after_res),
         excluded=excluded, gap_diff_base=none.gap_diff, blocks_note=blocks_note,
-        analyzer_start=start,
+        analyzer_start=start, blocks=held_out_blocks(split, none, chosen, floor, door_blocks),
     )
     diag.discovered = discovered
     if verdict in ("unexplained", "partly_explained"):

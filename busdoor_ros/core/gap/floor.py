@@ -43,6 +43,10 @@ How: a parametric bootstrap of the fitted baseline.
    both its gaps are. The difference of in-phase leaves is mostly noise (its floor is often
    0.3-0.8), so only a gross change of it counts, but a coupling between the leaves changes
    little else.
+5. Each held-out block's gap, the same way, the blocks one family at the total's rate
+   (Bonferroni): a named effect `explained` fits every block (diagnose.verdict_of). The
+   replicates' noise is steady while a drive is not: a quiet block's floor is high (noise
+   over little motion) and weighs little in the total, a loud one's low and precise.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import norm
 
 from busdoor_ros.core.gap import disturbance, metrics
 from busdoor_ros.core.gap.fits import fit_baseline
@@ -87,6 +92,9 @@ class Floor:
     diff_replicates: list[float] = field(default_factory=list)
     parts: dict = field(default_factory=dict)  # per door: sensor noise, unmeasured forcing
     part_gaps: dict = field(default_factory=dict)  # 'band' / 'window' -> replicates' mean gaps
+    # each held-out block's gap: the replicates' mean and the same test's threshold
+    block_floor: list[float] = field(default_factory=list)
+    block_threshold: list[float] = field(default_factory=list)
 
     @property
     def usable(self) -> bool:
@@ -97,6 +105,14 @@ class Floor:
     def consistent(self, gap: float, gap_diff: float = float("nan")) -> bool:
         """The gaps are what noise alone would leave: never, when the floor is not usable."""
         return self.usable and gap <= self.threshold and not self.diff_significant(gap_diff)
+
+    def blocks_consistent(self, block_gaps: np.ndarray) -> bool:
+        """Each held-out block's gap within its own threshold (True without the blocks'
+        replicates): an effect that explains the record as a whole may still miss one stretch
+        of it (a drift fitted to a step leaves the blocks around the step)."""
+        if len(self.block_threshold) != len(block_gaps):
+            return True
+        return bool(np.all(~(np.asarray(block_gaps) > np.asarray(self.block_threshold))))
 
     def diff_significant(self, gap_diff: float) -> bool:
         """The difference mode's gap is above its floor's threshold (False with one leaf)."""
@@ -120,6 +136,9 @@ class Floor:
                                 "replicates": self.diff_replicates,
                                 "what": "gap of the leaves' difference (left - right), "
                                         "the same test; null with one leaf"},
+            "blocks": {"gap_floor": self.block_floor, "threshold": self.block_threshold,
+                       "what": "each held-out block's gap, the same test: an explained "
+                               "model is within it in every block"},
         }
 
 
@@ -414,7 +433,7 @@ def _bootstrap(p: Problem, b: Baseline, settings, spectra: FloorSpectra, seed: i
     data, split = p.data, p.split
     clean = b.sim.accel_ms2
     n, fs = data.n_samples, data.fs_hz
-    gaps, diffs, part_gaps = [], [], {kind: [] for kind in WHERE_KINDS}
+    gaps, diffs, block_gaps, part_gaps = [], [], [], {kind: [] for kind in WHERE_KINDS}
     for _ in range(settings.n_boot):
         portal = data.portal_ms2 + shaped_noise(rng, n, fs, spectra.sensor["portal"])
         accel = {"portal": _y_only(portal)}
@@ -430,6 +449,7 @@ def _bootstrap(p: Problem, b: Baseline, settings, spectra: FloorSpectra, seed: i
         res = metrics.residual(rep, pred, split, ref=b.none.residual.ref)
         gaps.append(res.gap())
         diffs.append(res.diff_gap())
+        block_gaps.append((res.block_energies(split) / res.ref_block_energies(split)).tolist())
         parts = metrics.splits(rep, res, split, settings.band_hz, settings.window_s)
         for kind in WHERE_KINDS:
             part_gaps[kind].append([p["gap"] for p in parts[kind]])
@@ -437,20 +457,25 @@ def _bootstrap(p: Problem, b: Baseline, settings, spectra: FloorSpectra, seed: i
     floor = Floor(mean, sd, threshold, gaps, {k: psd_rms(p) for k, p in spectra.sensor.items()},
                   parts=spectra.parts,
                   part_gaps={k: np.nanmean(v, axis=0).tolist() for k, v in part_gaps.items()})
+    # the blocks tested as one family at the total's rate (Bonferroni): 3.4 sd for 4 blocks
+    z_block = float(norm.isf(norm.sf(Z_SIGMA) / max(1, len(split.held_out))))
+    per_block = [_test(list(col), z_block) for col in np.array(block_gaps, dtype=float).T]
+    floor.block_floor = [m for m, *_ in per_block]
+    floor.block_threshold = [t for _, _, t, _ in per_block]
     if len(data.doors) == 2:
         floor.diff_floor, floor.diff_sd, floor.diff_threshold, floor.diff_replicates = \
             _test(diffs)
     return floor
 
 
-def _test(gaps: list[float]) -> tuple[float, float, float, list[float]]:
-    """mean, sd and threshold of the finite replicate gaps."""
+def _test(gaps: list[float], z: float = Z_SIGMA) -> tuple[float, float, float, list[float]]:
+    """mean, sd and threshold (z sd) of the finite replicate gaps."""
     gaps = [float(g) for g in gaps if np.isfinite(g)]
     if not gaps:
         return math.nan, math.nan, math.nan, []
     mean = float(np.mean(gaps))
     sd = float(np.std(gaps, ddof=1)) if len(gaps) > 1 else 0.0
-    return mean, sd, max(mean + Z_SIGMA * sd, (1 + MIN_REL) * mean), gaps
+    return mean, sd, max(mean + z * sd, (1 + MIN_REL) * mean), gaps
 
 
 def _y_only(y: np.ndarray) -> np.ndarray:
