@@ -317,6 +317,26 @@ def test_a_tone_beside_impacts_is_read_in_the_impact_models_residual(seed):
     assert tone["f_n"] == pytest.approx(30.0, rel=0.15)
 
 
+def test_a_tone_that_pulled_the_baseline_to_it_is_still_read_as_a_line():
+    """A tone strong enough to dominate the door's motion pulls an equation-error baseline's
+    k to it (a 45 N tone at 16 Hz on a 10-12 Hz door: the baseline pinned at 16 Hz, lightly
+    damped): its residual holds no line there, only the true resonance's remains. The door's
+    motion over the portal's still holds the line the portal does not: it is a candidate."""
+    from busdoor_ros.core.effects.force import tonal_frequencies
+    from busdoor_ros.core.gap.fits import FitContext
+
+    tone = (Effect("tonal_force", {"f_n": 45.0, "freq_hz": 16.0, "phase_rad": 1.0}),)
+    p, b, _ = set_up(simulate(Scenario(duration_s=DURATION_S, effects=tone), seed=3).recording,
+                     Settings(n_blocks=6))
+    w = 2 * math.pi * 16.0
+    pulled = dataclasses.replace(b.fit, b_z={d: w * w for d in b.fit.b_z},
+                                 b_zd={d: 2 * 0.004 * w for d in b.fit.b_z})
+    ctx = FitContext(p.data, p.train, pulled)
+    residual_line = tonal_frequencies(ctx, ("left", "right"))[0]
+    assert abs(residual_line - 16.0) > 0.5  # the case in question
+    assert min(abs(f - 16.0) for f in tonal_frequencies(ctx, ("left", "right"))) < 0.01
+
+
 def test_the_true_model_predicts_the_held_out_blocks():
     """Held-out predictions are simulated over the whole record: the simulator's own law and
     leaves, driven by a noise-free portal from rest at the record's start (an external base
@@ -380,6 +400,38 @@ def test_a_pair_the_first_member_screens_is_fitted_the_other_way_round():
     pair = combo(*fitted, ("impacts", "cubic_stiffness"))
     assert pair.feasible and pair.gap < 0.3 * stops.gap, (pair.gap, stops.gap)
     assert pair.fit.term("cubic_stiffness").params["k3_n_per_m3"] == pytest.approx(k3, rel=0.5)
+
+
+def test_a_degenerate_baseline_takes_its_floor_from_the_door_beside_the_best_effect():
+    """A benchmark case (floor pair 23: a 33 N tone at 26.8 Hz and a sensor clipping at
+    0.067 g, under a force nobody measures): the tone pulls the baseline to 12.5 Hz with a
+    third of the door's damping, and refits of so sharp a resonance scatter over the held-out
+    blocks by more than the door's energy: the baseline's floor (0.88) is not usable, and the
+    door was `unexplained` with no effect named. The floor of the linear door fitted beside the
+    tone (its k within 10 % of the truth) is usable, and the tone is named."""
+    from busdoor_ros.core.gap.diagnose import usable_floor
+    from busdoor_ros.core.gap.floor import estimate_floor
+
+    if not FLOOR_L35.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(FLOOR_L35)[11794:11794 + 13526]
+    leaves = {"left": LeafParams(80.0, 296025.6, 429.46),
+              "right": LeafParams(80.0, 310725.1, 440.00)}
+    effects = (Effect("tonal_force", {"f_n": 33.086, "freq_hz": 26.8436, "phase_rad": 5.4172}),
+               Effect("sensor_clipping", {"full_scale_g": 0.06686}))
+    sim = simulate(Scenario(leaves=leaves, effects=effects, base_accel_ms2=base - base.mean(0),
+                            noise_g=0.003428, quantum_g=4.0 / 1024, disturbance_rel=0.115,
+                            noise_axes_rel=(0.750, 1.061, 1.068)), seed=98530202)
+    settings = Settings(discovery=False)
+    p, b, memo = set_up(sim.recording, settings)
+    assert not estimate_floor(p, b, memo, settings).usable  # the case in question
+    floor = usable_floor(p, b, memo, settings)
+    assert floor.usable and "tonal_force" in floor.method
+    diag = diagnose(sim.recording, settings=settings)
+    assert "tonal_force" in diag.effects, (diag.verdict, diag.effects)
+    tone = diag.chosen.fit
+    for leaf, params in leaves.items():
+        assert tone.b_z[leaf] * 80.0 == pytest.approx(params.k_n_per_m, rel=0.1)
 
 
 def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():

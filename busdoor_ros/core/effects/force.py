@@ -253,24 +253,38 @@ STEP = EffectSpec(
 
 
 # ------------------------------------------------------------------ tonal_force
-def tonal_frequency(ctx, on) -> float | None:
-    """The strongest line in the equation-error residual of the model the tone joins (Welch,
-    2 Hz - 0.48 fs), refined on the training samples by maximising the projection on sin/cos."""
+def tonal_frequencies(ctx, on) -> list[float]:
+    """The strongest line in the equation-error residual of the model the tone joins and, if
+    elsewhere, the strongest line of the door's relative motion over the portal's (Welch,
+    2 Hz - 0.48 fs; a line the door holds and the portal does not): a tone strong enough to
+    dominate the door's motion pulls the baseline's k to it (f0 at the tone, the residual's
+    line gone). Each refined on the training samples by maximising the projection on sin/cos."""
     fs = ctx.fs_hz
-    resid = {leaf: ctx.residual(leaf) for leaf in on}
     t = ctx.rows[on[0]]["t"]
     nper = int(4 * fs)
+    portal = welch(ctx.data.portal_ms2[ctx.mask], fs=fs, nperseg=nper)[1] + 1e-300
+    out: list[float] = []
+    for signals, over in (({leaf: ctx.residual(leaf) for leaf in on}, 1.0),
+                          ({leaf: ctx.rows[leaf]["y"] for leaf in on}, portal)):
+        freq = _strongest_line(signals, t, fs, nper, over)
+        if all(abs(freq - f) > fs / nper for f in out):
+            out.append(freq)
+    return out
+
+
+def _strongest_line(signals, t, fs, nper, over) -> float:
     psd = 0.0
-    for leaf in on:
-        f_hz, p = welch(resid[leaf], fs=fs, nperseg=nper)
+    for x in signals.values():
+        f_hz, p = welch(x, fs=fs, nperseg=nper)
         psd = psd + p
+    psd = psd / over
     band = (f_hz >= TONAL_MIN_HZ) & (f_hz <= 0.48 * fs)
     floor = np.convolve(psd, np.ones(31) / 31, mode="same") + 1e-300
     f_peak = float(f_hz[int(np.argmax(np.where(band, psd / floor, 0.0)))])
 
     def power(freqs):
         ph = np.exp(-2j * np.pi * np.outer(freqs, t))
-        return sum(np.abs(ph @ resid[leaf]) ** 2 for leaf in on)
+        return sum(np.abs(ph @ x) ** 2 for x in signals.values())
 
     step = fs / nper
     grid = np.linspace(f_peak - step, f_peak + step, 41)
@@ -281,20 +295,22 @@ def tonal_frequency(ctx, on) -> float | None:
 
 def _tonal_variants(ctx):
     for on in leaf_sets(ctx.doors):
-        freq = tonal_frequency(ctx, on)
-        if freq is None:
-            continue
-        w = 2 * math.pi * freq
+        for freq in tonal_frequencies(ctx, on):
+            yield from _tone_variant(on, freq)
 
-        def tone(r, w=w):
-            return np.column_stack([np.sin(w * r["t"]), np.cos(w * r["t"])])
 
-        def params(th, f):  # a = -(th_s sin + th_c cos) = (F/m) sin(w t + phi)
-            amp = MASS_KG * math.hypot(th[0], th[1])
-            phase = math.atan2(-th[1], -th[0])
-            return {"f_n": amp, "freq_hz": f, "phase_rad": phase % (2 * math.pi)}, True
+def _tone_variant(on, freq):
+    w = 2 * math.pi * freq
 
-        yield Variant(on, freq, tone, params, 3)
+    def tone(r):
+        return np.column_stack([np.sin(w * r["t"]), np.cos(w * r["t"])])
+
+    def params(th, f):  # a = -(th_s sin + th_c cos) = (F/m) sin(w t + phi)
+        amp = MASS_KG * math.hypot(th[0], th[1])
+        phase = math.atan2(-th[1], -th[0])
+        return {"f_n": amp, "freq_hz": f, "phase_rad": phase % (2 * math.pi)}, True
+
+    yield Variant(on, freq, tone, params, 3)
 
 
 def _tone(p) -> str:
@@ -307,8 +323,8 @@ TONAL = EffectSpec(
      "freq_hz": Param(None, 15.0, 35.0, "Hz", "its frequency"),
      "phase_rad": Param(0.0, 0.0, 2 * math.pi, "rad", "its phase")},
     "-f_n sin(2 pi freq_hz t + phase): an applied force the portal does not see",
-    "frequency of the strongest line in the residual of the model it joins (refined to 1e-3 Hz), "
-    "then equation error",
+    "frequency of the strongest line in the residual of the model it joins and in the door's "
+    "motion over the portal's (each refined to 1e-3 Hz, each a variant), then equation error",
     exact=True,
     check=lambda p: None if p["freq_hz"] > 0 else "freq_hz > 0",
     force_text=lambda p, leaf: f"-({_tone(p)})",

@@ -35,11 +35,11 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
-from busdoor_ros.core.gap.candidate import Candidate
+from busdoor_ros.core.gap.candidate import Candidate, score
 from busdoor_ros.core.gap.discover import discover
-from busdoor_ros.core.gap.fits import MASS_KG, Fit
+from busdoor_ros.core.gap.fits import MASS_KG, Fit, nonlinear_states
 from busdoor_ros.core.gap.floor import Z_SIGMA, Floor, estimate_floor
-from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up, simulated, single
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
 from busdoor_ros.core.gap.search import BELOW_FLOOR_REL, TIE_REL, Search, search
 from busdoor_ros.core.gap.signature import signature
@@ -440,6 +440,34 @@ def verdict_of(none: Candidate, chosen: Candidate, floor: Floor,
     return "explained" if floor.consistent(chosen.gap, diff) and blocks_ok else "partly_explained"
 
 
+def usable_floor(p: Problem, b: Baseline, memo: Memo, settings: Settings) -> Floor:
+    """The floor of the baseline's replicates or, where that one is not usable (a degenerate
+    baseline: a strong tone or a lag pulled its k and c, and the refits of so sharp a
+    resonance scatter over the held-out blocks by more than the door's energy), of the linear
+    door of the named single that fits the held-out blocks best: its k and c, fitted beside
+    the effect, are the nearest door that is not degenerate, and the floor is what noise
+    does to a door, whichever (a tone with a clip: 0.88 from the baseline, 0.05 so)."""
+    floor = estimate_floor(p, b, memo, settings)
+    if floor.usable:
+        return floor
+    fitted = [c for c in (single(p, b, memo, n) for n in settings.candidates)
+              if c.feasible and c.gap < b.none.gap and c.fit is not None]
+    if not fitted:
+        return floor
+    best = min(fitted, key=lambda c: c.gap)
+    door = replace(b.fit, b_z=dict(best.fit.b_z), b_zd=dict(best.fit.b_zd), terms=())
+    sim = simulated(memo, door, p.data)
+    other = Baseline(door, sim, nonlinear_states(p.data, sim.z_m, sim.v_m_per_s),
+                     score((), door, (), sim.accel_ms2, p.data, p.split,
+                           ref=b.none.residual.ref))
+    theirs = estimate_floor(p, other, memo, settings)
+    if not theirs.usable:
+        return floor
+    theirs.method += (f"; of the linear door fitted beside {best.names[0]} (the baseline's "
+                      f"own floor {floor.gap_floor:.3g} is not usable)")
+    return theirs
+
+
 def held_out_blocks(split: BlockSplit, none: Candidate, chosen: Candidate, floor: Floor,
                     door_blocks: np.ndarray) -> list[dict]:
     """Per held-out block: its span, the baseline's and the chosen model's gap, the floor's."""
@@ -484,7 +512,7 @@ def diagnose(rec: Recording, baseline: str = "base", settings: Settings | None =
         fitted = set_up(rec, settings, prior)
     p, b, memo = fitted
     timing = {}
-    floor = floor or estimate_floor(p, b, memo, settings)
+    floor = floor or usable_floor(p, b, memo, settings)
     timing["floor_s"] = time.perf_counter() - started
     found: Search = search(p, b, memo, floor, settings, min_wins(p.split))
     timing.update(found.timing_s)

@@ -193,6 +193,11 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
     if settings.combos and settings.max_effects >= 2:
         pool = sorted((c for c in singles if c.feasible and c.gap < none.gap),
                       key=lambda c: c.gap)[: settings.top_k]
+        # and those that fit most held-out blocks better though their total rose: one loud
+        # block, where a partner acts, misfit (a tone beside stops: 3 blocks of 4 won, the
+        # total 1.92 -> 1.93; with the stops 0.07)
+        pool += [c for c in singles if c.feasible and c not in pool
+                 and c.block_wins > c.block_energy.size / 2]
         rank = {c.names[0]: i for i, c in enumerate(sorted(singles, key=lambda c: c.gap))}
         pairs = {tuple(sorted((a.names[0], b.names[0]), key=rank.get))
                  for a, b in itertools.combinations(pool, 2)}
