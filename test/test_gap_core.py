@@ -434,6 +434,39 @@ def test_a_degenerate_baseline_takes_its_floor_from_the_door_beside_the_best_eff
         assert tone.b_z[leaf] * 80.0 == pytest.approx(params.k_n_per_m, rel=0.1)
 
 
+def test_a_coupling_under_the_floor_is_named_on_the_evidence_of_both_folds():
+    """A benchmark case (floor single 14: a seal coupling the leaves, k_c a fifth of k, under a
+    force nobody measures, read through a 36 Hz low-pass): both gaps within their floors; the
+    coupling saves 14 % of the difference mode's held-out residual in all four blocks, but
+    2.96 sd of chance on the held-out half alone (the door was `adequate`). Fitted on the other
+    half too (the blocks' roles swapped) it saves 3.5 sd there, its k_c the same within 1 %:
+    the two folds together name it."""
+    from busdoor_ros.core.gap.models import other_fold
+    from busdoor_ros.core.gap.search import block_noise
+
+    if not FLOOR_L20.exists():
+        pytest.skip("bratislava bus data not present")
+    base = read_floor_csv(FLOOR_L20)[7035:7035 + 13526]
+    leaves = {"left": LeafParams(80.0, 370364.5, 939.84),
+              "right": LeafParams(80.0, 382543.8, 955.17)}
+    effects = (Effect("coupled_leaf", {"k_c_n_per_m": 82754.1, "c_c_ns_per_m": 87.555}),)
+    sim = simulate(Scenario(leaves=leaves, effects=effects, base_accel_ms2=base - base.mean(0),
+                            noise_g=0.003924, quantum_g=4.0 / 1024, disturbance_rel=0.0860,
+                            noise_axes_rel=(0.681, 0.742, 1.173), lowpass_hz=36.22),
+                   seed=991677096)
+    settings = Settings(discovery=False)
+    diag = diagnose(sim.recording, settings=settings)
+    assert diag.floor.consistent(diag.gap_base, diag.gap_diff_base)  # the case in question
+    p, b, memo = set_up(sim.recording, settings)
+    alone = paired_z(single(p, b, memo, "coupled_leaf"), b.none, block_noise(p, b, diag.floor),
+                     difference=True)
+    assert alone < 3.0  # the held-out half alone does not name it
+    q, b2, memo2 = other_fold(p)
+    assert single(q, b2, memo2, "coupled_leaf").fit.term("coupled_leaf").params[
+        "k_c_n_per_m"] == pytest.approx(82754.1, rel=0.2)
+    assert diag.effects == ("coupled_leaf",) and diag.verdict == "explained", diag.verdict
+
+
 def test_rivals_within_the_noise_of_the_chosen_combination_are_listed():
     """A benchmark case (floor pair 62: stops and a clip on a quiet excerpt, here at 0.1 g):
     the gap is significant, and one effect brings it into the floor, but several do so to
@@ -582,11 +615,12 @@ def test_an_effect_in_no_list_is_unexplained_and_its_signature_is_one_sided():
     assert diag.signature[-1]["kind"] == "both_leaves"
 
 
+@pytest.mark.parametrize("parity", [1, 0])  # 0: the other fold of the cross-fit
 @pytest.mark.parametrize("n_blocks,guard_s", [(6, 1.0), (8, 1.0), (10, 0.5)])
-def test_held_out_never_overlaps_training(n_blocks, guard_s):
+def test_held_out_never_overlaps_training(n_blocks, guard_s, parity):
     fs = 256.0
     n = int(60 * fs)
-    s = split_blocks(n, fs, n_blocks, guard_s)
+    s = split_blocks(n, fs, n_blocks, guard_s, held_out_parity=parity)
     train, held = s.mask("train"), s.mask("held_out")
     assert not np.any(train & held)
     assert len(s.held_out) == n_blocks // 2 and train.any() and held.any()
@@ -598,6 +632,10 @@ def test_held_out_never_overlaps_training(n_blocks, guard_s):
     for i0, i1 in s.train:
         for j0, j1 in s.held_out:
             assert i1 <= j0 - guard or i0 >= j1 + guard
+    other = split_blocks(n, fs, n_blocks, guard_s, held_out_parity=1 - parity)
+    # the two folds hold out every sample after the 1 s start-up, each once
+    assert np.all((held | other.mask("held_out"))[int(fs):])
+    assert not np.any(held & other.mask("held_out"))
 
 
 def test_where_shares_and_splits(cases):

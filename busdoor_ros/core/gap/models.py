@@ -99,6 +99,7 @@ class Memo:
     single_states: dict[str, dict] = field(default_factory=dict)  # force effect -> its states
     forward: dict[tuple, tuple] = field(default_factory=dict)  # forward baselines
     knob: dict[str, float] = field(default_factory=dict)  # effect -> its single fit's knob
+    fold: tuple | None = None  # the other fold's (problem, baseline, memo, noise): search.py
 
 
 def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline, Memo]:
@@ -108,15 +109,31 @@ def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline
     split = split_blocks(data.n_samples, data.fs_hz, settings.n_blocks, settings.guard_s)
     p = Problem(rec, {s: rec.accel_ms2(s) for s in rec.sensors}, data, split,
                 split.mask("train"), split.mask("held_out"), settings.f_lo_hz)
+    return (p, *_baseline(p, base_prior))
+
+
+def other_fold(p: Problem) -> tuple[Problem, Baseline, Memo]:
+    """The same recording with the blocks' roles swapped, the baseline fitted on the blocks
+    held out before (the second fold of a two-fold cross-fit): what a model saves there is
+    evidence on the other half of the record."""
+    s = p.split
+    split = split_blocks(s.n_samples, s.fs_hz, len(s.train) + len(s.held_out), s.guard_s,
+                         held_out_parity=0)
+    q = dataclasses.replace(p, split=split, train=split.mask("train"),
+                            held=split.mask("held_out"))
+    return (q, *_baseline(q, None))
+
+
+def _baseline(p: Problem, base_prior) -> tuple[Baseline, Memo]:
     memo = Memo()
-    base = fit_baseline(data, p.train)
+    base = fit_baseline(p.data, p.train)
     if base_prior is not None:
-        base = base_prior(base, data, p.train)
-    sim = simulated(memo, base, data)
-    states = nonlinear_states(data, sim.z_m, sim.v_m_per_s)
-    none = score((), base, (), sim.accel_ms2, data, split)  # its reference: every model's
+        base = base_prior(base, p.data, p.train)
+    sim = simulated(memo, base, p.data)
+    states = nonlinear_states(p.data, sim.z_m, sim.v_m_per_s)
+    none = score((), base, (), sim.accel_ms2, p.data, p.split)  # its reference: every model's
     memo.candidates[()] = none
-    return p, Baseline(base, sim, states, none), memo
+    return Baseline(base, sim, states, none), memo
 
 
 class MeasurementContext:

@@ -17,7 +17,11 @@ wins all held-out blocks but one and saves Z_SIGMA sd of what chance gives on th
 (paired_z): the floor's noise is common to both models, so a paired comparison sees an effect
 under the floor's level (a weak coupling or cubic spring beside an unmeasured force: the doors
 were called adequate). With both of the reference's gaps within their floors the difference
-mode is judged the same way, paired (a coupling beside a clip).
+mode is judged the same way, paired (a coupling beside a clip). A single's paired z is over
+both folds of a two-fold cross-fit (models.other_fold: the blocks' roles swapped, the whole
+record held out once), a combination's over the first: the other fold is fitted only for the
+singles that pass every other test (both folds for combinations moved two bus-floor pairs
+each way, added a coupling beside stops and cost 15 % more time).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's), every significant single with each other effect and the COMPLEMENTARY_PAIRS
@@ -42,7 +46,7 @@ import numpy as np
 
 from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.floor import NOISE_SEGMENT_S, Z_SIGMA, Floor
-from busdoor_ros.core.gap.models import Baseline, Memo, Problem, combo, single
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, combo, other_fold, single
 
 TIE_REL = 0.1
 # Within the floor an effect must remove this share of the held-out residual it is judged
@@ -74,7 +78,7 @@ class BlockNoise:
 
 
 def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed: int,
-          noise: BlockNoise, nested: bool = False) -> Candidate:
+          noise: BlockNoise, nested: bool = False, fold=None) -> Candidate:
     """c judged against ref: a copy with its improvement, blocks won / lost and significance
     (the memo's candidate stays as fitted).
 
@@ -82,7 +86,13 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     or a stop, changes nothing in the blocks without. Nested (one more effect against the
     combination without it): TIE_REL of the residual that one leaves in the block, if more;
     the shared members are refitted with the new one, and where the new one does not act that
-    moves the residual by a share of what is left there, not of the noise."""
+    moves the residual by a share of what is left there, not of the noise.
+
+    fold: () -> (c, ref, noise) of the same models on the other fold (the blocks' roles
+    swapped), asked for only where the paired z decides: the z is then over both folds."""
+    def z(difference: bool = False) -> float:
+        return paired_z(c, ref, noise, difference, (fold(),) if fold else ())
+
     tie = _at_least_typical(np.maximum(noise.total, ref.block_energy) if nested else noise.total)
     improvement, block_wins, block_losses = _blocks(
         c.gap, ref.gap, floor.gap_floor, c.block_energy, ref.block_energy, tie)
@@ -91,7 +101,7 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
              and block_losses <= allowed)
     if not total and ref.gap <= floor.threshold:  # no margin over the floor to measure
         total = (c.gap <= (1 - BELOW_FLOOR_REL) * ref.gap and block_wins >= wins_needed
-                 and block_losses <= allowed and paired_z(c, ref, noise) >= Z_SIGMA)
+                 and block_losses <= allowed and z() >= Z_SIGMA)
     diff, improvement_diff = False, c.improvement_diff_rel
     # the difference mode only with a total in its floor (see the module doc)
     if (noise.diff is not None and floor.consistent(min(ref.gap, c.gap))
@@ -108,7 +118,7 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
         wins = int(np.sum(c.diff_block_energy < ref.diff_block_energy))
         diff = (c.gap_diff <= (1 - BELOW_FLOOR_REL) * ref.gap_diff and wins >= wins_needed
                 and block_losses <= allowed
-                and paired_z(c, ref, noise, difference=True) >= Z_SIGMA)
+                and z(difference=True) >= Z_SIGMA)
     return replace(c, improvement_rel=improvement, block_wins=block_wins,
                    block_losses=block_losses, improvement_diff_rel=improvement_diff,
                    significant=bool(c.feasible and (total or diff) and floor.usable))
@@ -139,8 +149,8 @@ def block_noise(p: Problem, b: Baseline, floor: Floor) -> BlockNoise:
                       int(round(NOISE_SEGMENT_S * split.fs_hz)))
 
 
-def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool = False
-             ) -> float:
+def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool = False,
+             folds: tuple = ()) -> float:
     """How many sd of chance the held-out residual energy c saves over ref is, on the same
     held-out samples, whose noise (sensors, unmeasured force) both leave. With d = r_ref - r_c
     the saving is E_ref - E_c = <r_ref + r_c, d>; were ref's residual noise n alone (d fitted
@@ -148,9 +158,18 @@ def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool =
     variance 4 sum_tau R_n(tau) R_d(tau): R_n the autocovariance of the noise (taken from c's
     residual, both leaves and their cross terms, Bartlett-tapered over `lag`), R_d the
     autocorrelation of d, per held-out block (independent) and summed. difference: of the
-    leaves' difference mode (left - right)."""
+    leaves' difference mode (left - right). folds: (c, ref, noise) of other folds, whose
+    held-out blocks are the others: their savings and variances add."""
+    parts = [_paired(*f, difference) for f in ((c, ref, noise), *folds)]
+    saving, var = sum(p[0] for p in parts), sum(p[1] for p in parts)
+    return saving / (2.0 * np.sqrt(var)) if var > 0 else 0.0
+
+
+def _paired(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool
+            ) -> tuple[float, float]:
+    """paired_z's saving and variance on one fold's held-out blocks."""
     if c.residual is None or ref.residual is None or not noise.held_out:
-        return 0.0
+        return 0.0, 0.0
 
     def rows(r: dict, i0: int, i1: int) -> np.ndarray:
         x = np.array([v[i0:i1] for v in r.values()])
@@ -173,7 +192,7 @@ def paired_z(c: Candidate, ref: Candidate, noise: BlockNoise, difference: bool =
                 r_n = np.fft.irfft(fr[a] * np.conj(fr[b]), m) / n
                 r_d = np.fft.irfft(fd[a] * np.conj(fd[b]), m)
                 var += float(np.sum(taper * r_n * r_d))
-    return saving / (2.0 * np.sqrt(var)) if var > 0 else 0.0
+    return saving, var
 
 
 def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
@@ -183,8 +202,11 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
     noise = block_noise(p, b, floor)
     singles = []
     for name in settings.candidates:
+        def fold(n=name):
+            return other_fold_model(p, memo, floor, n)
+
         singles.append(judge(single(p, b, memo, name), none, floor, settings.margin_rel,
-                             wins_needed, noise))
+                             wins_needed, noise, fold=fold))
     t_single = time.perf_counter() - t0
     sig = [c for c in singles if c.significant]
     best_single = min(sig, key=lambda c: c.gap) if sig else None
@@ -233,6 +255,18 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
     ranking = sorted([none, *singles], key=lambda c: c.gap)
     timing = {"singles_s": t_single, "combinations_s": time.perf_counter() - t0 - t_single}
     return Search(ranking, sorted(combos, key=lambda c: c.gap), chosen, best_single, timing)
+
+
+def other_fold_model(p: Problem, memo: Memo, floor: Floor, name: str):
+    """(single, baseline, noise) of effect `name` on the other fold (models.other_fold, set
+    up once per recording): within the floor a single is named on the evidence of the whole
+    record, each half held out once (a coupling saved 2.96 sd of chance on one half, 3.5 on
+    the other, its k_c the same within 1 %)."""
+    if memo.fold is None:
+        q, b2, memo2 = other_fold(p)
+        memo.fold = (q, b2, memo2, block_noise(q, b2, floor))
+    q, b2, memo2, noise2 = memo.fold
+    return single(q, b2, memo2, name), b2.none, noise2
 
 
 def complementary(singles: list[Candidate], none: Candidate, k: int):

@@ -37,9 +37,11 @@ class BlockSplit:
 
 
 def split_blocks(
-    n_samples: int, fs_hz: float, n_blocks: int = 8, guard_s: float = 1.0, skip_s: float = 1.0
+    n_samples: int, fs_hz: float, n_blocks: int = 8, guard_s: float = 1.0, skip_s: float = 1.0,
+    held_out_parity: int = 1,
 ) -> BlockSplit:
-    """Interleaved blocks; the first skip_s (simulation start-up transient) is never used."""
+    """Interleaved blocks; the first skip_s (simulation start-up transient) is never used.
+    held_out_parity 0: the even blocks held out (the second fold of a cross-fit)."""
     if n_blocks < 2:
         raise ParameterError(f"gap split: n_blocks must be >= 2, got {n_blocks}")
     skip = int(round(skip_s * fs_hz))
@@ -53,7 +55,7 @@ def split_blocks(
     train, held = [], []
     for b in range(n_blocks):
         i0, i1 = int(edges[b]), int(edges[b + 1])
-        if b % 2:
+        if b % 2 == held_out_parity:
             held.append((i0, i1))
         else:
             lo = i0 + (guard if b > 0 else 0)
