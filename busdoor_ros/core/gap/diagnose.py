@@ -436,7 +436,8 @@ def verdict_of(none: Candidate, chosen: Candidate, floor: Floor,
     if not chosen.names:
         return "adequate" if floor.consistent(none.gap, none.gap_diff) else "unexplained"
     diff = chosen.gap_diff if hidden_in_difference(none.gap, none.gap_diff, floor) else math.nan
-    blocks_ok = door_blocks is None or floor.blocks_consistent(chosen.block_energy / door_blocks)
+    blocks_ok = door_blocks is None or floor.blocks_consistent(
+        _per_block(chosen.block_energy, door_blocks))
     return "explained" if floor.consistent(chosen.gap, diff) and blocks_ok else "partly_explained"
 
 
@@ -474,11 +475,18 @@ def held_out_blocks(split: BlockSplit, none: Candidate, chosen: Candidate, floor
     n = len(split.held_out)
     floor_gap = floor.block_floor if len(floor.block_floor) == n else [math.nan] * n
     threshold = floor.block_threshold if len(floor.block_threshold) == n else [math.nan] * n
-    return [{"span_s": list(span), "gap_before": float(b / e), "gap_after": float(a / e),
+    before, after = (_per_block(c.block_energy, door_blocks) for c in (none, chosen))
+    return [{"span_s": list(span), "gap_before": float(b), "gap_after": float(a),
              "gap_floor": float(f), "threshold": float(t)}
-            for span, b, a, e, f, t in zip(split.held_out_s(), none.block_energy,
-                                           chosen.block_energy, door_blocks, floor_gap,
-                                           threshold, strict=True)]
+            for span, b, a, f, t in zip(split.held_out_s(), before, after, floor_gap,
+                                        threshold, strict=True)]
+
+
+def _per_block(energy: np.ndarray, door_blocks: np.ndarray) -> np.ndarray:
+    """Each block's gap; NaN (not judged) where the door held no energy (pinned at a rail)."""
+    out = np.full(len(door_blocks), math.nan)
+    np.divide(energy, door_blocks, out=out, where=np.asarray(door_blocks) > 0)
+    return out
 
 
 def hidden_in_difference(gap: float, gap_diff: float, floor: Floor) -> bool:
