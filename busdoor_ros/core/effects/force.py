@@ -262,7 +262,11 @@ def tonal_frequencies(ctx, on) -> list[float]:
     fs = ctx.fs_hz
     t = ctx.rows[on[0]]["t"]
     nper = int(4 * fs)
-    portal = welch(ctx.data.portal_ms2[ctx.mask], fs=fs, nperseg=nper)[1] + 1e-300
+    f_hz, portal = welch(ctx.data.portal_ms2[ctx.mask], fs=fs, nperseg=nper)
+    # over the portal's PSD where it has content, its median level where it has none (a low-
+    # pass's or the road's roll-off: a ratio there peaks at noise, 59-119 Hz on linear doors)
+    band = (f_hz >= TONAL_MIN_HZ) & (f_hz <= 0.48 * fs)
+    portal = portal + float(np.median(portal[band])) + 1e-300
     out: list[float] = []
     for signals, over in (({leaf: ctx.residual(leaf) for leaf in on}, 1.0),
                           ({leaf: ctx.rows[leaf]["y"] for leaf in on}, portal)):

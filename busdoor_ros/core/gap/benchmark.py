@@ -423,7 +423,10 @@ def run_benchmark(
             if table == "single" and "loo" in tables:
                 loo = dataclasses.replace(
                     settings, candidates=tuple(c for c in settings.candidates if c != truth[0]))
-                d2 = diagnose(rec, settings=loo, fitted=fitted, floor=diag.floor)
+                # the floor again where it came from the withheld effect's door (usable_floor)
+                reuse = diag.floor.beside in ("", *loo.candidates)
+                d2 = diagnose(rec, settings=loo, fitted=fitted,
+                              floor=diag.floor if reuse else None)
                 emit(_case("loo", i, truth, scenario, d2, source, truth[0], redrawn))
     excitation = f"bus floor data from {base_dir}" if base_dir else "simulated road"
     if real:

@@ -149,7 +149,8 @@ class Diagnosis:
     @property
     def unexplained_share(self) -> float:
         """Part of the baseline's gap above the floor left after the chosen effects: of the
-        difference mode's when the gap is there alone (the verdict's rule)."""
+        difference mode's when the gap is there alone (the verdict's rule); where the total is
+        within its floor but a block is not, of the worst such block's."""
         if self.verdict == "adequate":
             return 0.0
         if self.verdict == "unexplained":  # no named effect took any of it (within the floor too)
@@ -157,7 +158,11 @@ class Diagnosis:
         f = self.floor
         if hidden_in_difference(self.gap_base, self.gap_diff_base, f):
             return _share(self.gap_diff_base, self.chosen.gap_diff, f.diff_floor)
-        return _share(self.gap_base, self.gap_after, f.gap_floor)
+        share = _share(self.gap_base, self.gap_after, f.gap_floor)
+        if self.verdict == "partly_explained" and share == 0.0:  # a block above its own floor
+            share = max((_share(b["gap_before"], b["gap_after"], b["gap_floor"])
+                         for b in self.blocks if b["gap_after"] > b["threshold"]), default=0.0)
+        return share
 
     @property
     def alternatives(self) -> list[Candidate]:
@@ -389,12 +394,14 @@ def decision_rule(settings: Settings, split: BlockSplit) -> dict:
         "within_floor": f"a gap within the floor: an effect lowers it by >= "
                         f"{BELOW_FLOOR_REL:g} of itself, in all held-out blocks but one, "
                         f"saving >= {Z_SIGMA:g} sd of what the shared held-out noise gives "
-                        "by chance (paired on the same samples)",
+                        "by chance (paired on the same samples; for a single over both folds "
+                        "of a two-fold cross-fit, the blocks' roles swapped)",
         "combination": f"one more effect lowers the held-out gap of the combination without it "
                        f"by >= {settings.combo_margin_rel:g} of its gap above the floor, on "
                        f"the same block rule (a rise below {TIE_REL:g} of the residual the "
                        "combination without it leaves in the block is a tie too)",
-        "explained": "the chosen effects' gap is within the floor's threshold",
+        "explained": "the chosen effects' gap is within the floor's threshold, and every "
+                     "held-out block's within its own (the blocks one Bonferroni family)",
         "rechecked": "a verdict within the floor meets discovery: a term kept on the same "
                      "rules makes adequate unexplained and explained partly_explained",
         "margin_rel": settings.margin_rel, "combo_margin_rel": settings.combo_margin_rel,
@@ -466,6 +473,7 @@ def usable_floor(p: Problem, b: Baseline, memo: Memo, settings: Settings) -> Flo
         return floor
     theirs.method += (f"; of the linear door fitted beside {best.names[0]} (the baseline's "
                       f"own floor {floor.gap_floor:.3g} is not usable)")
+    theirs.beside = best.names[0]
     return theirs
 
 

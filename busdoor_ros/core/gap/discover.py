@@ -191,7 +191,7 @@ def discover(p, b, memo, chosen: Candidate, floor, settings=None) -> list[dict]:
             fit = _by_output_error(p, b, memo, fit, f"discovered:{label}", ref.meas)
             cand = evaluate(p, b, memo, ("discovered", *[t.name for t in fit.terms]), fit,
                             ref.meas, data)
-            cand = judge(cand, ref, floor, margin, wins_needed, noise)  # the search's own rule
+            cand = judge(cand, ref, floor, margin, wins_needed, noise)  # a combination's rule
             ok, wins = cand.significant, cand.block_wins
             row = {"term": label, "expression": _expression(fit, label, term),
                    "coefficient": next(iter(fit.term(f"discovered:{label}").params.values())),

@@ -95,6 +95,7 @@ class Floor:
     # each held-out block's gap: the replicates' mean and the same test's threshold
     block_floor: list[float] = field(default_factory=list)
     block_threshold: list[float] = field(default_factory=list)
+    beside: str = ""  # the named effect whose linear door gave the floor (diagnose.usable_floor)
 
     @property
     def usable(self) -> bool:
@@ -136,6 +137,7 @@ class Floor:
                                 "replicates": self.diff_replicates,
                                 "what": "gap of the leaves' difference (left - right), "
                                         "the same test; null with one leaf"},
+            "beside": self.beside or None,
             "blocks": {"gap_floor": self.block_floor, "threshold": self.block_threshold,
                        "what": "each held-out block's gap, the same test: an explained "
                                "model is within it in every block"},

@@ -74,6 +74,7 @@ class Problem:
     train: np.ndarray  # sample masks of split
     held: np.ndarray
     f_lo_hz: float
+    base_prior: object = None  # set_up's base_prior, for the other fold's baseline too
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,7 +100,7 @@ class Memo:
     single_states: dict[str, dict] = field(default_factory=dict)  # force effect -> its states
     forward: dict[tuple, tuple] = field(default_factory=dict)  # forward baselines
     knob: dict[str, float] = field(default_factory=dict)  # effect -> its single fit's knob
-    fold: tuple | None = None  # the other fold's (problem, baseline, memo, noise): search.py
+    fold: tuple | None = None  # the other fold's (problem, baseline, memo): search.py
 
 
 def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline, Memo]:
@@ -108,8 +109,8 @@ def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline
     data = prepare(rec, settings.f_lo_hz)
     split = split_blocks(data.n_samples, data.fs_hz, settings.n_blocks, settings.guard_s)
     p = Problem(rec, {s: rec.accel_ms2(s) for s in rec.sensors}, data, split,
-                split.mask("train"), split.mask("held_out"), settings.f_lo_hz)
-    return (p, *_baseline(p, base_prior))
+                split.mask("train"), split.mask("held_out"), settings.f_lo_hz, base_prior)
+    return (p, *_baseline(p))
 
 
 def other_fold(p: Problem) -> tuple[Problem, Baseline, Memo]:
@@ -121,14 +122,14 @@ def other_fold(p: Problem) -> tuple[Problem, Baseline, Memo]:
                          held_out_parity=0)
     q = dataclasses.replace(p, split=split, train=split.mask("train"),
                             held=split.mask("held_out"))
-    return (q, *_baseline(q, None))
+    return (q, *_baseline(q))
 
 
-def _baseline(p: Problem, base_prior) -> tuple[Baseline, Memo]:
+def _baseline(p: Problem) -> tuple[Baseline, Memo]:
     memo = Memo()
     base = fit_baseline(p.data, p.train)
-    if base_prior is not None:
-        base = base_prior(base, p.data, p.train)
+    if p.base_prior is not None:
+        base = p.base_prior(base, p.data, p.train)
     sim = simulated(memo, base, p.data)
     states = nonlinear_states(p.data, sim.z_m, sim.v_m_per_s)
     none = score((), base, (), sim.accel_ms2, p.data, p.split)  # its reference: every model's

@@ -24,7 +24,8 @@ singles that pass every other test (both folds for combinations moved two bus-fl
 each way, added a coupling beside stops and cost 15 % more time).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
-the baseline's), every significant single with each other effect and the COMPLEMENTARY_PAIRS
+the baseline's) and of those that won most held-out blocks though their total rose, every
+significant single with each other effect and the COMPLEMENTARY_PAIRS
 pairs whose members fit different held-out blocks (complementary), then greedily one more
 effect to the best combination until max_effects; among the rivals of the final one within the
 noise of its gap, the one that fits more held-out blocks better is chosen (by_blocks). A
@@ -91,7 +92,12 @@ def judge(c: Candidate, ref: Candidate, floor: Floor, margin: float, wins_needed
     fold: () -> (c, ref, noise) of the same models on the other fold (the blocks' roles
     swapped), asked for only where the paired z decides: the z is then over both folds."""
     def z(difference: bool = False) -> float:
-        return paired_z(c, ref, noise, difference, (fold(),) if fold else ())
+        if fold is None:
+            return paired_z(c, ref, noise, difference)
+        other = fold()  # a model that cannot be fitted on the other half has no evidence there
+        if not other[0].feasible or other[0].residual is None:
+            return 0.0
+        return paired_z(c, ref, noise, difference, (other,))
 
     tie = _at_least_typical(np.maximum(noise.total, ref.block_energy) if nested else noise.total)
     improvement, block_wins, block_losses = _blocks(
@@ -218,7 +224,7 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
         # and those that fit most held-out blocks better though their total rose: one loud
         # block, where a partner acts, misfit (a tone beside stops: 3 blocks of 4 won, the
         # total 1.92 -> 1.93; with the stops 0.07)
-        pool += [c for c in singles if c.feasible and c not in pool
+        pool += [c for c in singles if c.feasible and c not in pool and c.gap >= none.gap
                  and c.block_wins > c.block_energy.size / 2]
         rank = {c.names[0]: i for i, c in enumerate(sorted(singles, key=lambda c: c.gap))}
         pairs = {tuple(sorted((a.names[0], b.names[0]), key=rank.get))
@@ -263,10 +269,9 @@ def other_fold_model(p: Problem, memo: Memo, floor: Floor, name: str):
     record, each half held out once (a coupling saved 2.96 sd of chance on one half, 3.5 on
     the other, its k_c the same within 1 %)."""
     if memo.fold is None:
-        q, b2, memo2 = other_fold(p)
-        memo.fold = (q, b2, memo2, block_noise(q, b2, floor))
-    q, b2, memo2, noise2 = memo.fold
-    return single(q, b2, memo2, name), b2.none, noise2
+        memo.fold = other_fold(p)
+    q, b2, memo2 = memo.fold
+    return single(q, b2, memo2, name), b2.none, block_noise(q, b2, floor)
 
 
 def complementary(singles: list[Candidate], none: Candidate, k: int):
