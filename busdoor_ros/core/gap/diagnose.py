@@ -35,11 +35,11 @@ from busdoor_ros.core.effects import NAMED
 from busdoor_ros.core.effects.measurement import shift
 from busdoor_ros.core.errors import ParameterError, RecordingError
 from busdoor_ros.core.gap import metrics
-from busdoor_ros.core.gap.candidate import Candidate, score
+from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.discover import discover
-from busdoor_ros.core.gap.fits import MASS_KG, Fit, nonlinear_states
+from busdoor_ros.core.gap.fits import MASS_KG, Fit
 from busdoor_ros.core.gap.floor import Z_SIGMA, Floor, estimate_floor
-from busdoor_ros.core.gap.models import Baseline, Memo, Problem, set_up, simulated, single
+from busdoor_ros.core.gap.models import Baseline, Memo, Problem, baseline_of, set_up, single
 from busdoor_ros.core.gap.prepare import PORTAL, GapData
 from busdoor_ros.core.gap.search import BELOW_FLOOR_REL, TIE_REL, Search, search
 from busdoor_ros.core.gap.signature import signature
@@ -444,7 +444,7 @@ def verdict_of(none: Candidate, chosen: Candidate, floor: Floor,
         return "adequate" if floor.consistent(none.gap, none.gap_diff) else "unexplained"
     diff = chosen.gap_diff if hidden_in_difference(none.gap, none.gap_diff, floor) else math.nan
     blocks_ok = door_blocks is None or floor.blocks_consistent(
-        _per_block(chosen.block_energy, door_blocks))
+        metrics.block_gaps(chosen.block_energy, door_blocks))
     return "explained" if floor.consistent(chosen.gap, diff) and blocks_ok else "partly_explained"
 
 
@@ -464,11 +464,7 @@ def usable_floor(p: Problem, b: Baseline, memo: Memo, settings: Settings) -> Flo
         return floor
     best = min(fitted, key=lambda c: c.gap)
     door = replace(b.fit, b_z=dict(best.fit.b_z), b_zd=dict(best.fit.b_zd), terms=())
-    sim = simulated(memo, door, p.data)
-    other = Baseline(door, sim, nonlinear_states(p.data, sim.z_m, sim.v_m_per_s),
-                     score((), door, (), sim.accel_ms2, p.data, p.split,
-                           ref=b.none.residual.ref))
-    theirs = estimate_floor(p, other, memo, settings)
+    theirs = estimate_floor(p, baseline_of(p, memo, door), memo, settings)
     if not theirs.usable:
         return floor
     theirs.method += (f"; of the linear door fitted beside {best.names[0]} (the baseline's "
@@ -483,18 +479,11 @@ def held_out_blocks(split: BlockSplit, none: Candidate, chosen: Candidate, floor
     n = len(split.held_out)
     floor_gap = floor.block_floor if len(floor.block_floor) == n else [math.nan] * n
     threshold = floor.block_threshold if len(floor.block_threshold) == n else [math.nan] * n
-    before, after = (_per_block(c.block_energy, door_blocks) for c in (none, chosen))
+    before, after = (metrics.block_gaps(c.block_energy, door_blocks) for c in (none, chosen))
     return [{"span_s": list(span), "gap_before": float(b), "gap_after": float(a),
              "gap_floor": float(f), "threshold": float(t)}
             for span, b, a, f, t in zip(split.held_out_s(), before, after, floor_gap,
                                         threshold, strict=True)]
-
-
-def _per_block(energy: np.ndarray, door_blocks: np.ndarray) -> np.ndarray:
-    """Each block's gap; NaN (not judged) where the door held no energy (pinned at a rail)."""
-    out = np.full(len(door_blocks), math.nan)
-    np.divide(energy, door_blocks, out=out, where=np.asarray(door_blocks) > 0)
-    return out
 
 
 def hidden_in_difference(gap: float, gap_diff: float, floor: Floor) -> bool:

@@ -451,9 +451,8 @@ def _bootstrap(p: Problem, b: Baseline, settings, spectra: FloorSpectra, seed: i
         res = metrics.residual(rep, pred, split, ref=b.none.residual.ref)
         gaps.append(res.gap())
         diffs.append(res.diff_gap())
-        ref_blocks = res.ref_block_energies(split)
-        block_gaps.append(np.where(ref_blocks > 0, res.block_energies(split), np.nan)
-                          / np.where(ref_blocks > 0, ref_blocks, 1.0))
+        block_gaps.append(metrics.block_gaps(res.block_energies(split),
+                                             res.ref_block_energies(split)))
         parts = metrics.splits(rep, res, split, settings.band_hz, settings.window_s)
         for kind in WHERE_KINDS:
             part_gaps[kind].append([p["gap"] for p in parts[kind]])

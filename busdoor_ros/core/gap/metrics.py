@@ -62,6 +62,15 @@ class Residual:
         return _block_sums(self.r, split)
 
 
+def block_gaps(energy: np.ndarray, door_energy: np.ndarray) -> np.ndarray:
+    """Each held-out block's gap: residual over door energy; NaN (not judged) where the door
+    held none (pinned at a rail)."""
+    door_energy = np.asarray(door_energy, dtype=float)
+    out = np.full(door_energy.shape, np.nan)
+    np.divide(energy, door_energy, out=out, where=door_energy > 0)
+    return out
+
+
 def _difference(signals: dict[str, np.ndarray]) -> np.ndarray | None:
     if len(signals) != 2:
         return None

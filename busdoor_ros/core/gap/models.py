@@ -130,11 +130,16 @@ def _baseline(p: Problem) -> tuple[Baseline, Memo]:
     base = fit_baseline(p.data, p.train)
     if p.base_prior is not None:
         base = p.base_prior(base, p.data, p.train)
-    sim = simulated(memo, base, p.data)
-    states = nonlinear_states(p.data, sim.z_m, sim.v_m_per_s)
-    none = score((), base, (), sim.accel_ms2, p.data, p.split)  # its reference: every model's
-    memo.candidates[()] = none
-    return Baseline(base, sim, states, none), memo
+    b = baseline_of(p, memo, base)
+    memo.candidates[()] = b.none  # its reference: every model's
+    return b, memo
+
+
+def baseline_of(p: Problem, memo: Memo, fit: Fit) -> Baseline:
+    """A linear door's fit as a Baseline: simulated, its states, judged on the held-out blocks."""
+    sim = simulated(memo, fit, p.data)
+    return Baseline(fit, sim, nonlinear_states(p.data, sim.z_m, sim.v_m_per_s),
+                    score((), fit, (), sim.accel_ms2, p.data, p.split))
 
 
 class MeasurementContext:
