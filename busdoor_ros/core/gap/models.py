@@ -59,6 +59,11 @@ from busdoor_ros.core.recording import Recording
 # A force effect whose equation-error fit lowers the training residual by less than this share
 # is not simulated (it cannot lower the held-out gap by the margin): it keeps the baseline's gap.
 SCREEN_REL = 2e-3
+# beside a clip its pinned readings are filled from the model itself (_refill): rounds until
+# the training output error falls by less than REFILL_TOL_REL (a tone beside a clip: f_n 31 %,
+# 8 % and 2 % low after 1, 3 and 10 rounds; EM of censored data converges linearly)
+REFILL_ROUNDS = 10
+REFILL_TOL_REL = 0.01
 SIM_MEMO = 16  # whole-record responses kept (1.5 MB each: two doors, 120 s at 256 Hz)
 
 
@@ -201,7 +206,25 @@ def data_for(p: Problem, b: Baseline, memo: Memo, meas: tuple[Term, ...],
 def _filled(p: Problem, b: Baseline, memo: Memo, arrays: dict, undo, fill) -> dict:
     data = data_for(p, b, memo, undo, other_axes=False)
     fit, fill = _forward_baseline(p, memo, fit_baseline(data, p.train), data, fill)
-    pred = transmitted(data, fit)
+    return _pinned_set(p, b, memo, arrays, fill, transmitted(data, fit))
+
+
+def _refilled(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ...]) -> GapData:
+    """The recording under `meas` with the pinned readings filled with `fit`'s own simulated
+    door y instead of the linear forward baseline's (the next round of _refill)."""
+    undo = tuple(t for t in meas if spec(t.name).undo is not None)
+    fill = tuple(t for t in meas if spec(t.name).pinned)
+    arrays = p.raw
+    for t in undo:
+        arrays = spec(t.name).undo(arrays, t.params, p.data.fs_hz, p.data.doors)
+    pred = simulated(memo, fit, data_for(p, b, memo, meas)).accel_ms2
+    rec = Recording(p.rec.time_s, _pinned_set(p, b, memo, arrays, fill, pred), "m/s^2",
+                    p.rec.source)
+    return prepare(rec, p.f_lo_hz)
+
+
+def _pinned_set(p: Problem, b: Baseline, memo: Memo, arrays: dict, fill, pred: dict) -> dict:
+    """arrays with each door's pinned y readings set to pred plus the reading's offset."""
     ctx = MeasurementContext(p, b, memo)
     out = {s: a.copy() for s, a in arrays.items()}
     for t in fill:
@@ -261,6 +284,7 @@ def combo(p: Problem, b: Baseline, memo: Memo, names: tuple[str, ...]) -> Candid
         else:
             if meas:  # beside force terms, or a second measurement member
                 fit, meas = _realign(p, b, memo, fit, meas)
+                fit = _refill(p, b, memo, fit, meas)
             cand = evaluate(p, b, memo, key, fit, meas, data_for(p, b, memo, meas))
     memo.candidates[key] = cand
     if len(key) == 2 and not cand.feasible and prev.feasible and new.feasible:
@@ -469,19 +493,44 @@ def _realign(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ..
     new_meas = tuple(new_meas)
     if not all(t.feasible for t in new_meas):
         return fit, meas
-    data, mask = data_for(p, b, memo, new_meas), p.train
-    base = fit_baseline(data, mask)
-    fixed = tuple(t for t in fit.terms if t.variant is None)
-    free = tuple(t for t in fit.terms if t.variant is not None)
-    if len(free) == 1 and not fixed:  # one force member: its variants searched again
-        new_fit = _force_fit(p, b, memo, free[0].name, data, base, None, meas=new_meas)[0]
-    else:
-        new_fit = fit_joint(free, data, mask, base, None, fixed)
+    new_fit = _force_refit(p, b, memo, fit, data_for(p, b, memo, new_meas), new_meas)
     if not new_fit.feasible:
         return fit, meas
     old_err = train_output_error(p, b, memo, fit, meas)
     new_err = train_output_error(p, b, memo, new_fit, new_meas)
     return (new_fit, new_meas) if new_err < old_err else (fit, meas)
+
+
+def _refill(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ...]) -> Fit:
+    """Beside a term that pins readings (a clip) the force terms were fitted on the pinned
+    samples filled with the LINEAR forward prediction, which pulls them towards the linear
+    model (a tone beside a clip 11 % weak, and the pair lost to the tone alone). The pinned
+    readings are missing data: filled with the model's own prediction and the force terms
+    refitted, round after round while the training output error (against what the sensors
+    read) falls by REFILL_TOL_REL at least: an expectation-maximisation of censored readings."""
+    if not (fit.terms and any(spec(t.name).pinned for t in meas)):
+        return fit
+    err = train_output_error(p, b, memo, fit, meas)
+    for _ in range(REFILL_ROUNDS):
+        new = _force_refit(p, b, memo, fit, _refilled(p, b, memo, fit, meas), meas)
+        new_err = train_output_error(p, b, memo, new, meas) if new.feasible else np.inf
+        if not new_err < err:
+            break
+        fit, err, gain = new, new_err, 1.0 - new_err / err
+        if gain < REFILL_TOL_REL:
+            break
+    return fit
+
+
+def _force_refit(p: Problem, b: Baseline, memo: Memo, fit: Fit, data: GapData, meas) -> Fit:
+    """fit's force terms fitted again on `data` (their variants kept, a lone member's searched
+    again)."""
+    base = fit_baseline(data, p.train)
+    fixed = tuple(t for t in fit.terms if t.variant is None)
+    free = tuple(t for t in fit.terms if t.variant is not None)
+    if len(free) == 1 and not fixed:  # one force member: its variants searched again
+        return _force_fit(p, b, memo, free[0].name, data, base, None, meas=meas)[0]
+    return fit_joint(free, data, p.train, base, None, fixed)
 
 
 def _measurement_combo(p: Problem, b: Baseline, memo: Memo, key, prev: Candidate,

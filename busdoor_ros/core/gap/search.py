@@ -25,7 +25,8 @@ each way, added a coupling beside stops and cost 15 % more time).
 
 Combinations: all pairs of the `top_k` singles that lowered the gap at all (feasible, gap below
 the baseline's) and of those that won most held-out blocks though their total rose, every
-significant single with each other effect and the COMPLEMENTARY_PAIRS
+significant single and every pool member that pins readings (a clip) with each other effect,
+and the COMPLEMENTARY_PAIRS
 pairs whose members fit different held-out blocks (complementary), then greedily one more
 effect to the best combination until max_effects; among the rivals of the final one within the
 noise of its gap, the one that fits more held-out blocks better is chosen (by_blocks). A
@@ -45,6 +46,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from busdoor_ros.core.effects import spec
 from busdoor_ros.core.gap.candidate import Candidate
 from busdoor_ros.core.gap.floor import NOISE_SEGMENT_S, Z_SIGMA, Floor
 from busdoor_ros.core.gap.models import Baseline, Memo, Problem, combo, other_fold, single
@@ -231,8 +233,12 @@ def search(p: Problem, b: Baseline, memo: Memo, floor: Floor, settings,
                  for a, b in itertools.combinations(pool, 2)}
         # each significant effect with every other one: finds the masked ones (a tone beside
         # impacts fits worse than none alone, and the best single need not be the true one)
+        # and each effect that pins readings (a clip) with every other one: it pins the peaks
+        # where a stop or a hardening acts, which then fits infeasibly alone (a clip beside a
+        # cubic spring, not significant alone: 0.43 -> 0.18 with it, floor 0.20)
         pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
-                  for a in sig for c in singles if c is not a}
+                  for a in (*sig, *(c for c in pool if spec(c.names[0]).pinned))
+                  for c in singles if c is not a}
         pairs |= {tuple(sorted((a.names[0], c.names[0]), key=rank.get))
                   for a, c in complementary(singles, none, COMPLEMENTARY_PAIRS)}
         best_combo = None
