@@ -112,6 +112,20 @@ def test_a_clip_behind_the_sensor_filter_is_found_with_its_rails():
     assert found["full_scale_g"] == pytest.approx(full_scale_g, rel=0.05)
 
 
+def test_a_light_clip_behind_the_filter_is_found_on_both_signs():
+    """A clip at 0.1 g behind a 40 Hz low-pass pins a tenth of the samples: the densest bin of
+    the top of |y| is still the bulk's, but both signs pile up at the same level (2 x the span
+    below), which no smooth signal does; the rail is that level."""
+    full_scale_g = 0.1
+    sim = simulate(Scenario(**{**REAL, "lowpass_hz": 40.0, "disturbance_rel": 0.1},
+                            effects=(Effect("sensor_clipping", {"full_scale_g": full_scale_g}),)),
+                   seed=12)
+    y, quantum = sim.recording.axis_ms2("left", "y"), 8.0 / 4096 * G_MS2
+    level = soft_rails(y, quantum)
+    assert level and level[0] / G_MS2 == pytest.approx(full_scale_g, rel=0.03)
+    assert soft_rails(y * (1.0 + 0.5 * (y > 0)), quantum) == []  # one sign 1.5 x the other
+
+
 def test_a_few_noisy_samples_past_the_ringing_do_not_unmake_a_rail():
     """The sensor's noise rides on the ringing tops and carries a few samples further than
     any ringing (a clip at 0.071 g read up to 0.092 g on the bus floor): the rail stands; a

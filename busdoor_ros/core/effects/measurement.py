@@ -28,6 +28,11 @@ CLIP_MIN_SHARE = 0.002  # saturation: >= 0.2 % of a door's y samples pinned at i
 SOFT_TOP = 0.75  # soft_rails: the top share of |y| searched for a pile-up (a heavy clip pins 65 %)
 SOFT_BIN_REL = 0.01  # of max |y|: the histogram's bin (at least one quantum)
 SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edge above it
+# ... for a pile-up on both signs at the same level (a light clip): on the 374 door channels
+# without a clip of the bus-floor benchmark and the 27 shake-table axes the smaller of the two
+# signs' pile-ups came to 0.73 at most (a sine's arcsine peaks at different levels), on light
+# clips behind a 60-78 Hz low-pass 1.8-2.5 (bus-floor pairs 25, 43, 60)
+SOFT_PILE_BOTH = 1.5
 SOFT_EDGE = 0.08  # of the level above it: where the density has fallen
 SOFT_EDGE_FALL = 2.0  # the density above the pile-up at most half of it
 SOFT_RING = 0.3  # a sensor's low-pass rings past its rail by up to ~25 % on clipped tops
@@ -133,48 +138,66 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     the top SOFT_TOP share of |y| (_pile_up): a pile-up when it is >= SOFT_PILE x as dense as
     the span below it (no smooth signal's density rises towards its extreme) and the density
     has fallen to 1 / SOFT_EDGE_FALL of it SOFT_EDGE above the level. A rail: one sign's
-    pile-up holding >= CLIP_MIN_SHARE of the samples, and neither sign passing that level by
-    more than a filter's ringing (SOFT_RING) in more than a few samples (SOFT_PAST_REL of the
-    pile-up's: the sensor's noise rides on the ringing tops): a saturating element stops both
-    ways at the same level (a door moves less far one way, so the other sign's pile-up may be weak).
-    Returns the rail level, or nothing."""
+    pile-up holding >= CLIP_MIN_SHARE of the samples, or, for a light clip whose densest bin
+    is still the bulk's, both signs piling up at the same level (within 1.5 bins), each
+    >= SOFT_PILE_BOTH x the span below it and together holding CLIP_MIN_SHARE: a saturating
+    element stops both ways at the same level. And neither sign passing that level by more
+    than a filter's ringing (SOFT_RING) in more than a few samples (SOFT_PAST_REL of the
+    pile-up's: the sensor's noise rides on the ringing tops). Returns the rail level, or
+    nothing."""
     y = np.asarray(y_ms2, dtype=np.float64)
     y = y[np.isfinite(y)]
     if y.size < 100:
         return []
     width = max(quantum_ms2, SOFT_BIN_REL * float(np.max(np.abs(y))))
     lo = float(np.quantile(np.abs(y), 1 - SOFT_TOP))
+    share = CLIP_MIN_SHARE * y.size
     sides = [_pile_up(x, lo, width) for x in (y, -y)]
-    strong = [sd for sd in sides if sd[1] >= SOFT_PILE and sd[2] >= CLIP_MIN_SHARE * y.size]
-    if not strong:
-        return []
-    level, _, count = max(strong, key=lambda sd: sd[1])
+    strong = [sd for sd in sides if sd[1] >= SOFT_PILE and sd[2] >= share]
+    if strong:
+        level, _, count = max(strong, key=lambda sd: sd[1])
+    else:
+        both = [_pile_up(x, lo, width, share / 3) for x in (y, -y)]
+        count = sum(sd[2] for sd in both)
+        if not (min(sd[1] for sd in both) >= SOFT_PILE_BOTH and count >= share
+                and abs(both[0][0] - both[1][0]) <= 1.5 * width):
+            return []
+        level = max(both[0][0], both[1][0])
     if np.sum(np.abs(y) > (1 + SOFT_RING) * level) > SOFT_PAST_REL * count:
         return []  # a sign passes the level by more than a filter's ringing: no rail
     return [level]
 
 
-def _pile_up(x: np.ndarray, lo: float, width: float) -> tuple[float, float, int]:
-    """(level, how many times denser than the span below, count) of the densest bin of x above
-    lo, the density of it and its neighbours
-    against the span below it (from 10 to 3 bins down) and, for a sharp edge, against the
-    density SOFT_EDGE of the level above it (3 bins at least): 0 where it falls by less than
-    SOFT_EDGE_FALL."""
+def _pile_up(x: np.ndarray, lo: float, width: float,
+             min_count: float | None = None) -> tuple[float, float, int]:
+    """(level, how many times denser than the span below, count) of x's pile-up above lo: its
+    densest bin or, given min_count, of the bins holding that many samples the one standing
+    most above the span below it. The density of a bin and its neighbours against the span
+    below it (from 10 to 3 bins down) and, for a sharp edge, against the density SOFT_EDGE of
+    the level above it (3 bins at least): 0 where it falls by less than SOFT_EDGE_FALL."""
     edges = np.arange(lo - 0.5 * width, float(np.max(x)) + 1.5 * width, width)
     if edges.size < 14:
         return math.nan, 0.0, 0
     counts = np.histogram(x, edges)[0]
-    k = int(np.argmax(counts))
-    level = float(0.5 * (edges[k] + edges[k + 1]))
+    bins = ([int(np.argmax(counts))] if min_count is None
+            else np.flatnonzero(counts >= max(min_count, 1)).tolist())
+    best = (math.nan, 0.0, 0)
+    for k in bins:
+        level = float(0.5 * (edges[k] + edges[k + 1]))
+        found = (level, _pile_ratio(counts, k, level, width), int(counts[k]))
+        if min_count is None or found[1] > best[1]:
+            best = found
+    return best
+
+
+def _pile_ratio(counts: np.ndarray, k: int, level: float, width: float) -> float:
     pile = float(np.mean(counts[max(0, k - 1):k + 2]))
     below = counts[max(0, k - 10):max(0, k - 3)]
     j0 = k + max(3, int(round(SOFT_EDGE * level / width)))
     above = counts[j0:j0 + 3]
-    if below.size < 3:
-        return level, 0.0, int(counts[k])
-    if above.size and pile < SOFT_EDGE_FALL * max(float(np.max(above)), 1.0):
-        return level, 0.0, int(counts[k])
-    return level, pile / max(float(np.median(below)), 1.0), int(counts[k])
+    if below.size < 3 or (above.size and pile < SOFT_EDGE_FALL * max(float(np.max(above)), 1.0)):
+        return 0.0
+    return pile / max(float(np.median(below)), 1.0)
 
 
 def _clip_estimate(ctx):
