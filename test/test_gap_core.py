@@ -522,14 +522,14 @@ def test_a_hardening_seal_beside_a_clip_is_fitted_through_the_clip():
 def test_a_tone_beside_a_clip_is_fitted_on_its_own_fill_of_the_pinned_readings():
     """The clip pins the tone's peaks; filled with the linear prediction they held no tone and
     the pair's f_n came out a third of the simulator's (10 N for 33). Filled round after round
-    with the pair's own prediction (EM of the censored readings) it is within 10 %, and the
+    with the pair's own prediction (EM of the censored readings) it is within 5 %, and the
     pair leaves a tenth of what the clip alone leaves."""
     effects = (Effect("tonal_force", {"f_n": 33.0, "freq_hz": 26.8, "phase_rad": 1.0}),
                Effect("sensor_clipping", {"full_scale_g": 0.05}))
     sim = simulate(Scenario(duration_s=40.0, road_class="D", effects=effects), seed=1)
     fitted = set_up(sim.recording, Settings(n_blocks=6, discovery=False))
     pair = combo(*fitted, ("sensor_clipping", "tonal_force"))
-    assert pair.fit.term("tonal_force").params["f_n"] == pytest.approx(33.0, rel=0.1)
+    assert pair.fit.term("tonal_force").params["f_n"] == pytest.approx(33.0, rel=0.05)
     assert pair.gap < 0.1 * single(*fitted, "sensor_clipping").gap
 
 

@@ -154,6 +154,16 @@ def test_no_rail_in_a_smooth_random_signal(seed):
         assert soft_rails(sim.recording.axis_ms2(leaf, "y"), 8.0 / 4096 * G_MS2) == []
 
 
+def test_no_rail_in_a_tone_dominated_door():
+    """A steady tone piles up on both signs at its amplitude (2.9 x the span below) like a light
+    clip, but every excursion reaches it, where a clipped random response has many that stay
+    below: no rail."""
+    tone = Effect("tonal_force", {"f_n": 300.0, "freq_hz": 18.0, "phase_rad": 0.0})
+    sim = simulate(Scenario(road_class="A", duration_s=30.0, effects=(tone,)), seed=3)
+    y = sim.recording.axis_ms2("left", "y")
+    assert soft_rails(y, float(np.diff(np.unique(y)).min())) == []
+
+
 def test_the_force_hidden_under_the_portal_noise_at_resonance_is_read_from_the_leaves_difference():
     """Near the door's resonance each door's residual holds the portal's noise passed through
     the door, several times the unmeasured force there; the leaves' difference does not (the

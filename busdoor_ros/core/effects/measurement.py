@@ -33,6 +33,10 @@ SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edg
 # signs' pile-ups came to 0.73 at most (a sine's arcsine peaks at different levels), on light
 # clips behind a 60-78 Hz low-pass 1.8-2.5 (bus-floor pairs 25, 43, 60)
 SOFT_PILE_BOTH = 1.5
+# ... and only where a tenth of the excursions peak well below it (_below_share): a steady tone
+# also piles up on both signs at its amplitude (a tone-dominated door: 2.9 x), its share 0;
+# light and heavy clips of the benchmark 0.28-0.6
+SOFT_BELOW_MIN = 0.1
 SOFT_EDGE = 0.08  # of the level above it: where the density has fallen
 SOFT_EDGE_FALL = 2.0  # the density above the pile-up at most half of it
 SOFT_RING = 0.3  # a sensor's low-pass rings past its rail by up to ~25 % on clipped tops
@@ -138,12 +142,14 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     the top SOFT_TOP share of |y| (_pile_up): a pile-up when it is >= SOFT_PILE x as dense as
     the span below it (no smooth signal's density rises towards its extreme) and the density
     has fallen to 1 / SOFT_EDGE_FALL of it SOFT_EDGE above the level. A rail: one sign's
-    pile-up holding >= CLIP_MIN_SHARE of the samples, or, for a light clip whose densest bin
-    is still the bulk's, both signs piling up at the same level (within 1.5 bins), each
-    >= SOFT_PILE_BOTH x the span below it and together holding CLIP_MIN_SHARE: a saturating
-    element stops both ways at the same level. And neither sign passing that level by more
-    than a filter's ringing (SOFT_RING) in more than a few samples (SOFT_PAST_REL of the
-    pile-up's: the sensor's noise rides on the ringing tops). Returns the rail level, or
+    pile-up holding >= CLIP_MIN_SHARE of the samples, or, where neither sign does (a light
+    clip: the densest bin is still the bulk's), both signs piling up at the same level
+    (within 1.5 bins), each >= SOFT_PILE_BOTH x the span below it, together holding
+    CLIP_MIN_SHARE, and SOFT_BELOW_MIN of the excursions peaking well below it (a steady
+    tone's peaks all reach it): a saturating element stops both ways at the same level.
+    And neither sign passing that level by more than a filter's ringing (SOFT_RING) in more
+    than a few samples (SOFT_PAST_REL of the pile-up's: the sensor's noise rides on the
+    ringing tops). Returns the rail level, or
     nothing."""
     y = np.asarray(y_ms2, dtype=np.float64)
     y = y[np.isfinite(y)]
@@ -159,13 +165,27 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     else:
         both = [_pile_up(x, lo, width, share / 3) for x in (y, -y)]
         count = sum(sd[2] for sd in both)
-        if not (min(sd[1] for sd in both) >= SOFT_PILE_BOTH and count >= share
-                and abs(both[0][0] - both[1][0]) <= 1.5 * width):
-            return []
         level = max(both[0][0], both[1][0])
+        if not (min(sd[1] for sd in both) >= SOFT_PILE_BOTH and count >= share
+                and abs(both[0][0] - both[1][0]) <= 1.5 * width
+                and _below_share(y, level) >= SOFT_BELOW_MIN):
+            return []
     if np.sum(np.abs(y) > (1 + SOFT_RING) * level) > SOFT_PAST_REL * count:
         return []  # a sign passes the level by more than a filter's ringing: no rail
     return [level]
+
+
+def _below_share(y: np.ndarray, level: float) -> float:
+    """The share of y's excursions (runs of one sign with |y| above a quarter of level) whose
+    peak stays below (1 - 2 SOFT_EDGE) level: a clipped random response has many, a steady
+    tone none (its peaks all reach its amplitude and pile up on both signs alike)."""
+    sign = np.sign(y) * (np.abs(y) > 0.25 * level)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0.0], sign, [0.0]])) != 0)
+    starts = edges[:-1][sign[edges[:-1]] != 0]
+    if starts.size == 0:
+        return 0.0
+    peaks = np.maximum.reduceat(np.abs(y), starts)  # to the next run's start: the gap is < level/4
+    return float(np.mean(peaks < (1 - 2 * SOFT_EDGE) * level))
 
 
 def _pile_up(x: np.ndarray, lo: float, width: float,

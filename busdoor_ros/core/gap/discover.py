@@ -33,7 +33,7 @@ from busdoor_ros.core.gap.fits import (
     fit_joint,
     nonlinear_states,
 )
-from busdoor_ros.core.gap.models import combo, data_for, evaluate, single, train_output_error
+from busdoor_ros.core.gap.models import combo, evaluate, fit_data, single, train_output_error
 from busdoor_ros.core.gap.search import block_noise, judge
 from busdoor_ros.core.gap.simulate import simulate_model
 
@@ -150,7 +150,7 @@ class Setup:
 
 
 def setup(p, b, memo, chosen: Candidate) -> Setup:
-    data = data_for(p, b, memo, chosen.meas)
+    data = fit_data(p, b, memo, chosen)  # what the chosen model's force terms were fitted on
     mask = p.train
     doors = data.doors
     states = b.states if data is p.data else None

@@ -106,6 +106,7 @@ class Memo:
     forward: dict[tuple, tuple] = field(default_factory=dict)  # forward baselines
     knob: dict[str, float] = field(default_factory=dict)  # effect -> its single fit's knob
     fold: tuple | None = None  # the other fold's (problem, baseline, memo): search.py
+    refilled: dict[tuple, GapData] = field(default_factory=dict)  # combination -> _refill's data
 
 
 def set_up(rec: Recording, settings, base_prior=None) -> tuple[Problem, Baseline, Memo]:
@@ -224,7 +225,10 @@ def _refilled(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, .
 
 
 def _pinned_set(p: Problem, b: Baseline, memo: Memo, arrays: dict, fill, pred: dict) -> dict:
-    """arrays with each door's pinned y readings set to pred plus the reading's offset."""
+    """arrays with each door's pinned y readings set to pred plus the reading's offset (not
+    bounded by the reading, though a pinned reading says the truth is at or past the rail:
+    bounded, the fill kept flat tops where the model stays inside, which smear the filtered
+    signals, and a hardening beside a clip fitted 0.18 instead of 0.004)."""
     ctx = MeasurementContext(p, b, memo)
     out = {s: a.copy() for s, a in arrays.items()}
     for t in fill:
@@ -232,6 +236,12 @@ def _pinned_set(p: Problem, b: Baseline, memo: Memo, arrays: dict, fill, pred: d
             offset = t.params.get(f"{door}_offset_ms2", float(np.mean(arrays[door][:, 1])))
             out[door][at, 1] = pred[door][at] + offset
     return out
+
+
+def fit_data(p: Problem, b: Baseline, memo: Memo, cand: Candidate) -> GapData:
+    """The data cand's force terms were fitted on: beside a clip its own fill of the pinned
+    readings (_refill), else the recording under its measurement terms."""
+    return memo.refilled.get(cand.names) or data_for(p, b, memo, cand.meas)
 
 
 # -- models
@@ -284,7 +294,9 @@ def combo(p: Problem, b: Baseline, memo: Memo, names: tuple[str, ...]) -> Candid
         else:
             if meas:  # beside force terms, or a second measurement member
                 fit, meas = _realign(p, b, memo, fit, meas)
-                fit = _refill(p, b, memo, fit, meas)
+                fit, refilled = _refill(p, b, memo, fit, meas)
+                if refilled is not None:
+                    memo.refilled[key] = refilled
             cand = evaluate(p, b, memo, key, fit, meas, data_for(p, b, memo, meas))
     memo.candidates[key] = cand
     if len(key) == 2 and not cand.feasible and prev.feasible and new.feasible:
@@ -449,7 +461,10 @@ def _by_output_error(p, b, memo, fit: Fit, name: str, param: str, values, meas) 
 def _combo_fit(p: Problem, b: Baseline, memo: Memo, key, prev: Candidate,
                meas) -> tuple[Fit, bool]:
     s = spec(key[-1])
-    data, mask = data_for(p, b, memo, meas), p.train
+    # a force member joins on the data the others were fitted on (beside a clip their own
+    # fill: on the linear one it was screened against a residual of other data)
+    data = fit_data(p, b, memo, prev) if s.kind == "force" else data_for(p, b, memo, meas)
+    mask = p.train
     base = fit_baseline(data, mask)
     force = prev.fit.terms
     fixed = tuple(t for t in force if t.variant is None)
@@ -501,25 +516,29 @@ def _realign(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ..
     return (new_fit, new_meas) if new_err < old_err else (fit, meas)
 
 
-def _refill(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ...]) -> Fit:
+def _refill(p: Problem, b: Baseline, memo: Memo, fit: Fit,
+            meas: tuple[Term, ...]) -> tuple[Fit, GapData | None]:
     """Beside a term that pins readings (a clip) the force terms were fitted on the pinned
     samples filled with the LINEAR forward prediction, which pulls them towards the linear
     model (a tone beside a clip 11 % weak, and the pair lost to the tone alone). The pinned
     readings are missing data: filled with the model's own prediction and the force terms
     refitted, round after round while the training output error (against what the sensors
-    read) falls by REFILL_TOL_REL at least: an expectation-maximisation of censored readings."""
+    read) falls by REFILL_TOL_REL at least: an expectation-maximisation of censored readings.
+    Returns the fit and the data it was fitted on (None: not refilled), which a third member
+    is fitted and screened on (fit_data)."""
     if not (fit.terms and any(spec(t.name).pinned for t in meas)):
-        return fit
-    err = train_output_error(p, b, memo, fit, meas)
+        return fit, None
+    err, data = train_output_error(p, b, memo, fit, meas), None
     for _ in range(REFILL_ROUNDS):
-        new = _force_refit(p, b, memo, fit, _refilled(p, b, memo, fit, meas), meas)
+        filled = _refilled(p, b, memo, fit, meas)
+        new = _force_refit(p, b, memo, fit, filled, meas)
         new_err = train_output_error(p, b, memo, new, meas) if new.feasible else np.inf
         if not new_err < err:
             break
-        fit, err, gain = new, new_err, 1.0 - new_err / err
+        fit, err, gain, data = new, new_err, 1.0 - new_err / err, filled
         if gain < REFILL_TOL_REL:
             break
-    return fit
+    return fit, data
 
 
 def _force_refit(p: Problem, b: Baseline, memo: Memo, fit: Fit, data: GapData, meas) -> Fit:
