@@ -155,9 +155,9 @@ def test_no_rail_in_a_smooth_random_signal(seed):
 
 
 def test_no_rail_in_a_tone_dominated_door():
-    """A steady tone piles up on both signs at its amplitude (2.9 x the span below) like a light
-    clip, but every excursion reaches it, where a clipped random response has many that stay
-    below: no rail."""
+    """A steady tone piles up on both signs at its amplitude (1.8-1.9 x the span below) like a
+    light clip, but every excursion reaches it, where a clipped random response has many that
+    stay below: no rail."""
     tone = Effect("tonal_force", {"f_n": 300.0, "freq_hz": 18.0, "phase_rad": 0.0})
     sim = simulate(Scenario(road_class="A", duration_s=30.0, effects=(tone,)), seed=3)
     y = sim.recording.axis_ms2("left", "y")

@@ -30,12 +30,12 @@ SOFT_BIN_REL = 0.01  # of max |y|: the histogram's bin (at least one quantum)
 SOFT_PILE = 3.0  # the pile-up's density over the span below it and over the edge above it
 # ... for a pile-up on both signs at the same level (a light clip): on the 374 door channels
 # without a clip of the bus-floor benchmark and the 27 shake-table axes the smaller of the two
-# signs' pile-ups came to 0.73 at most (a sine's arcsine peaks at different levels), on light
-# clips behind a 60-78 Hz low-pass 1.8-2.5 (bus-floor pairs 25, 43, 60)
+# signs' pile-ups came to 0.73 at most, on light clips behind a 60-78 Hz low-pass 1.8-2.5
+# (bus-floor pairs 25, 43, 60); a steady tone's arcsine peaks pile up too (below)
 SOFT_PILE_BOTH = 1.5
 # ... and only where a tenth of the excursions peak well below it (_below_share): a steady tone
-# also piles up on both signs at its amplitude (a tone-dominated door: 2.9 x), its share 0;
-# light and heavy clips of the benchmark 0.28-0.6
+# also piles up on both signs at its amplitude (a tone-dominated simulated door: 1.8-1.9 x), its
+# share 0; the clips of the benchmark read through their filter 0.28-0.82
 SOFT_BELOW_MIN = 0.1
 SOFT_EDGE = 0.08  # of the level above it: where the density has fallen
 SOFT_EDGE_FALL = 2.0  # the density above the pile-up at most half of it
@@ -149,8 +149,7 @@ def soft_rails(y_ms2: np.ndarray, quantum_ms2: float) -> list[float]:
     tone's peaks all reach it): a saturating element stops both ways at the same level.
     And neither sign passing that level by more than a filter's ringing (SOFT_RING) in more
     than a few samples (SOFT_PAST_REL of the pile-up's: the sensor's noise rides on the
-    ringing tops). Returns the rail level, or
-    nothing."""
+    ringing tops). Returns the rail level, or nothing."""
     y = np.asarray(y_ms2, dtype=np.float64)
     y = y[np.isfinite(y)]
     if y.size < 100:

@@ -194,14 +194,20 @@ def data_for(p: Problem, b: Baseline, memo: Memo, meas: tuple[Term, ...],
         return p.data
     key = (tuple((t.name, tuple(sorted(t.params.items()))) for t in (*undo, *fill)), other_axes)
     if key not in memo.data:
-        arrays = p.raw
-        for t in undo:
-            arrays = spec(t.name).undo(arrays, t.params, p.data.fs_hz, p.data.doors)
+        arrays = _undone(p, undo)
         if fill:
             arrays = _filled(p, b, memo, arrays, undo, fill)
         rec = Recording(p.rec.time_s, arrays, "m/s^2", p.rec.source)
         memo.data[key] = prepare(rec, p.f_lo_hz, other_axes)
     return memo.data[key]
+
+
+def _undone(p: Problem, undo: tuple[Term, ...]) -> dict[str, np.ndarray]:
+    """The raw arrays with the measurement terms' `undo` applied."""
+    arrays = p.raw
+    for t in undo:
+        arrays = spec(t.name).undo(arrays, t.params, p.data.fs_hz, p.data.doors)
+    return arrays
 
 
 def _filled(p: Problem, b: Baseline, memo: Memo, arrays: dict, undo, fill) -> dict:
@@ -213,11 +219,8 @@ def _filled(p: Problem, b: Baseline, memo: Memo, arrays: dict, undo, fill) -> di
 def _refilled(p: Problem, b: Baseline, memo: Memo, fit: Fit, meas: tuple[Term, ...]) -> GapData:
     """The recording under `meas` with the pinned readings filled with `fit`'s own simulated
     door y instead of the linear forward baseline's (the next round of _refill)."""
-    undo = tuple(t for t in meas if spec(t.name).undo is not None)
+    arrays = _undone(p, tuple(t for t in meas if spec(t.name).undo is not None))
     fill = tuple(t for t in meas if spec(t.name).pinned)
-    arrays = p.raw
-    for t in undo:
-        arrays = spec(t.name).undo(arrays, t.params, p.data.fs_hz, p.data.doors)
     pred = simulated(memo, fit, data_for(p, b, memo, meas)).accel_ms2
     rec = Recording(p.rec.time_s, _pinned_set(p, b, memo, arrays, fill, pred), "m/s^2",
                     p.rec.source)
@@ -241,7 +244,8 @@ def _pinned_set(p: Problem, b: Baseline, memo: Memo, arrays: dict, fill, pred: d
 def fit_data(p: Problem, b: Baseline, memo: Memo, cand: Candidate) -> GapData:
     """The data cand's force terms were fitted on: beside a clip its own fill of the pinned
     readings (_refill), else the recording under its measurement terms."""
-    return memo.refilled.get(cand.names) or data_for(p, b, memo, cand.meas)
+    refilled = memo.refilled.get(cand.names)
+    return data_for(p, b, memo, cand.meas) if refilled is None else refilled
 
 
 # -- models
